@@ -1,0 +1,121 @@
+"""Environment configuration: one frozen, validated dataclass with the paper's defaults.
+
+Every number in DESIGN.md section 1 is a field here. Invalid values raise ValueError naming the field,
+the value and what is allowed, so a typo in a config or a CLI flag fails at construction, not mid-run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+SCENARIOS = ("static", "dynamic", "evasive")
+OBSERVATIONS = ("state", "pixels")
+DYNAMICS = ("quadrotor", "point_mass")
+TRAJECTORIES = ("random", "line", "circle", "figure8")
+LAYOUTS = ("up", "down", "left", "right")
+RENDER_MODES = (None, "rgb_array")
+
+
+def _choice(name: str, value, allowed) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name}={value!r} is not allowed; choose one of {list(allowed)}")
+
+
+def _positive(name: str, value, integer: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    if integer:
+        ok = ok and isinstance(value, int)
+    if not ok:
+        kind = "a positive integer" if integer else "a positive finite number"
+        raise ValueError(f"{name}={value!r} is not allowed; it must be {kind}")
+
+
+def _image_size(name: str, value) -> tuple[int, int]:
+    try:
+        h, w = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be (height, width)") from None
+    for v in (h, w):
+        if not isinstance(v, int) or isinstance(v, bool) or not 8 <= v <= 4096:
+            raise ValueError(f"{name}={value!r} is not allowed; height and width must be integers in [8, 4096]")
+    return (h, w)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """What the simulator and the task are. Units: metres, seconds, radians unless named otherwise."""
+
+    scenario: str = "static"
+    observation: str = "state"
+    dynamics: str = "quadrotor"
+    num_drones: int = 5
+    num_obstacles: int = 4
+    camera_size: tuple[int, int] = (64, 64)
+    gray_size: tuple[int, int] | None = None  # None: camera_size
+    depth_size: tuple[int, int] | None = None  # None: camera_size
+    depth_max: float = 10.0
+    max_steps: int = 600
+    render_mode: str | None = None
+    trajectory: str = "random"  # dynamic scenario: random picks line, circle or figure8 per episode
+
+    # Geometry (DESIGN.md section 1).
+    region_low: float = -20.0
+    region_high: float = 10.0
+    altitude: float = 2.0
+    drone_radius: float = 0.25
+    obstacle_radius: float = 1.0
+    obstacle_height: float = 4.0
+    # Motion.
+    dt: float = 0.05
+    v_max: float = 2.0
+    a_max: float = 2.0
+    target_speed: float = 0.6  # dynamic: speed along the known trajectory (slower than the drones)
+    evasive_speed: float = 1.2  # evasive: flee speed, still below v_max
+    # Task.
+    d_goal: float = 2.0
+    hold_steps: int = 10
+    camera_fovy_deg: float = 90.0
+
+    gray_hw: tuple[int, int] = field(init=False)
+    depth_hw: tuple[int, int] = field(init=False)
+
+    def __post_init__(self) -> None:
+        _choice("scenario", self.scenario, SCENARIOS)
+        _choice("observation", self.observation, OBSERVATIONS)
+        _choice("dynamics", self.dynamics, DYNAMICS)
+        _choice("trajectory", self.trajectory, TRAJECTORIES)
+        _choice("render_mode", self.render_mode, RENDER_MODES)
+        for name in ("num_drones", "max_steps", "hold_steps"):
+            _positive(name, getattr(self, name), integer=True)
+        if self.num_drones > 16:
+            raise ValueError(f"num_drones={self.num_drones!r} is not allowed; it must be in [1, 16]")
+        if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:
+            raise ValueError(f"num_obstacles={self.num_obstacles!r} is not allowed; it must be an integer in [0, 16]")
+        for name in ("depth_max", "altitude", "drone_radius", "obstacle_radius", "obstacle_height", "dt",
+                     "v_max", "a_max", "target_speed", "evasive_speed", "d_goal", "camera_fovy_deg"):
+            _positive(name, getattr(self, name))
+        if not self.region_low < self.region_high:
+            raise ValueError(f"region_low={self.region_low!r} must be below region_high={self.region_high!r}")
+        if self.obstacle_height <= self.altitude:
+            raise ValueError(f"obstacle_height={self.obstacle_height!r} must exceed altitude={self.altitude!r}")
+        camera = _image_size("camera_size", self.camera_size)
+        object.__setattr__(self, "camera_size", camera)
+        object.__setattr__(self, "gray_hw", camera if self.gray_size is None else _image_size("gray_size", self.gray_size))
+        object.__setattr__(self, "depth_hw", camera if self.depth_size is None else _image_size("depth_size", self.depth_size))
+
+    @property
+    def region_center(self) -> float:
+        return 0.5 * (self.region_low + self.region_high)
+
+    @property
+    def region_half(self) -> float:
+        return 0.5 * (self.region_high - self.region_low)
+
+    def replace(self, **changes) -> "EnvConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_kwargs(self) -> dict:
+        """Constructor keywords (JSON-friendly) that rebuild this config."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}

@@ -1,0 +1,14 @@
+"""Asset paths and MJCF element names shared by the simulator, the env and the renderers."""
+
+from pathlib import Path
+
+ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
+QUADROTOR_XML = ASSETS_DIR / "quadrotor.xml"
+ARENA_XML = ASSETS_DIR / "arena.xml"
+
+GRAVITY = 9.81
+DRONE_PREFIX = "uav_"  # attached copies are named uav_0/, uav_1/, ... by dm_control.mjcf
+OBSTACLE_PREFIX = "obstacle_"
+TARGET_BODY = "target"
+OVERVIEW_CAMERA = "overview"
+AGENT_NAME = "uav_{}"  # PettingZoo agent names
