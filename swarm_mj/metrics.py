@@ -1,0 +1,155 @@
+"""Evaluation metrics (paper sec. 5.3, Table 5) as pure functions over one episode's arrays.
+
+An episode record is a dict of per-step arrays, step t = the state after the t-th env.step:
+  positions (T,N,3), target (T,3), crashed (T,N) bool, crash_kind (T,N) int, rounded_up (T,) bool,
+  obstacle_clearance (T,N), specific_thrust (T,N).
+`episode_metrics` turns one record into a flat dict of numbers; `aggregate` turns many into mean/std.
+Nothing here touches the env, so every metric can be checked against a hand-built trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# crash_kind codes from the env contract.
+CRASH_NONE, CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION = 0, 1, 2, 3, 4
+
+
+def active_mask(crashed: np.ndarray) -> np.ndarray:
+    """(T,N) True while a drone still flies at step t, counting the step it crashes on.
+
+    The crash step is kept because that is where the clearance hits its minimum; the steps after are
+    dropped because a crashed drone is out of the episode (DESIGN.md 1) and its frozen or falling state
+    says nothing about the policy. Works whether `crashed` is sticky or only set on the crash step.
+    """
+    crashed = np.asarray(crashed, dtype=bool)
+    ever = np.logical_or.accumulate(crashed, axis=0)
+    before = np.zeros_like(ever)
+    before[1:] = ever[:-1]
+    return ~before
+
+
+def rounded_up_step(rounded_up: np.ndarray) -> int | None:
+    """Index of the first step flagged rounded up, or None if the episode never got there."""
+    hits = np.flatnonzero(np.asarray(rounded_up, dtype=bool))
+    return int(hits[0]) if hits.size else None
+
+
+def success(rounded_up: np.ndarray) -> bool:
+    return rounded_up_step(rounded_up) is not None
+
+
+def efficiency_steps(rounded_up: np.ndarray) -> int | None:
+    """Steps taken until rounded up (1-based count of env steps), None on failure (the paper's "/")."""
+    step = rounded_up_step(rounded_up)
+    return None if step is None else step + 1
+
+
+def min_obstacle_clearance(clearance: np.ndarray, active: np.ndarray) -> float:
+    """Smallest drone-centre-to-cylinder-surface distance over flying drones and steps."""
+    values = np.asarray(clearance, dtype=float)[np.asarray(active, dtype=bool)]
+    return float(values.min()) if values.size else math.nan
+
+
+def min_inter_uav_distance(positions: np.ndarray, active: np.ndarray) -> float:
+    """Smallest centre-to-centre distance between two drones that both still fly at that step.
+
+    Recomputed from positions (not the env's nearest-neighbour field) so a crashed drone lying on the
+    floor cannot set the swarm's minimum.
+    """
+    pos = np.asarray(positions, dtype=float)
+    act = np.asarray(active, dtype=bool)
+    n = pos.shape[1]
+    if n < 2:
+        return math.nan
+    diff = pos[:, :, None, :] - pos[:, None, :, :]
+    dist = np.linalg.norm(diff, axis=-1)  # (T,N,N)
+    pair_ok = act[:, :, None] & act[:, None, :] & ~np.eye(n, dtype=bool)[None]
+    values = dist[pair_ok]
+    return float(values.min()) if values.size else math.nan
+
+
+def mean_specific_thrust(thrust: np.ndarray, active: np.ndarray) -> float:
+    """Mean ||thrust||/mass in m/s^2 over flying (drone, step) pairs; hover reads 9.81."""
+    values = np.asarray(thrust, dtype=float)[np.asarray(active, dtype=bool)]
+    return float(values.mean()) if values.size else math.nan
+
+
+def collision_counts(crash_kind: np.ndarray) -> dict[str, int]:
+    """Crashed drones by cause, each drone counted once at its first crash.
+
+    A drone-drone contact therefore counts 2 (both drones are lost). Floor and region exits are 'other'.
+    """
+    kinds = np.asarray(crash_kind, dtype=int)
+    counts = {"obstacle": 0, "drone": 0, "other": 0}
+    for i in range(kinds.shape[1]):
+        hit = np.flatnonzero(kinds[:, i] != CRASH_NONE)
+        if not hit.size:
+            continue
+        kind = int(kinds[hit[0], i])
+        key = {CRASH_OBSTACLE: "obstacle", CRASH_DRONE: "drone"}.get(kind, "other")
+        counts[key] += 1
+    return counts
+
+
+def bearing_gaps_deg(positions_xy: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
+    """Angles (deg) between angularly neighbouring drones seen from the target, summing to 360."""
+    rel = np.asarray(positions_xy, dtype=float) - np.asarray(target_xy, dtype=float)[None, :2]
+    angles = np.sort(np.degrees(np.arctan2(rel[:, 1], rel[:, 0])) % 360.0)
+    return np.diff(np.concatenate([angles, angles[:1] + 360.0]))
+
+
+def max_bearing_gap_deg(positions_xy: np.ndarray, target_xy: np.ndarray) -> float:
+    """Largest bearing gap: 360/N for a perfect ring (72 for 5), 360 when all drones sit on one side."""
+    if len(positions_xy) < 2:
+        return 360.0
+    return float(bearing_gaps_deg(positions_xy, target_xy).max())
+
+
+def episode_metrics(record: dict) -> dict:
+    """All Table 5 numbers (plus extras) for one episode record."""
+    active = active_mask(record["crashed"])
+    step = rounded_up_step(record["rounded_up"])
+    gap = math.nan
+    if step is not None:
+        gap = max_bearing_gap_deg(record["positions"][step, :, :2], record["target"][step, :2])
+    return {
+        "success": step is not None,
+        "efficiency_steps": None if step is None else step + 1,
+        "min_obstacle_clearance": min_obstacle_clearance(record["obstacle_clearance"], active),
+        "min_inter_uav_distance": min_inter_uav_distance(record["positions"], active),
+        "mean_specific_thrust": mean_specific_thrust(record["specific_thrust"], active),
+        "max_bearing_gap_deg": gap,
+        "collisions": collision_counts(record["crash_kind"]),
+        "steps": int(len(record["rounded_up"])),
+    }
+
+
+MEAN_STD_KEYS = ("efficiency_steps", "min_obstacle_clearance", "min_inter_uav_distance",
+                 "mean_specific_thrust", "max_bearing_gap_deg")
+
+
+def mean_std(values) -> dict:
+    """{'mean','std','n'} over the finite values (population std); mean/std None when there are none."""
+    arr = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if not arr.size:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(arr.mean()), "std": float(arr.std()), "n": int(arr.size)}
+
+
+def aggregate(per_episode: list[dict]) -> dict:
+    """Success rate, total collisions and mean/std of each metric over episodes.
+
+    Efficiency and bearing gap only exist for successful episodes, so their n is the success count.
+    """
+    n = len(per_episode)
+    out = {
+        "episodes": n,
+        "success_rate": (sum(bool(m["success"]) for m in per_episode) / n) if n else 0.0,
+        "collisions": {k: int(sum(m["collisions"][k] for m in per_episode)) for k in ("obstacle", "drone", "other")},
+    }
+    for key in MEAN_STD_KEYS:
+        out[key] = mean_std(m[key] for m in per_episode)
+    return out
