@@ -1,0 +1,73 @@
+"""Scene composition with dm_control.mjcf: one arena, N attached quadrotors, M obstacles, a target marker.
+
+Each physical thing is its own MJCF beside the code (assets/); copies are attached under name prefixes,
+so element names in the compiled model are e.g. "uav_0/core", "obstacle_2", "target".
+"""
+
+from __future__ import annotations
+
+import mujoco
+from dm_control import mjcf
+
+from swarm_mj import constants
+from swarm_mj.config import EnvConfig
+
+OBSTACLE_RGBA = (0.55, 0.55, 0.6, 1.0)
+TARGET_RGBA = (1.0, 0.1, 0.1, 1.0)
+
+
+def drone_name(index: int) -> str:
+    return f"{constants.DRONE_PREFIX}{index}"
+
+
+def obstacle_name(index: int) -> str:
+    return f"{constants.OBSTACLE_PREFIX}{index}"
+
+
+def _add_obstacles(root: mjcf.RootElement, cfg: EnvConfig) -> None:
+    # Static bodies (no joint): reset moves them by writing model.body_pos, which the kinematics read
+    # every step. They start far outside the region so an un-reset model has a clear field.
+    half = 0.5 * cfg.obstacle_height
+    for j in range(cfg.num_obstacles):
+        body = root.worldbody.add("body", name=obstacle_name(j), pos=[100.0 + 5 * j, 100.0, half])
+        body.add("geom", name=obstacle_name(j), type="cylinder", size=[cfg.obstacle_radius, half],
+                 rgba=OBSTACLE_RGBA, contype=2, conaffinity=1)
+
+
+def _add_target(root: mjcf.RootElement, cfg: EnvConfig) -> None:
+    # A mocap body: moved by the task, never simulated, never collides.
+    body = root.worldbody.add("body", name=constants.TARGET_BODY, mocap=True, pos=[0.0, 0.0, cfg.altitude])
+    body.add("geom", name="target_marker", type="sphere", size=[0.2], rgba=TARGET_RGBA,
+             contype=0, conaffinity=0, group=1)
+    # A pole down to the floor makes the marker's ground position readable in the overview video.
+    body.add("geom", name="target_pole", type="cylinder", size=[0.03, 0.5 * cfg.altitude],
+             pos=[0.0, 0.0, -0.5 * cfg.altitude], rgba=TARGET_RGBA, contype=0, conaffinity=0, group=1)
+
+
+def _attach_drones(root: mjcf.RootElement, cfg: EnvConfig) -> None:
+    for i in range(cfg.num_drones):
+        drone = mjcf.from_path(str(constants.QUADROTOR_XML))
+        drone.model = drone_name(i)  # the attachment prefix: "uav_0/..."
+        drone.find("camera", "eye").fovy = cfg.camera_fovy_deg
+        # MuJoCo allows a free joint only on a top-level body, and attach() nests the drone's root
+        # body under an attachment frame; so the joint moves from the airframe onto that frame.
+        drone.find("joint", "root").remove()
+        frame = root.attach(drone)
+        frame.add("freejoint", name="root")
+        # Spread the un-reset drones so they start out of contact; reset places them properly.
+        frame.pos = [2.0 * i, 0.0, cfg.altitude]
+
+
+def build_mjcf(cfg: EnvConfig) -> mjcf.RootElement:
+    """The composed scene as an MJCF tree (not compiled)."""
+    root = mjcf.from_path(str(constants.ARENA_XML))
+    _attach_drones(root, cfg)
+    _add_obstacles(root, cfg)
+    _add_target(root, cfg)
+    return root
+
+
+def build_model(cfg: EnvConfig) -> mujoco.MjModel:
+    """Compile the composed scene straight to an MjModel (no dm_control Physics wrapper)."""
+    root = build_mjcf(cfg)
+    return mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())

@@ -1,0 +1,199 @@
+"""Two drone dynamics behind one interface, vectorised over the swarm with numpy.
+
+Both take a commanded horizontal acceleration (N,2) in m/s^2 (already clipped to a_max by the caller)
+and an `active` mask; inactive (crashed) drones are held still where they are and report zero thrust.
+`step` returns (specific_thrust (N,), contacts (3,N) bool: drone, obstacle, floor) with contacts
+OR-ed over every physics evaluation inside the control step.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from swarm_mj.config import EnvConfig
+from swarm_mj.constants import GRAVITY
+from swarm_mj.sim.physics import Physics
+
+TRAVEL_SPEED = 0.3  # m/s: above this the drone yaws toward its velocity; below it keeps its heading
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class PointMass:
+    """The paper's kinematic model, eq. (1), written into MuJoCo kinematically.
+
+    v' = v + a dt, then the speed cap: if |v'| > v_max, v' is scaled to v_max (direction kept).
+    x' = x + (v + v') dt / 2, the trapezoid of old and new velocity. Uncapped this is exactly eq. (1),
+    x' = x + v dt + a dt^2 / 2; capped, the position follows the velocity the drone actually had.
+    Altitude is fixed at cfg.altitude, attitude level, yaw along v' (kept when v' is ~0).
+    Specific thrust is ||(a_eff_x, a_eff_y, g)|| with a_eff = (v' - v)/dt, the acceleration actually
+    applied (equal to the command unless the cap bit).
+    """
+
+    def __init__(self, cfg: EnvConfig, physics: Physics):
+        self.cfg, self.phys = cfg, physics
+        self.vel = np.zeros((physics.n, 2))
+        self.yaw = np.zeros(physics.n)
+
+    def reset(self, drone_xy: np.ndarray, heading: np.ndarray) -> None:
+        self.vel[:] = 0.0
+        self.yaw[:] = heading
+        self._write(np.asarray(drone_xy, dtype=float))
+
+    def _write(self, xy: np.ndarray) -> None:
+        pos = np.column_stack([xy, np.full(len(xy), self.cfg.altitude)])
+        vel = np.column_stack([self.vel, np.zeros(len(xy))])
+        self.phys.set_drone_state(np.arange(self.phys.n), pos, self.yaw, vel)
+        mujoco.mj_forward(self.phys.model, self.phys.data)  # kinematics + collision: contacts
+
+    def step(self, accel: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dt, vmax = self.cfg.dt, self.cfg.v_max
+        active = np.asarray(active, dtype=bool)
+        xy = self.phys.drone_positions()[:, :2]
+        v0 = np.where(active[:, None], self.vel, 0.0)
+        v1 = v0 + np.where(active[:, None], accel, 0.0) * dt
+        speed = np.linalg.norm(v1, axis=1)
+        v1 *= np.minimum(1.0, vmax / np.maximum(speed, 1e-12))[:, None]
+        xy = xy + 0.5 * (v0 + v1) * dt
+        moving = np.linalg.norm(v1, axis=1) > 1e-6
+        self.yaw = np.where(moving, np.arctan2(v1[:, 1], v1[:, 0]), self.yaw)
+        self.vel = v1
+        self._write(xy)
+        a_eff = (v1 - v0) / dt
+        thrust = np.sqrt((a_eff ** 2).sum(axis=1) + GRAVITY ** 2)
+        return np.where(active, thrust, 0.0), np.stack(self.phys.contacts())
+
+
+class QuadrotorController:
+    """Cascaded controller: horizontal acceleration -> force -> roll/pitch/yaw -> torques -> rotors.
+
+    Outer loop: the commanded acceleration loses its component along the velocity beyond
+    K_SPEED (v_max - |v|), so the drone accelerates freely below v_max, not at all at v_max, and is
+    braked above it (the speed cap); altitude is a PD to cfg.altitude. The force vector sets the
+    desired roll and pitch exactly for a ZYX attitude (tilts stay below MAX_TILT, far from gimbal
+    lock), yaw tracks the direction of travel with a wrapped error. Inner loop: PD on the Euler errors
+    with body rates as the derivative. Gains are natural frequencies times the model's inertia.
+    Written as flat (N,) arithmetic: the controller runs every substep and numpy call overhead, not
+    flops, is its cost.
+    """
+
+    K_SPEED = 4.0  # 1/s: how hard the outer loop holds the speed cap
+    W_ALT, Z_ALT = 4.0, 1.0  # altitude loop: natural frequency (rad/s), damping ratio
+    W_ATT, Z_ATT = 25.0, 0.9  # roll/pitch loop
+    W_YAW, Z_YAW = 6.0, 1.0  # yaw loop
+    MAX_TILT = np.radians(35.0)
+
+    def __init__(self, cfg: EnvConfig, physics: Physics):
+        self.cfg, self.phys = cfg, physics
+        self.yaw_ref = np.zeros(physics.n)
+        j = physics.inertia
+        self.k_att = j[:, :2] * self.W_ATT ** 2  # (N,2): roll, pitch
+        self.d_att = j[:, :2] * 2.0 * self.Z_ATT * self.W_ATT
+        self.k_yaw = j[:, 2] * self.W_YAW ** 2
+        self.d_yaw = j[:, 2] * 2.0 * self.Z_YAW * self.W_YAW
+        # Mixer: rotor i at (x_i, y_i) gives thrust f_i, roll torque y_i f_i, pitch torque -x_i f_i.
+        # The minimum-norm inverse of that 3x4 map splits (T, tau_x, tau_y) over the rotors.
+        x, y = physics.rotor_xy[:, 0], physics.rotor_xy[:, 1]
+        self.mixer_t = np.linalg.pinv(np.stack([np.ones(4), y, -x])).T  # (3,4)
+        self.tan_tilt = np.tan(self.MAX_TILT)
+
+    def reset(self, heading: np.ndarray) -> None:
+        self.yaw_ref = np.array(heading, dtype=float)
+
+    def capped_accel(self, accel: np.ndarray, vel_xy: np.ndarray) -> np.ndarray:
+        """Remove the part of the command that would push the speed past v_max."""
+        speed = np.sqrt((vel_xy * vel_xy).sum(axis=1))
+        vhat = vel_xy / np.maximum(speed, 1e-9)[:, None]
+        excess = np.maximum((accel * vhat).sum(axis=1) - self.K_SPEED * (self.cfg.v_max - speed), 0.0)
+        return accel - excess[:, None] * vhat
+
+    def rotor_commands(self, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,4) rotor thrusts in N and (N,) yaw torques in N m, clipped to the actuator ranges."""
+        phys, cfg = self.phys, self.cfg
+        qpos, qvel = phys.qpos, phys.qvel  # (N,7), (N,6): one gather each
+        w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
+        roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        vel_xy = qvel[:, :2]
+        a = self.capped_accel(accel, vel_xy)
+        up = GRAVITY + self.W_ALT ** 2 * (cfg.altitude - qpos[:, 2]) - 2 * self.Z_ALT * self.W_ALT * qvel[:, 2]
+        up = np.maximum(up, 0.2 * GRAVITY)
+        # Command in the heading frame; tilt-limited so a sustained push never tips the airframe.
+        c, s = np.cos(yaw), np.sin(yaw)
+        fwd, left = c * a[:, 0] + s * a[:, 1], c * a[:, 1] - s * a[:, 0]
+        scale = np.minimum(1.0, self.tan_tilt * up / np.maximum(np.hypot(fwd, left), 1e-9))
+        pitch_d = np.arctan(fwd * scale / up)
+        roll_d = np.arctan(-left * scale * np.cos(pitch_d) / up)  # exact for R = Rz Ry Rx
+        thrust = phys.mass * up / (np.cos(roll) * np.cos(pitch))
+        speed2 = (vel_xy * vel_xy).sum(axis=1)
+        self.yaw_ref = np.where(speed2 > TRAVEL_SPEED ** 2, np.arctan2(vel_xy[:, 1], vel_xy[:, 0]), self.yaw_ref)
+        err = np.column_stack([roll_d - roll, pitch_d - pitch])
+        tau = self.k_att * err - self.d_att * qvel[:, 3:5]
+        tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * qvel[:, 5]
+        rotors = thrust[:, None] * self.mixer_t[0] + tau @ self.mixer_t[1:]
+        lo, hi = phys.rotor_range[:, 0], phys.rotor_range[:, 1]
+        return np.clip(rotors, lo, hi), np.clip(tau_z, *phys.yaw_range)
+
+
+class Quadrotor:
+    """Free-body quadrotors flown by QuadrotorController; physics runs `substeps` MuJoCo steps per
+    control step and the controller is re-evaluated every `ctrl_every` of them (zero-order hold)."""
+
+    def __init__(self, cfg: EnvConfig, physics: Physics, ctrl_every: int = 1):
+        self.cfg, self.phys = cfg, physics
+        self.ctrl = QuadrotorController(cfg, physics)
+        self.substeps = max(1, int(round(cfg.dt / physics.model.opt.timestep)))
+        self.ctrl_every = ctrl_every
+        self.hold_qpos = np.zeros((physics.n, 7))
+        self.was_active = np.ones(physics.n, dtype=bool)
+        self.hover_force = physics.mass * GRAVITY  # gravity compensation of a held drone
+
+    def reset(self, drone_xy: np.ndarray, heading: np.ndarray) -> None:
+        phys = self.phys
+        pos = np.column_stack([drone_xy, np.full(phys.n, self.cfg.altitude)])
+        phys.set_drone_state(np.arange(phys.n), pos, heading)
+        phys.data.xfrc_applied[:] = 0.0
+        hover = self.hover_force / 4.0
+        phys.data.ctrl[phys.rotor_ctrl] = hover[:, None]
+        phys.data.ctrl[phys.yaw_ctrl] = 0.0
+        self.ctrl.reset(heading)
+        self.was_active[:] = True
+        mujoco.mj_forward(phys.model, phys.data)
+
+    def _hold(self, active: np.ndarray) -> None:
+        """Crashed drones: snapshot where they stopped, then pin them there, weightless and still."""
+        phys = self.phys
+        newly = self.was_active & ~active
+        if newly.any():
+            self.hold_qpos[newly] = phys.qpos[newly]
+            phys.data.xfrc_applied[phys.drone_core[newly], 2] = self.hover_force[newly]
+        self.was_active = active.copy()
+        frozen = ~active
+        if frozen.any():
+            phys.data.qpos[phys.qpos_adr[frozen]] = self.hold_qpos[frozen]
+            phys.data.qvel[phys.qvel_adr[frozen]] = 0.0
+
+    def step(self, accel: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        phys = self.phys
+        active = np.asarray(active, dtype=bool)
+        thrust_sum = np.zeros(phys.n)
+        hits = np.zeros((3, phys.n), dtype=bool)
+        ticks = 0
+        for _ in range(0, self.substeps, self.ctrl_every):
+            self._hold(active)
+            rotors, tau_z = self.ctrl.rotor_commands(accel)
+            rotors[~active] = 0.0
+            tau_z[~active] = 0.0
+            phys.data.ctrl[phys.rotor_ctrl] = rotors
+            phys.data.ctrl[phys.yaw_ctrl] = tau_z
+            mujoco.mj_step(phys.model, phys.data, self.ctrl_every)
+            thrust_sum += rotors.sum(axis=1)  # parallel rotor axes: ||sum of vectors|| = sum
+            hits |= np.stack(phys.contacts())
+            ticks += 1
+        self._hold(active)
+        mujoco.mj_forward(phys.model, phys.data)
+        return thrust_sum / (ticks * phys.mass), hits
