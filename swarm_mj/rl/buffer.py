@@ -1,0 +1,225 @@
+"""The shared experience pool: one replay buffer that every drone of every env writes to.
+
+Writers call `add` once per env step with one row per *stream* (a drone in an env) that was still
+flying when it acted. `done` marks a true terminal (crash, or the round-up) and turns bootstrapping
+off; `last` marks the end of the stream's episode, which also covers truncation at max_steps (last but
+not done: the target still bootstraps). A crashed drone is simply not passed again until reset.
+
+`StatePool` stores obs and next_obs as float32 rows (small). `FramePool` stores every observation
+ONCE (gray/depth uint8, proprio, state) and links each transition to its next frame by slot index,
+so images are never duplicated; see its docstring for how episode ends and ring wrap-around are kept
+out of sampling.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import psutil
+import torch
+
+Obs = dict[str, np.ndarray]
+
+
+class Batch(NamedTuple):
+    obs: dict[str, torch.Tensor]
+    action: torch.Tensor
+    reward: torch.Tensor
+    next_obs: dict[str, torch.Tensor]
+    done: torch.Tensor
+
+
+def check_fits(capacity: int, bytes_per_item: int, what: str) -> int:
+    """Refuse at construction a pool that cannot fit in RAM (arrays are np.empty, so memory is only
+    touched as the pool fills: failing late, hours into a run, is what this prevents)."""
+    if not isinstance(capacity, int) or capacity < 1:
+        raise ValueError(f"pool capacity={capacity!r} is not allowed; it must be a positive integer")
+    needed = capacity * bytes_per_item
+    available = psutil.virtual_memory().available
+    if needed > 0.9 * available:
+        raise ValueError(f"{what} capacity={capacity:,} needs {needed:,} bytes ({needed / 2**30:.1f} GiB) but only "
+                         f"{available:,} bytes ({available / 2**30:.1f} GiB) are available; lower the pool size")
+    return needed
+
+
+class _Pool:
+    """Shared plumbing: storage spec from the per-agent observation shapes, sampling to tensors."""
+
+    def __init__(self, obs_shapes: dict[str, tuple[int, ...]], obs_dtypes: dict[str, np.dtype], act_dim: int,
+                 capacity: int, device: torch.device | str = "cpu", seed: int | None = None) -> None:
+        self.obs_shapes = {k: tuple(v) for k, v in obs_shapes.items()}
+        self.obs_dtypes = {k: np.dtype(v) for k, v in obs_dtypes.items()}
+        self.act_dim = act_dim
+        self.capacity = capacity
+        self.device = torch.device(device)
+        self.rng = np.random.default_rng(seed)
+        self.pos = 0  # next slot to write
+        self.full = False
+
+    def obs_bytes(self) -> int:
+        return sum(int(np.prod(s)) * self.obs_dtypes[k].itemsize for k, s in self.obs_shapes.items())
+
+    def _alloc_obs(self) -> Obs:
+        return {k: np.empty((self.capacity, *s), dtype=self.obs_dtypes[k]) for k, s in self.obs_shapes.items()}
+
+    def _tensor(self, x: np.ndarray) -> torch.Tensor:
+        t = torch.from_numpy(x)
+        # Pinned memory + non_blocking overlaps the copy with compute on CUDA; on CPU it is a no-op view.
+        return t.pin_memory().to(self.device, non_blocking=True) if self.device.type == "cuda" else t
+
+    def _obs_tensors(self, store: Obs, idx: np.ndarray) -> dict[str, torch.Tensor]:
+        return {k: self._tensor(v[idx]) for k, v in store.items()}
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self._arrays().values())
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def __len__(self) -> int:
+        return self.capacity if self.full else self.pos
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Filled part of every array plus the write position, for --save-pool."""
+        n = len(self)
+        out = {k: v[:n] for k, v in self._arrays().items()}
+        out["_meta"] = np.array([self.pos, int(self.full)], dtype=np.int64)
+        return out
+
+    def load_state_dict(self, data: dict[str, np.ndarray]) -> None:
+        self.pos, full = (int(x) for x in data["_meta"])
+        self.full = bool(full)
+        for k, v in self._arrays().items():
+            if data[k].shape[1:] != v.shape[1:] or len(data[k]) > self.capacity:
+                raise ValueError(f"saved pool array {k!r} has shape {data[k].shape}, this pool holds {v.shape}")
+            v[: len(data[k])] = data[k]
+
+
+class StatePool(_Pool):
+    """obs and next_obs stored side by side (an 18-float state is cheaper to copy than to index)."""
+
+    def __init__(self, obs_shapes, obs_dtypes, act_dim, capacity=800_000, device="cpu", seed=None) -> None:
+        super().__init__(obs_shapes, obs_dtypes, act_dim, capacity, device, seed)
+        check_fits(capacity, 2 * self.obs_bytes() + 4 * (act_dim + 2), "state pool")
+        self.obs, self.next_obs = self._alloc_obs(), self._alloc_obs()
+        self.action = np.empty((capacity, act_dim), np.float32)
+        self.reward = np.empty(capacity, np.float32)
+        self.done = np.empty(capacity, np.float32)
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        return {**{f"obs/{k}": v for k, v in self.obs.items()}, **{f"next_obs/{k}": v for k, v in self.next_obs.items()},
+                "action": self.action, "reward": self.reward, "done": self.done}
+
+    def add(self, obs: Obs, action: np.ndarray, reward: np.ndarray, next_obs: Obs, done: np.ndarray,
+            last: np.ndarray, stream: np.ndarray) -> None:
+        del last, stream  # rows are self-contained here
+        i = (self.pos + np.arange(len(action))) % self.capacity
+        for k in self.obs:
+            self.obs[k][i] = obs[k]
+            self.next_obs[k][i] = next_obs[k]
+        self.action[i], self.reward[i], self.done[i] = action, reward, done
+        self.full = self.full or self.pos + len(action) >= self.capacity
+        self.pos = (self.pos + len(action)) % self.capacity
+
+    def sample(self, batch_size: int) -> Batch:
+        idx = self.rng.integers(0, len(self), batch_size)
+        return Batch(self._obs_tensors(self.obs, idx), self._tensor(self.action[idx]), self._tensor(self.reward[idx]),
+                     self._obs_tensors(self.next_obs, idx), self._tensor(self.done[idx]))
+
+
+class FramePool(_Pool):
+    """Each slot holds one frame and, once the stream has acted from it, that transition's action,
+    reward, done flag and the slot index of its next frame.
+
+    - A stream's first frame is written on its first `add`; every `add` then writes only next_obs.
+    - An episode's final next-frame occupies a slot whose `valid` flag stays 0: it is a next
+      observation, never itself a transition (nothing was done from it).
+    - Wrap-around: every write bumps a global counter kept per slot (`stamp`). A transition
+      remembers the stamp its next frame had; if that slot was overwritten since, the stamps differ
+      and the transition is no longer sampled.
+    """
+
+    def __init__(self, obs_shapes, obs_dtypes, act_dim, capacity=200_000, device="cpu", seed=None) -> None:
+        super().__init__(obs_shapes, obs_dtypes, act_dim, capacity, device, seed)
+        check_fits(capacity, self.obs_bytes() + 4 * (act_dim + 2) + 8 + 8 + 8 + 1, "pixel pool")
+        self.frames = self._alloc_obs()
+        self.action = np.empty((capacity, act_dim), np.float32)
+        self.reward = np.empty(capacity, np.float32)
+        self.done = np.empty(capacity, np.float32)
+        self.next_idx = np.empty(capacity, np.int64)
+        self.next_stamp = np.empty(capacity, np.int64)
+        self.stamp = np.full(capacity, -1, np.int64)  # -1: never written (np.full touches only 8 B/slot)
+        self.valid = np.zeros(capacity, np.bool_)
+        self.writes = 0
+        self.current: dict[int, tuple[int, int]] = {}  # stream -> (slot, stamp) of the frame it acts from next
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        return {**{f"frames/{k}": v for k, v in self.frames.items()}, "action": self.action, "reward": self.reward,
+                "done": self.done, "next_idx": self.next_idx, "next_stamp": self.next_stamp, "stamp": self.stamp,
+                "valid": self.valid}
+
+    def _write_frame(self, obs: Obs, row: int) -> int:
+        i = self.pos
+        for k in self.frames:
+            self.frames[k][i] = obs[k][row]
+        self.valid[i] = False  # whatever transition lived here is gone
+        self.stamp[i] = self.writes
+        self.writes += 1
+        self.pos = (self.pos + 1) % self.capacity
+        self.full = self.full or self.pos == 0
+        return i
+
+    def add(self, obs: Obs, action: np.ndarray, reward: np.ndarray, next_obs: Obs, done: np.ndarray,
+            last: np.ndarray, stream: np.ndarray) -> None:
+        for row, s in enumerate(np.asarray(stream).tolist()):
+            cur, stamp = self.current.get(s, (-1, -1))
+            if cur < 0 or self.stamp[cur] != stamp:  # new episode, or its frame was overwritten meanwhile
+                cur = self._write_frame(obs, row)
+            nxt = self._write_frame(next_obs, row)
+            self.action[cur], self.reward[cur], self.done[cur] = action[row], reward[row], done[row]
+            self.next_idx[cur], self.next_stamp[cur] = nxt, self.stamp[nxt]
+            self.valid[cur] = True
+            if last[row]:
+                self.current.pop(s, None)
+            else:
+                self.current[s] = (nxt, int(self.stamp[nxt]))
+
+    def sampleable(self, idx: np.ndarray) -> np.ndarray:
+        ok = self.valid[idx]  # fancy indexing copies
+        linked = idx[ok]  # next_idx of an invalid slot is uninitialised memory: look only at valid ones
+        ok[ok] = self.stamp[self.next_idx[linked]] == self.next_stamp[linked]
+        return ok
+
+    def num_transitions(self) -> int:
+        n = len(self)
+        return int(self.sampleable(np.arange(n)).sum()) if n else 0
+
+    def sample(self, batch_size: int) -> Batch:
+        n = len(self)
+        idx = self.rng.integers(0, n, batch_size)
+        bad = ~self.sampleable(idx)
+        for _ in range(100):  # rejection sampling: almost every slot is a transition (1 in ~episode length is not)
+            if not bad.any():
+                break
+            idx[bad] = self.rng.integers(0, n, int(bad.sum()))
+            bad = ~self.sampleable(idx)
+        if bad.any():
+            raise RuntimeError("the pool holds no sampleable transition yet")
+        nxt = self.next_idx[idx]
+        return Batch(self._obs_tensors(self.frames, idx), self._tensor(self.action[idx]), self._tensor(self.reward[idx]),
+                     self._obs_tensors(self.frames, nxt), self._tensor(self.done[idx]))
+
+    def load_state_dict(self, data: dict[str, np.ndarray]) -> None:
+        super().load_state_dict(data)
+        self.writes = int(self.stamp[: len(self)].max()) + 1 if len(self) else 0
+        self.current.clear()
+
+
+def make_pool(obs_space, act_space, capacity: int, device="cpu", seed: int | None = None) -> StatePool | FramePool:
+    """Pick the pool from the env's joint observation space (Dict of (N, ...) boxes): frames -> FramePool."""
+    shapes = {k: tuple(s.shape[1:]) for k, s in obs_space.spaces.items()}
+    dtypes = {k: s.dtype for k, s in obs_space.spaces.items()}
+    cls = FramePool if "gray" in shapes else StatePool
+    return cls(shapes, dtypes, int(act_space.shape[-1]), capacity, device, seed)
