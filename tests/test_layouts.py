@@ -56,7 +56,6 @@ def test_options_place_everything_exactly():
     ({"obstacles": [[0, 0], [0.5, 0], [5, 5], [-15, 5]], "drones": [[-18, -18], [-15, -18], [-12, -18], [-9, -18], [-6, -18]]}, "obstacles 0 and 1 overlap"),
     ({"drones": [[0, 0], [1, 1]]}, "shape (5, 2)"),
     ({"target": [0, np.nan]}, "finite"),
-    ({"speed": 3}, "not allowed"),
 ])
 def test_bad_reset_options_raise(opts, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -114,3 +113,9 @@ def test_round_up_needs_hold_steps_and_no_crash():
     crashed[0] = True
     tr.update(inside, crashed)
     assert not any(tr.update(inside, none) for _ in range(5))
+
+
+def test_unknown_reset_option_warns_and_is_ignored():
+    with pytest.warns(UserWarning, match="'speed'"):
+        lay = layouts.layout_from_options({"speed": 3}, np.random.default_rng(0), CFG)
+    layouts.validate_layout(lay, CFG)

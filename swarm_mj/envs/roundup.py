@@ -12,7 +12,6 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_mj.config import EnvConfig
-from swarm_mj.sim.cameras import DroneCameras, OverviewRenderer
 from swarm_mj.sim.simulator import Simulator
 from swarm_mj.task import geometry, target_motion
 from swarm_mj.task.layouts import Layout, layout_from_options, random_layout
@@ -35,8 +34,13 @@ class RoundUpEnv(gym.Env):
         self.depth_max = cfg.depth_max
         self.num_drones = n = cfg.num_drones
         self.sim = Simulator(cfg)
-        self.cameras = DroneCameras(self.sim.model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max) if cfg.observation == "pixels" else None
-        self._overview: OverviewRenderer | None = None
+        self.cameras = None
+        if cfg.observation == "pixels":
+            # Imported here so that state-only envs never create a GL context.
+            from swarm_mj.sim.cameras import DroneCameras
+
+            self.cameras = DroneCameras(self.sim.model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max)
+        self._overview = None
         obs = {"state": spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, STATE_DIM), np.float32)}
         if cfg.observation == "pixels":
             obs["proprio"] = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, PROPRIO_DIM), np.float32)
@@ -193,6 +197,8 @@ class RoundUpEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self._overview is None:
+            from swarm_mj.sim.cameras import OverviewRenderer
+
             self._overview = OverviewRenderer(self.sim.model)
         return self._overview.render(self.sim.data)
 

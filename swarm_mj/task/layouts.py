@@ -7,6 +7,7 @@ layouts (paper Fig. 7) are one canonical "up" layout rotated about the region ce
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,7 +121,9 @@ def layout_from_options(options: dict, rng: np.random.Generator, cfg: EnvConfig,
     allowed = {"layout", "drones", "obstacles", "target"}
     unknown = set(options) - allowed
     if unknown:
-        raise ValueError(f"reset options {sorted(unknown)} are not allowed; allowed keys are {sorted(allowed)}")
+        # Warn, not raise: generic API checkers (PettingZoo's parallel_api_test) pass arbitrary options.
+        warnings.warn(f"reset options {sorted(unknown)} are ignored; known keys are {sorted(allowed)}", stacklevel=3)
+        options = {k: v for k, v in options.items() if k in allowed}
     if "layout" in options:
         if len(options) > 1:
             raise ValueError("reset option 'layout' cannot be combined with drones / obstacles / target")

@@ -1,0 +1,68 @@
+"""Env steps/s for the whole 5-drone swarm: {state, pixels} x {point_mass, quadrotor}, at 64 x 64 and
+at the paper's camera sizes, plus camera frames/s. One process, random actions. Prints JSON.
+
+    MUJOCO_GL=egl python bench/env_throughput.py [--steps 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import emit  # noqa: E402
+
+import swarm_mj  # noqa: E402
+
+CASES = [
+    ("state", "point_mass", None),
+    ("state", "quadrotor", None),
+    ("pixels", "point_mass", {"camera_size": (64, 64)}),
+    ("pixels", "quadrotor", {"camera_size": (64, 64)}),
+    ("pixels", "point_mass", {"gray_size": (540, 720), "depth_size": (224, 224)}),
+    ("pixels", "quadrotor", {"gray_size": (540, 720), "depth_size": (224, 224)}),
+]
+
+
+def steps_per_second(observation: str, dynamics: str, extra: dict | None, steps: int) -> dict:
+    env = gym.make(swarm_mj.ENV_ID, observation=observation, dynamics=dynamics, **(extra or {}))
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+    for i in range(20):  # warm-up: GL context, caches
+        env.step(actions[i])
+    done_steps, start = 0, time.perf_counter()
+    while done_steps < steps:
+        _, _, term, trunc, _ = env.step(actions[done_steps % 256])
+        done_steps += 1
+        if term or trunc:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    env.close()
+    rate = done_steps / elapsed
+    out = {"observation": observation, "dynamics": dynamics, "steps": done_steps, "env_steps_per_s": round(rate, 1),
+           "real_time_factor": round(rate * 0.05, 1)}
+    if observation == "pixels":
+        out.update({k: list(v) for k, v in (extra or {}).items()})
+        out["camera_frames_per_s"] = round(rate * 5, 1)  # 5 drones, one gray+depth frame each per step
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2000)
+    args = parser.parse_args()
+    results = []
+    for observation, dynamics, extra in CASES:
+        n = args.steps if extra is None or "camera_size" in extra else max(200, args.steps // 10)
+        results.append(steps_per_second(observation, dynamics, extra, n))
+    emit({"benchmark": "env_throughput", "num_drones": 5, "results": results})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,159 @@
+"""The joint Gymnasium env and the PettingZoo adapter against their APIs and the task's contract."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+import swarm_mj
+from swarm_mj.envs.roundup import CRASH_OBSTACLE, CRASH_REGION, RoundUpEnv
+
+RING = [[-5 + 1.4 * np.cos(a), 3 + 1.4 * np.sin(a)] for a in np.arange(5) * 2 * np.pi / 5]
+FAR_OBSTACLES = [[-15, -15], [5, -15], [-15, 5], [5, 5]]
+
+
+def make(**kw):
+    kw.setdefault("dynamics", "point_mass")
+    return gym.make(swarm_mj.ENV_ID, **kw)
+
+
+@pytest.mark.parametrize("observation", ["state", "pixels"])
+@pytest.mark.parametrize("dynamics", ["point_mass", "quadrotor"])
+def test_gymnasium_check_env(observation, dynamics):
+    env = make(observation=observation, dynamics=dynamics, max_steps=30)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_pettingzoo_parallel_api():
+    env = swarm_mj.parallel_env(dynamics="point_mass", max_steps=40)
+    parallel_api_test(env, num_cycles=60)
+    env.close()
+
+
+def test_spaces_match_contract_in_pixel_mode():
+    env = make(observation="pixels", camera_size=(32, 48))
+    obs, info = env.reset(seed=0)
+    assert obs["state"].shape == (5, 18) and obs["proprio"].shape == (5, 8)
+    assert obs["gray"].shape == (5, 32, 48) and obs["gray"].dtype == np.uint8
+    assert obs["depth"].shape == (5, 32, 48) and env.unwrapped.depth_max == 10.0
+    assert env.action_space.shape == (5, 2)
+    env.close()
+
+
+def test_seeded_determinism():
+    def rollout():
+        env = make(dynamics="quadrotor")
+        env.reset(seed=7)
+        env.action_space.seed(3)
+        out = [env.step(env.action_space.sample())[1] for _ in range(20)]
+        return out, env.unwrapped.sim.positions.copy()
+
+    (r1, p1), (r2, p2) = rollout(), rollout()
+    assert r1 == r2
+    np.testing.assert_array_equal(p1, p2)
+
+
+def test_team_reward_is_sum_of_agent_rewards_which_is_sum_of_terms():
+    env = make()
+    env.reset(seed=1)
+    for _ in range(10):
+        _, reward, _, _, info = env.step(env.action_space.sample())
+        total = sum(info["reward_terms"].values())
+        np.testing.assert_allclose(info["agent_rewards"], total)
+        assert reward == pytest.approx(info["agent_rewards"].sum())
+    env.close()
+
+
+@pytest.mark.parametrize("dynamics", ["point_mass", "quadrotor"])
+def test_flying_into_an_obstacle_crashes_and_freezes_the_drone(dynamics):
+    env = make(dynamics=dynamics)
+    drones = [[-10, -5], [-12, -18], [-9, -18], [-6, -18], [-3, -18]]
+    env.reset(seed=0, options={"drones": drones, "obstacles": [[-7, -5], [-15, 5], [5, 5], [5, -10]], "target": [5, -5]})
+    push = np.zeros((5, 2), np.float32)
+    push[0] = [1, 0]
+    for _ in range(100):
+        _, _, term, _, info = env.step(push)
+        if info["crashed"][0]:
+            break
+    assert info["crashed"][0] and info["crash_kind"][0] == CRASH_OBSTACLE and not info["crashed"][1:].any()
+    frozen = info["positions"][0].copy()
+    for _ in range(5):
+        _, _, _, _, info = env.step(push)
+    np.testing.assert_allclose(info["positions"][0], frozen, atol=1e-6)
+    assert info["agent_rewards"][0] == 0.0
+    env.close()
+
+
+def test_leaving_the_region_is_a_crash():
+    env = make()
+    env.reset(seed=0, options={"drones": [[9, -5], [-12, -18], [-9, -18], [-6, -18], [-3, -18]], "obstacles": [[-15, 5], [-3, 5], [5, 5], [-15, -10]], "target": [-5, -5]})
+    push = np.zeros((5, 2), np.float32)
+    push[0] = [1, 0]
+    for _ in range(40):
+        _, _, _, _, info = env.step(push)
+    assert info["crashed"][0] and info["crash_kind"][0] == CRASH_REGION
+    env.close()
+
+
+def test_rounded_up_after_hold_steps_terminates():
+    env = make(hold_steps=10)
+    env.reset(seed=0, options={"drones": RING, "obstacles": FAR_OBSTACLES, "target": [-5, 3]})
+    still = np.zeros((5, 2), np.float32)
+    flags = []
+    for _ in range(10):
+        _, _, term, trunc, info = env.step(still)
+        flags.append((info["rounded_up"], term))
+    assert flags[:9] == [(False, False)] * 9 and flags[9] == (True, True)
+    assert (info["reward_terms"]["goal"] == 100.0).all()
+    env.close()
+
+
+def test_truncated_at_max_steps():
+    env = make(max_steps=5)
+    env.reset(seed=0)
+    for i in range(5):
+        _, _, term, trunc, _ = env.step(np.zeros((5, 2), np.float32))
+    assert trunc and not term
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"scenario": "chase"}, "scenario='chase'"), ({"observation": "rgb"}, "observation='rgb'"),
+    ({"dynamics": "jet"}, "dynamics='jet'"), ({"num_drones": 0}, "num_drones=0"),
+    ({"camera_size": (64,)}, "camera_size"), ({"depth_max": -1.0}, "depth_max=-1.0"),
+    ({"render_mode": "human"}, "render_mode='human'"), ({"max_steps": 2.5}, "max_steps=2.5"),
+])
+def test_bad_constructor_keywords(kw, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        RoundUpEnv(**kw)
+
+
+@pytest.mark.parametrize("action, message", [
+    (np.full((5, 2), np.nan, np.float32), "NaN"), (np.zeros((4, 2), np.float32), "shape"), (np.zeros(10), "shape"),
+])
+def test_bad_actions(action, message):
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+
+
+def test_dynamic_target_moves_and_its_velocity_is_observed():
+    env = make(scenario="dynamic", trajectory="circle")
+    obs, info = env.reset(seed=0)
+    start = info["target_position"].copy()
+    for _ in range(40):
+        obs, _, _, _, info = env.step(np.zeros((5, 2), np.float32))
+    assert np.linalg.norm(info["target_position"] - start) > 0.5
+    speed = np.linalg.norm(info["target_velocity"])
+    assert speed == pytest.approx(env.unwrapped.config.target_speed, rel=0.02)
+    np.testing.assert_allclose(obs["state"][0, 6:8], info["target_velocity"] / 2.0, atol=1e-6)
+
+
+def test_rgb_array_render_gives_an_overview_frame():
+    env = make(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.std() > 1
+    env.close()
