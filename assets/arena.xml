@@ -20,7 +20,7 @@
 
   <default>
     <default class="border">
-      <geom type="box" contype="0" conaffinity="0" group="1" rgba="0.9 0.8 0.1 1"/>
+      <geom type="box" contype="0" conaffinity="0" group="2" rgba="0.9 0.8 0.1 1"/>
     </default>
   </default>
 
@@ -29,7 +29,8 @@
            diffuse="0.6 0.6 0.6" specular="0 0 0"/>
     <!-- contype 2 / conaffinity 1: drones (1/1) hit the floor, static world geoms never pair up. -->
     <geom name="floor" type="plane" pos="-5 -5 0" size="25 25 5" material="floor" contype="2" conaffinity="1"/>
-    <!-- Region x, y in [-20, 10]: thin visual-only strips just above the floor. -->
+    <!-- Region x, y in [-20, 10]: thin visual-only strips just above the floor, in geom group 2,
+         which only the overview renders (drones see groups 0 and 1: fewer draw calls). -->
     <geom name="border_south" class="border" pos="-5 -20 0.01" size="15.05 0.05 0.01"/>
     <geom name="border_north" class="border" pos="-5 10 0.01" size="15.05 0.05 0.01"/>
     <geom name="border_west" class="border" pos="-20 -5 0.01" size="0.05 15.05 0.01"/>

@@ -39,9 +39,10 @@ def _add_target(root: mjcf.RootElement, cfg: EnvConfig) -> None:
     body = root.worldbody.add("body", name=constants.TARGET_BODY, mocap=True, pos=[0.0, 0.0, cfg.altitude])
     body.add("geom", name="target_marker", type="sphere", size=[0.2], rgba=TARGET_RGBA,
              contype=0, conaffinity=0, group=1)
-    # A pole down to the floor makes the marker's ground position readable in the overview video.
+    # A pole down to the floor makes the marker's ground position readable in the overview video;
+    # group 2 is overview-only (drone cameras skip it, one draw call fewer per camera).
     body.add("geom", name="target_pole", type="cylinder", size=[0.03, 0.5 * cfg.altitude],
-             pos=[0.0, 0.0, -0.5 * cfg.altitude], rgba=TARGET_RGBA, contype=0, conaffinity=0, group=1)
+             pos=[0.0, 0.0, -0.5 * cfg.altitude], rgba=TARGET_RGBA, contype=0, conaffinity=0, group=2)
 
 
 def _attach_drones(root: mjcf.RootElement, cfg: EnvConfig) -> None:

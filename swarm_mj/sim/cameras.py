@@ -1,0 +1,158 @@
+"""Off-screen rendering: every drone's forward camera through one GL context, and an overview view.
+
+Cost on llvmpipe is dominated by avoidable work (DESIGN.md section 5). So: one GL context and one
+MjrContext for all drones; the scene's geometry is collected once per frame (mjv_updateScene) and only
+the camera is swapped per drone (mjv_updateCamera); when the gray and depth images share a size, one
+mjr_render is followed by one mjr_readPixels that fills colour and depth together.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from swarm_mj.constants import DRONE_PREFIX, OVERVIEW_CAMERA  # noqa: E402
+
+EYE = "eye"
+LUMA = np.array([77, 150, 29], dtype=np.uint16)  # ITU-R BT.601 luma weights, x256 for integer math
+
+
+def drone_camera_ids(model: mujoco.MjModel) -> np.ndarray:
+    """Ids of uav_0/eye, uav_1/eye, ... in drone order."""
+    ids = []
+    while True:
+        cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, f"{DRONE_PREFIX}{len(ids)}/{EYE}")
+        if cid < 0:
+            return np.array(ids, dtype=int)
+        ids.append(cid)
+
+
+def depth_to_metres(buffer: np.ndarray, model: mujoco.MjModel) -> np.ndarray:
+    """Metric distance along the optical axis from MuJoCo's reversed-Z depth buffer (mjDEPTH_ZEROFAR).
+
+    Same mapping as mujoco.Renderer's depth mode: with n, f the clip distances, the buffer holds
+    z = n (f - d) / (d (f - n)), 1 at the near plane and 0 at the far one; so d = f n / (z (f - n) + n).
+    """
+    extent = model.stat.extent
+    near, far = model.vis.map.znear * extent, model.vis.map.zfar * extent
+    z = buffer.astype(np.float64)
+    return far * near / (z * (far - near) + near)
+
+
+class DroneCameras:
+    """Gray (N,H,W) and depth (N,Hd,Wd) uint8 images from every drone's `eye` camera.
+
+    Depth byte = round(255 * min(d, depth_max) / depth_max), d metric along the optical axis.
+    Images are top row first.
+    """
+
+    def __init__(self, model: mujoco.MjModel, gray_hw, depth_hw, depth_max: float):
+        self.model = model
+        self.gray_hw, self.depth_hw = tuple(gray_hw), tuple(depth_hw)
+        self.depth_max = float(depth_max)
+        self.cam_ids = drone_camera_ids(model)
+        self.n = len(self.cam_ids)
+        width = max(self.gray_hw[1], self.depth_hw[1])
+        height = max(self.gray_hw[0], self.depth_hw[0])
+        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+            raise ValueError(f"camera size {height}x{width} exceeds the model's off-screen buffer "
+                             f"{model.vis.global_.offheight}x{model.vis.global_.offwidth} (arena.xml <global>)")
+        self._gl = mujoco.GLContext(width, height)
+        self._gl.make_current()
+        self._con = self._context(model, width, height)
+        self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reversed Z: precise far away
+        self._scene = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom))
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[:] = (1, 1, 0, 0, 0, 0)  # group 2: overview-only (borders, pole)
+        self._cams = []
+        for cid in self.cam_ids:
+            cam = mujoco.MjvCamera()
+            cam.type, cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, int(cid)
+            self._cams.append(cam)
+        gh, gw = self.gray_hw
+        dh, dw = self.depth_hw
+        self._rgb = np.empty((self.n, gh, gw, 3), dtype=np.uint8)
+        self._zbuf = np.empty((self.n, dh, dw), dtype=np.float32)
+        self._gray_rect = mujoco.MjrRect(0, 0, gw, gh)
+        self._depth_rect = mujoco.MjrRect(0, 0, dw, dh)
+        self._one_pass = self.gray_hw == self.depth_hw
+
+    @staticmethod
+    def _context(model: mujoco.MjModel, width: int, height: int) -> mujoco.MjrContext:
+        """An MjrContext whose off-screen buffer is just the image size: the renderer clears and
+        resolves the whole buffer every frame, so the arena's 1024x768 would cost ~10% at 64x64.
+        The size is read at creation only, so the model's value is restored right after."""
+        glob = model.vis.global_
+        saved = glob.offwidth, glob.offheight
+        glob.offwidth, glob.offheight = width, height
+        try:
+            con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
+        finally:
+            glob.offwidth, glob.offheight = saved
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+        return con
+
+    def _draw(self, data: mujoco.MjData) -> None:
+        """Render every camera and read its pixels into the raw (bottom-row-first) buffers."""
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._cams[0],
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        for i, cam in enumerate(self._cams):
+            if i:
+                mujoco.mjv_updateCamera(self.model, data, cam, self._scene)
+            if self._one_pass:
+                mujoco.mjr_render(self._gray_rect, self._scene, self._con)
+                mujoco.mjr_readPixels(self._rgb[i], self._zbuf[i], self._gray_rect, self._con)
+                continue
+            mujoco.mjr_render(self._gray_rect, self._scene, self._con)
+            mujoco.mjr_readPixels(self._rgb[i], None, self._gray_rect, self._con)
+            mujoco.mjr_render(self._depth_rect, self._scene, self._con)
+            mujoco.mjr_readPixels(None, self._zbuf[i], self._depth_rect, self._con)
+
+    def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        self._gl.make_current()
+        self._draw(data)
+        rgb = self._rgb[:, ::-1]  # OpenGL reads bottom row first
+        gray = ((rgb.astype(np.uint16) @ LUMA + 128) >> 8).astype(np.uint8)
+        metres = depth_to_metres(self._zbuf[:, ::-1], self.model)
+        depth = (np.minimum(metres, self.depth_max) * (255.0 / self.depth_max) + 0.5).astype(np.uint8)
+        return gray, depth
+
+    def render_metric_depth(self, data: mujoco.MjData) -> np.ndarray:
+        """(N,Hd,Wd) float depth in metres, unclipped (diagnostics and tests)."""
+        self._gl.make_current()
+        self._draw(data)
+        return depth_to_metres(self._zbuf[:, ::-1], self.model)
+
+    def close(self) -> None:
+        if self._gl is not None:
+            self._gl.make_current()
+            self._con.free()
+            self._gl.free()
+            self._gl = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: GL may already be gone
+            pass
+
+
+class OverviewRenderer:
+    """RGB frames (H,W,3) of the arena's overview camera, for render_mode="rgb_array" and videos."""
+
+    def __init__(self, model: mujoco.MjModel, height: int = 480, width: int = 640):
+        self._renderer = mujoco.Renderer(model, height, width)
+        self._camera = OVERVIEW_CAMERA
+
+    def render(self, data: mujoco.MjData) -> np.ndarray:
+        self._renderer.update_scene(data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
