@@ -1,0 +1,1 @@
+"""Figures (plots.py) and episode videos (video.py) for evaluation outputs."""
