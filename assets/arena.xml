@@ -7,7 +7,7 @@
   <statistic extent="30" center="-5 -5 2"/>
   <visual>
     <global offwidth="1024" offheight="768" fovy="45"/>
-    <quality shadowsize="0" offsamples="0" numslices="12" numstacks="6" numquads="1"/>
+    <quality shadowsize="0" offsamples="0" numslices="24" numstacks="8" numquads="1"/>
     <map znear="0.001" zfar="4"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
   </visual>

@@ -1,0 +1,211 @@
+"""Simulator layer: dynamics against closed forms, controller behaviour, contacts, freezing, cameras."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from swarm_mj.config import EnvConfig  # noqa: E402
+from swarm_mj.constants import GRAVITY  # noqa: E402
+from swarm_mj.sim import Simulator  # noqa: E402
+from swarm_mj.sim.cameras import DroneCameras, OverviewRenderer  # noqa: E402
+
+FAR_OBSTACLES = np.array([[-18.0, 8.0], [-18.0, -18.0], [8.0, -18.0], [8.0, 8.0]])
+SPREAD = np.array([[0.0, 0.0], [0.0, 4.0], [0.0, -4.0], [-4.0, 4.0], [-4.0, -4.0]])
+
+
+def make(dynamics, **kw):
+    return Simulator(EnvConfig(dynamics=dynamics, **kw))
+
+
+def run(sim, accel, steps, active=None):
+    for _ in range(steps):
+        sim.step(np.broadcast_to(accel, (sim.cfg.num_drones, 2)), active)
+
+
+@pytest.fixture(scope="module")
+def quad():
+    return make("quadrotor")
+
+
+@pytest.fixture(scope="module")
+def point():
+    return make("point_mass")
+
+
+# --- point mass: eq (1) and the speed cap in closed form ---------------------------------------------
+def test_point_mass_matches_eq1_uncapped(point):
+    point.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    a = np.array([0.6, -0.8])  # |a| = 1, stays below v_max for 30 steps (v = 1.5)
+    run(point, a, 30)
+    t = 30 * point.cfg.dt
+    np.testing.assert_allclose(point.positions[:, :2], SPREAD + 0.5 * a * t ** 2, atol=1e-9)
+    np.testing.assert_allclose(point.velocities[:, :2], np.broadcast_to(a * t, (5, 2)), atol=1e-9)
+    np.testing.assert_allclose(point.positions[:, 2], point.cfg.altitude)
+    np.testing.assert_allclose(point.specific_thrust, np.hypot(1.0, GRAVITY))
+    np.testing.assert_allclose(point.yaw, np.arctan2(-0.8, 0.6), atol=1e-9)
+
+
+def test_point_mass_speed_cap_closed_form(point):
+    """a = 1.5 along x from rest, dt = 0.05, v_max = 2: v_k = 0.075 k up to k = 26 (1.95); step 27
+    would give 2.025 and is capped to 2; the position then follows the trapezoid of old and new
+    velocity, x_27 = x_26 + (1.95 + 2) dt / 2, and grows by v_max dt per step after that."""
+    point.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    dt, a = point.cfg.dt, 1.5
+    run(point, [a, 0.0], 26)
+    x26 = 0.5 * a * (26 * dt) ** 2
+    np.testing.assert_allclose(point.positions[0, 0], x26, atol=1e-9)
+    run(point, [a, 0.0], 1)
+    x27 = x26 + 0.5 * (1.95 + 2.0) * dt
+    np.testing.assert_allclose(point.velocities[0, :2], [2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(point.positions[0, 0], x27, atol=1e-9)
+    # The thrust reflects the acceleration actually applied: (2 - 1.95) / dt = 1 m/s^2.
+    np.testing.assert_allclose(point.specific_thrust[0], np.hypot(1.0, GRAVITY), atol=1e-9)
+    run(point, [a, 0.0], 10)
+    np.testing.assert_allclose(point.positions[0, 0], x27 + 10 * 2.0 * dt, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(point.velocities[:, :2], axis=1), 2.0, atol=1e-12)
+    np.testing.assert_allclose(point.specific_thrust, GRAVITY, atol=1e-9)
+
+
+# --- quadrotor controller ----------------------------------------------------------------------------
+def test_quadrotor_hover(quad):
+    quad.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.linspace(-3, 3, 5))
+    thrust = []
+    for _ in range(60):  # 3 s
+        quad.step(np.zeros((5, 2)))
+        thrust.append(quad.specific_thrust)
+    assert np.all(np.abs(quad.positions[:, 2] - 2.0) < 0.05)
+    assert np.all(np.linalg.norm(quad.positions[:, :2] - SPREAD, axis=1) < 0.05)
+    assert np.all(np.abs(np.array(thrust) - GRAVITY) < 0.2)
+    np.testing.assert_allclose(quad.time, 3.0, atol=1e-9)
+
+
+def test_quadrotor_tracks_acceleration(quad):
+    """a = (1, 0) for 1 s from rest. The attitude loop (natural frequency 25 rad/s, damping 0.9) lags
+    the command by about 2 zeta / omega ~ 0.07 s, so v ends ~0.07 m/s short of a t = 1 m/s: allow 0.1."""
+    quad.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    run(quad, [1.0, 0.0], 20)
+    np.testing.assert_allclose(quad.velocities[:, 0], 1.0, atol=0.1)
+    assert np.all(np.abs(quad.velocities[:, 1]) < 0.02)
+    assert np.all(np.abs(quad.positions[:, 2] - 2.0) < 0.05)
+    assert np.all(quad.specific_thrust > GRAVITY)  # tilted: more thrust than hover
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0), (-0.6, 0.8)])
+def test_quadrotor_speed_cap(quad, direction):
+    quad.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    a = 2.0 * np.array(direction)  # a_max, sustained for 4 s
+    top = 0.0
+    for _ in range(80):
+        quad.step(np.broadcast_to(a, (5, 2)))
+        top = max(top, np.linalg.norm(quad.velocities[:, :2], axis=1).max())
+    assert top <= quad.cfg.v_max + 0.05
+    assert np.linalg.norm(quad.velocities[0, :2]) > quad.cfg.v_max - 0.1  # it does reach the cap
+
+
+def test_quadrotor_yaws_toward_travel(quad):
+    quad.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.array([0.0, np.pi, 0.0, 0.0, 0.0]))
+    np.testing.assert_allclose(quad.yaw[:2], [0.0, np.pi], atol=1e-9)
+    run(quad, [0.0, 1.0], 40)  # travel +y: every drone turns to +pi/2 (drone 1 from behind)
+    np.testing.assert_allclose(quad.yaw, np.pi / 2, atol=0.1)
+    assert np.all(np.abs(quad.positions[:, 2] - 2.0) < 0.1)
+
+
+# --- contacts and crashed drones ---------------------------------------------------------------------
+@pytest.mark.parametrize("dynamics", ["quadrotor", "point_mass"])
+def test_crash_into_obstacle_and_drone(dynamics):
+    sim = make(dynamics)
+    drones = np.array([[0.0, 0.0], [0.0, 5.0], [1.5, 5.0], [-8.0, -8.0], [-8.0, 8.0]])
+    obstacles = np.array([[3.0, 0.0], [-18.0, -18.0], [8.0, -18.0], [8.0, 8.0]])
+    sim.reset(drones, obstacles, [5.0, 5.0], np.zeros(5))
+    assert not any(flag.any() for flag in sim.contacts())
+    accel = np.zeros((5, 2))
+    accel[0] = [2.0, 0.0]  # into the obstacle at 1.75 m centre-to-surface... minus the hull
+    accel[1], accel[2] = [1.0, 0.0], [-1.0, 0.0]  # head-on, 1.0 m gap between hulls
+    seen = np.zeros((3, 5), dtype=bool)
+    for _ in range(40):
+        sim.step(accel)
+        seen |= np.stack(sim.contacts())
+    np.testing.assert_array_equal(seen[0], [False, True, True, False, False])
+    np.testing.assert_array_equal(seen[1], [True, False, False, False, False])
+    assert not seen[2].any()
+
+
+def test_floor_contact():
+    sim = make("quadrotor", altitude=0.2)  # below the 0.25 m hull radius: touching the floor
+    sim.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    sim.step(np.zeros((5, 2)))
+    assert sim.contacts()[2].all()
+
+
+@pytest.mark.parametrize("dynamics", ["quadrotor", "point_mass"])
+def test_frozen_drone_stays_put(dynamics):
+    sim = make(dynamics)
+    sim.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    run(sim, [1.0, 0.5], 10)  # moving when it "crashes"
+    active = np.array([True, False, True, True, False])
+    held = sim.positions.copy()
+    run(sim, [1.0, 0.5], 20, active)
+    np.testing.assert_allclose(sim.positions[~active], held[~active], atol=1e-9)
+    np.testing.assert_allclose(sim.velocities[~active], 0.0, atol=1e-9)
+    assert np.all(sim.specific_thrust[~active] == 0.0)
+    assert np.all(np.linalg.norm(sim.positions[active] - held[active], axis=1) > 0.5)
+
+
+def test_obstacles_and_target_placement(point):
+    obstacles = np.array([[-10.0, -3.0], [2.0, 2.0], [-15.0, 5.0], [5.0, -15.0]])
+    point.reset(SPREAD, obstacles, [1.0, -2.0], np.zeros(5))
+    np.testing.assert_allclose(point.obstacle_xy, obstacles)
+    np.testing.assert_allclose(point.target_xy, [1.0, -2.0])
+    point.set_target([3.0, 4.0], [0.5, 0.0])
+    np.testing.assert_allclose(point.target_xy, [3.0, 4.0])
+    np.testing.assert_allclose(point.target_velocity, [0.5, 0.0])
+
+
+# --- cameras -----------------------------------------------------------------------------------------
+def test_depth_pixel_at_known_distance(point):
+    """Drone 0 looks along +x at a cylinder whose surface is 3.0 m ahead of its camera."""
+    cam_x = point.model.cam_pos[point.model.camera("uav_0/eye").id][0]  # camera ahead of the centre
+    obstacles = FAR_OBSTACLES.copy()
+    obstacles[0] = [cam_x + 3.0 + point.cfg.obstacle_radius, 0.0]
+    drones = SPREAD - [6.0, 0.0]
+    drones[0] = [0.0, 0.0]
+    point.reset(drones, obstacles, [-10.0, 5.0], np.zeros(5))
+    cams = DroneCameras(point.model, (64, 64), (64, 64), point.cfg.depth_max)
+    try:
+        gray, depth = cams.render(point.data)
+        metres = cams.render_metric_depth(point.data)
+    finally:
+        cams.close()
+    quantum = point.cfg.depth_max / 255.0
+    assert abs(depth[0, 32, 32] * quantum - 3.0) <= quantum
+    # The cylinder is drawn as a 24-gon (arena.xml numslices): its faces lie up to
+    # 1 - cos(7.5 deg) = 0.9 cm inside the true surface.
+    assert abs(metres[0, 32, 32] - 3.0) < 0.01
+    assert depth[0, 0, 32] == 255  # sky above the cylinder: beyond depth_max
+    assert depth[0, 63, 32] < depth[0, 32, 32]  # floor below is nearer: the image is top row first
+    assert gray.shape == depth.shape == (5, 64, 64) and gray.dtype == depth.dtype == np.uint8
+
+
+def test_cameras_at_paper_sizes(point):
+    point.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    cams = DroneCameras(point.model, (540, 720), (224, 224), point.cfg.depth_max)
+    try:
+        gray, depth = cams.render(point.data)
+    finally:
+        cams.close()
+    assert gray.shape == (5, 540, 720) and depth.shape == (5, 224, 224)
+    assert gray.dtype == depth.dtype == np.uint8
+    assert gray.std() > 0 and (depth < 255).any()  # something visible (floor) in every frame
+
+
+def test_overview_frame(point):
+    point.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    overview = OverviewRenderer(point.model)
+    try:
+        frame = overview.render(point.data)
+    finally:
+        overview.close()
+    assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8 and frame.std() > 0
