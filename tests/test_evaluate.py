@@ -1,0 +1,151 @@
+"""Evaluation CLI end to end on small runs: report schema, Table-5 Markdown, plots, video, bad inputs."""
+
+import json
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import imageio.v2 as imageio  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import swarm_mj  # noqa: E402,F401
+from swarm_mj import eval_cli  # noqa: E402
+from swarm_mj.evaluate import EvalError, resolve_policy  # noqa: E402
+from swarm_mj.rl.apf import APFController  # noqa: E402
+from swarm_mj.viz.plots import plot_learning_curve, read_metrics_csv  # noqa: E402
+
+STAT_KEYS = ("efficiency_steps", "min_obstacle_clearance", "min_inter_uav_distance", "mean_specific_thrust",
+             "max_bearing_gap_deg")
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval") / "out"
+    rc = eval_cli.main(["apf", "random", "--scenario", "static,dynamic", "--layouts", "up,right",
+                        "--max-steps", "40", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    return out
+
+
+def test_report_json_schema(small_run):
+    report = json.loads((small_run / "report.json").read_text())
+    assert {"meta", "results"} <= set(report)
+    assert len(report["results"]) == 4  # 2 policies x 2 scenarios
+    pairs = {(e["policy"], e["scenario"]) for e in report["results"]}
+    assert pairs == {("apf", "static"), ("apf", "dynamic"), ("random", "static"), ("random", "dynamic")}
+    for e in report["results"]:
+        assert e["episodes"] == 2 and 0.0 <= e["success_rate"] <= 1.0
+        assert set(e["collisions"]) == {"obstacle", "drone", "other"}
+        for key in STAT_KEYS:
+            assert set(e[key]) == {"mean", "std", "n"}
+        assert isinstance(e["min_obstacle_clearance"]["mean"], float)
+        assert e["mean_specific_thrust"]["mean"] > 5.0
+        assert [p["layout"] for p in e["per_episode"]] == ["up", "right"]
+
+
+def test_markdown_table_layout(small_run):
+    lines = [ln for ln in (small_run / "report.md").read_text().splitlines() if ln.startswith("|")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert header[:7] == ["Scenario", "Method", "Efficiency", "Safety—Obstacle", "Safety—Inner", "Consumption",
+                          "Success Rate"]
+    rows = [[c.strip() for c in ln.strip("|").split("|")] for ln in lines[2:]]
+    assert len(rows) == 4 and all(len(r) == len(header) for r in rows)
+    assert [r[0] for r in rows] == ["Static", "", "Dynamic", ""]  # scenario named once, like Table 5
+    assert [r[1] for r in rows] == ["apf", "random", "apf", "random"]
+    assert all("±" in r[3] and r[6].endswith("%") for r in rows)
+    assert rows[0][2] == "/"  # 40 steps is too short to round up: the paper's "/"
+
+
+def test_every_plot_written(small_run):
+    names = {p.name for p in (small_run / "plots").iterdir()}
+    expected = {f"{kind}_{pol}_{sc}.png" for kind in ("trajectories", "distance")
+                for pol in ("apf", "random") for sc in ("static", "dynamic")}
+    expected |= {f"snapshots_{pol}_dynamic.png" for pol in ("apf", "random")}
+    expected |= {"safety_static.png", "safety_dynamic.png", "energy.png"}
+    assert expected <= names
+    for name in expected:
+        assert (small_run / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [n for n in names if n.startswith(".")]  # no temp files left
+
+
+def test_learning_curve_from_metrics_csv(tmp_path):
+    csv_path = tmp_path / "metrics.csv"
+    rows = ["env_step,episode,team_return,success,steps,crashes,wall_seconds"]
+    rows += [f"{600 * i},{i},{-500 + 10 * i},{int(i > 20)},600,0,{i}" for i in range(40)]
+    csv_path.write_text("\n".join(rows) + "\n")
+    cols = read_metrics_csv(csv_path)
+    out = plot_learning_curve({"sac": cols}, tmp_path / "lc.png", "Learning curve")
+    assert out.stat().st_size > 1000
+
+
+def test_video_frames_and_size(tmp_path):
+    out = tmp_path / "out"
+    assert eval_cli.main(["apf", "--layouts", "up", "--max-steps", "12", "--video", "--out", str(out),
+                          "--no-progress"]) == 0
+    videos = list((out / "videos").iterdir())
+    assert [v.name for v in videos] == ["apf_static_up-0.mp4"]
+    reader = imageio.get_reader(str(videos[0]))
+    frames = [f for f in reader]
+    assert len(frames) == 13  # reset frame + 12 steps
+    assert frames[0].shape == (480, 880, 3)  # 640x480 overview + 240-wide gray/depth column
+
+
+def test_apf_rounds_up_easy_layout():
+    env = gym.make("swarm_mj/RoundUp-v0", max_steps=300)
+    ctrl = APFController(env.unwrapped)
+    drones = [[-8.0 + 1.5 * i, -8.0] for i in range(5)]
+    options = {"drones": drones, "obstacles": [[-15, 5], [5, 5], [-15, -15], [5, -15]], "target": [-5.0, -2.0]}
+    env.reset(seed=0, options=options)
+    ctrl.reset()
+    done, info = False, {}
+    while not done:
+        _, _, term, trunc, info = env.step(ctrl.act(None))
+        done = term or trunc
+    env.close()
+    assert info["rounded_up"] and not info["crashed"].any()
+
+
+def test_apf_rounds_up_the_four_layouts(tmp_path):
+    out = tmp_path / "out"
+    assert eval_cli.main(["apf", "--layouts", "up,down,left,right", "--out", str(out), "--no-progress"]) == 0
+    entry = json.loads((out / "report.json").read_text())["results"][0]
+    assert entry["success_rate"] == 1.0 and entry["efficiency_steps"]["n"] == 4
+    assert sum(entry["collisions"].values()) == 0
+
+
+@pytest.mark.parametrize("argv", [
+    ["no_such_policy"],
+    ["{tmp}/missing.pt"],
+    ["{tmp}/garbage.pt"],
+    ["apf", "--layouts", "up,sideways"],
+    ["apf", "--scenario", "orbit"],
+    ["apf", "--episodes", "0"],
+    ["apf", "--bogus-flag"],
+])
+def test_bad_inputs_one_line_exit_2_no_outputs(tmp_path, capsys, argv):
+    (tmp_path / "garbage.pt").write_bytes(os.urandom(512))
+    out = tmp_path / "out"
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv] + ["--out", str(out), "--no-progress"]
+    assert eval_cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("evaluate.py: error:")
+    assert not out.exists()
+
+
+def test_incompatible_observation_override(monkeypatch, tmp_path):
+    from swarm_mj.rl import checkpoint
+
+    class Stub:
+        algo, observation, dynamics, env_kwargs = "sac", "pixels", "quadrotor", {"observation": "pixels"}
+
+        def act(self, obs, eval_mode=True):
+            return np.zeros((5, 2))
+
+    (tmp_path / "policy.pt").write_bytes(b"x")
+    monkeypatch.setattr(checkpoint, "load_policy", lambda path, device="cpu": Stub())
+    with pytest.raises(EvalError, match="trained with --obs pixels"):
+        resolve_policy(str(tmp_path / "policy.pt"), observation="state")
+    spec = resolve_policy(str(tmp_path / "policy.pt"), dynamics="point_mass")  # dynamics may change
+    assert spec.env_kwargs["observation"] == "pixels" and spec.env_kwargs["dynamics"] == "point_mass"
