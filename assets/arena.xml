@@ -2,7 +2,10 @@
      Rendering settings follow DESIGN.md section 5: no shadows, no multisampling, low tessellation
      and a coarse floor grid, because off-screen rendering on llvmpipe pays for every one of them. -->
 <mujoco model="arena">
-  <option timestep="0.01" integrator="Euler" gravity="0 0 -9.81"/>
+  <!-- 80 Hz physics: four substeps per 0.05 s control step, the onboard controller runs at each
+       (swarm_mj/sim/dynamics.py); stable for the 18 rad/s attitude loop and cheap enough for
+       ~1000 env steps/s on two cores. -->
+  <option timestep="0.0125" integrator="Euler" gravity="0 0 -9.81"/>
   <!-- Fixed extent so the clip planes are known: near = 0.001*30 = 3 cm, far = 4*30 = 120 m. -->
   <statistic extent="30" center="-5 -5 2"/>
   <visual>

@@ -83,11 +83,12 @@ def test_quadrotor_hover(quad):
 
 
 def test_quadrotor_tracks_acceleration(quad):
-    """a = (1, 0) for 1 s from rest. The attitude loop (natural frequency 25 rad/s, damping 0.9) lags
-    the command by about 2 zeta / omega ~ 0.07 s, so v ends ~0.07 m/s short of a t = 1 m/s: allow 0.1."""
+    """a = (1, 0) for 1 s from rest: v -> a t = 1 m/s. Without feedback the attitude loop (18 rad/s,
+    damping 0.9) would lag the command by 2 zeta / omega = 0.1 s, i.e. 0.1 m/s short; the velocity
+    reference feedback (K_VEL = 2/s) removes all but e^-2 ~ 14% of that lag after 1 s: allow 0.03."""
     quad.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
     run(quad, [1.0, 0.0], 20)
-    np.testing.assert_allclose(quad.velocities[:, 0], 1.0, atol=0.1)
+    np.testing.assert_allclose(quad.velocities[:, 0], 1.0, atol=0.03)
     assert np.all(np.abs(quad.velocities[:, 1]) < 0.02)
     assert np.all(np.abs(quad.positions[:, 2] - 2.0) < 0.05)
     assert np.all(quad.specific_thrust > GRAVITY)  # tilted: more thrust than hover

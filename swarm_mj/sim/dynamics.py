@@ -70,9 +70,11 @@ class PointMass:
 class QuadrotorController:
     """Cascaded controller: horizontal acceleration -> force -> roll/pitch/yaw -> torques -> rotors.
 
-    Outer loop: the commanded acceleration loses its component along the velocity beyond
-    K_SPEED (v_max - |v|), so the drone accelerates freely below v_max, not at all at v_max, and is
-    braked above it (the speed cap); altitude is a PD to cfg.altitude. The force vector sets the
+    Outer loop: the command is integrated into a reference velocity with the point mass's own cap
+    (|v_ref| <= v_max, `plan`), and the drone flies a_ff + K_VEL (v_ref - v): the feed-forward gives
+    the response, the feedback removes the lag of the attitude loop, so the quadrotor follows the
+    paper's eq. (1) closely. As a guard the result then loses its component along the velocity beyond
+    K_SPEED (v_max - |v|): no acceleration at v_max, braking above it. Altitude is a PD to cfg.altitude. The force vector sets the
     desired roll and pitch exactly for a ZYX attitude (tilts stay below MAX_TILT, far from gimbal
     lock), yaw tracks the direction of travel with a wrapped error. Inner loop: PD on the Euler errors
     with body rates as the derivative. Gains are natural frequencies times the model's inertia.
@@ -80,9 +82,11 @@ class QuadrotorController:
     flops, is its cost.
     """
 
-    K_SPEED = 4.0  # 1/s: how hard the outer loop holds the speed cap
+    K_VEL = 2.0  # 1/s: velocity-reference feedback
+    MAX_SLIP = 0.5  # m/s: the reference never runs further than this ahead of the drone (anti-windup)
+    K_SPEED = 4.0  # 1/s: how hard the guard holds the speed cap
     W_ALT, Z_ALT = 4.0, 1.0  # altitude loop: natural frequency (rad/s), damping ratio
-    W_ATT, Z_ATT = 25.0, 0.9  # roll/pitch loop
+    W_ATT, Z_ATT = 18.0, 0.9  # roll/pitch loop (omega h = 0.23 at the 80 Hz controller rate)
     W_YAW, Z_YAW = 6.0, 1.0  # yaw loop
     MAX_TILT = np.radians(35.0)
 
@@ -99,9 +103,32 @@ class QuadrotorController:
         x, y = physics.rotor_xy[:, 0], physics.rotor_xy[:, 1]
         self.mixer_t = np.linalg.pinv(np.stack([np.ones(4), y, -x])).T  # (3,4)
         self.tan_tilt = np.tan(self.MAX_TILT)
+        self.rotor_lo, self.rotor_hi = physics.rotor_range[:, 0], physics.rotor_range[:, 1]
+        self.yaw_lo, self.yaw_hi = physics.yaw_range
+        self._err = np.zeros((physics.n, 2))
 
     def reset(self, heading: np.ndarray) -> None:
         self.yaw_ref = np.array(heading, dtype=float)
+        self.v_ref = np.zeros((self.phys.n, 2))
+        self.a_ff = np.zeros((self.phys.n, 2))
+
+    def plan(self, accel: np.ndarray, active: np.ndarray) -> None:
+        """Once per control step: the feed-forward that takes v_ref to cap(v_ref + a dt) over dt."""
+        dt = self.cfg.dt
+        v_end = self.v_ref + accel * dt
+        speed = np.sqrt((v_end * v_end).sum(axis=1))
+        v_end *= np.minimum(1.0, self.cfg.v_max / np.maximum(speed, 1e-12))[:, None]
+        self.a_ff = np.where(active[:, None], (v_end - self.v_ref) / dt, 0.0)
+        self.v_ref[~active] = 0.0
+
+    def advance(self, h: np.ndarray, vel_xy: np.ndarray) -> np.ndarray:
+        """Move v_ref on by one controller period h; returns the desired horizontal acceleration."""
+        self.v_ref += self.a_ff * h
+        slip = self.v_ref - vel_xy
+        norm = np.sqrt((slip * slip).sum(axis=1))
+        slip *= np.minimum(1.0, self.MAX_SLIP / np.maximum(norm, 1e-12))[:, None]
+        self.v_ref = vel_xy + slip
+        return self.a_ff + self.K_VEL * slip
 
     def capped_accel(self, accel: np.ndarray, vel_xy: np.ndarray) -> np.ndarray:
         """Remove the part of the command that would push the speed past v_max."""
@@ -110,16 +137,17 @@ class QuadrotorController:
         excess = np.maximum((accel * vhat).sum(axis=1) - self.K_SPEED * (self.cfg.v_max - speed), 0.0)
         return accel - excess[:, None] * vhat
 
-    def rotor_commands(self, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N,4) rotor thrusts in N and (N,) yaw torques in N m, clipped to the actuator ranges."""
+    def rotor_commands(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(N,4) rotor thrusts in N and (N,) yaw torques in N m, clipped to the actuator ranges,
+        for the next controller period h (after `plan` for this control step)."""
         phys, cfg = self.phys, self.cfg
         qpos, qvel = phys.qpos, phys.qvel  # (N,7), (N,6): one gather each
         w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
         roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-        pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+        pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
         yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
         vel_xy = qvel[:, :2]
-        a = self.capped_accel(accel, vel_xy)
+        a = self.capped_accel(self.advance(h, vel_xy), vel_xy)
         up = GRAVITY + self.W_ALT ** 2 * (cfg.altitude - qpos[:, 2]) - 2 * self.Z_ALT * self.W_ALT * qvel[:, 2]
         up = np.maximum(up, 0.2 * GRAVITY)
         # Command in the heading frame; tilt-limited so a sustained push never tips the airframe.
@@ -128,15 +156,17 @@ class QuadrotorController:
         scale = np.minimum(1.0, self.tan_tilt * up / np.maximum(np.hypot(fwd, left), 1e-9))
         pitch_d = np.arctan(fwd * scale / up)
         roll_d = np.arctan(-left * scale * np.cos(pitch_d) / up)  # exact for R = Rz Ry Rx
-        thrust = phys.mass * up / (np.cos(roll) * np.cos(pitch))
+        thrust = phys.mass * up / (1.0 - 2.0 * (x * x + y * y))  # R_zz = cos(roll) cos(pitch)
         speed2 = (vel_xy * vel_xy).sum(axis=1)
         self.yaw_ref = np.where(speed2 > TRAVEL_SPEED ** 2, np.arctan2(vel_xy[:, 1], vel_xy[:, 0]), self.yaw_ref)
-        err = np.column_stack([roll_d - roll, pitch_d - pitch])
+        err = self._err
+        err[:, 0], err[:, 1] = roll_d - roll, pitch_d - pitch
         tau = self.k_att * err - self.d_att * qvel[:, 3:5]
         tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * qvel[:, 5]
         rotors = thrust[:, None] * self.mixer_t[0] + tau @ self.mixer_t[1:]
-        lo, hi = phys.rotor_range[:, 0], phys.rotor_range[:, 1]
-        return np.clip(rotors, lo, hi), np.clip(tau_z, *phys.yaw_range)
+        # minimum/maximum rather than np.clip: same result, a third of the call overhead.
+        rotors = np.minimum(np.maximum(rotors, self.rotor_lo), self.rotor_hi)
+        return rotors, np.minimum(np.maximum(tau_z, self.yaw_lo), self.yaw_hi)
 
 
 class Quadrotor:
@@ -183,9 +213,11 @@ class Quadrotor:
         thrust_sum = np.zeros(phys.n)
         hits = np.zeros((3, phys.n), dtype=bool)
         ticks = 0
+        self.ctrl.plan(accel, active)
+        h = self.ctrl_every * phys.model.opt.timestep
         for _ in range(0, self.substeps, self.ctrl_every):
             self._hold(active)
-            rotors, tau_z = self.ctrl.rotor_commands(accel)
+            rotors, tau_z = self.ctrl.rotor_commands(h)
             rotors[~active] = 0.0
             tau_z[~active] = 0.0
             phys.data.ctrl[phys.rotor_ctrl] = rotors
