@@ -121,7 +121,7 @@ class PPOAgent:
 
     # ---- acting ---------------------------------------------------------------------------------
     def _tensors(self, obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        return {k: torch.as_tensor(np.asarray(obs[k]), device=self.device) for k in obs}
+        return {k: torch.as_tensor(np.asarray(obs[k]), device=self.device) for k in self.obs_shapes}
 
     def _dist(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         mean, _ = self.actor(obs)
