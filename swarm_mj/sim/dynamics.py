@@ -70,14 +70,14 @@ class PointMass:
 class QuadrotorController:
     """Cascaded controller: horizontal acceleration -> force -> roll/pitch/yaw -> torques -> rotors.
 
-    Outer loop: the command is integrated into a reference velocity with the point mass's own cap
-    (|v_ref| <= v_max, `plan`), and the drone flies a_ff + K_VEL (v_ref - v): the feed-forward gives
+    Outer loop (once per control step): the command is integrated into a reference velocity with
+    the point mass's own cap (|v_ref| <= v_max), and the drone flies a_ff + K_VEL (v_ref - v): the feed-forward gives
     the response, the feedback removes the lag of the attitude loop, so the quadrotor follows the
     paper's eq. (1) closely. As a guard the result then loses its component along the velocity beyond
     K_SPEED (v_max - |v|): no acceleration at v_max, braking above it. Altitude is a PD to cfg.altitude. The force vector sets the
     desired roll and pitch exactly for a ZYX attitude (tilts stay below MAX_TILT, far from gimbal
-    lock), yaw tracks the direction of travel with a wrapped error. Inner loop: PD on the Euler errors
-    with body rates as the derivative. Gains are natural frequencies times the model's inertia.
+    lock), yaw tracks the direction of travel with a wrapped error. Inner loop (every substep): PD on
+    the Euler errors with body rates as the derivative. Gains are natural frequencies times the model's inertia.
     Written as flat (N,) arithmetic: the controller runs every substep and numpy call overhead, not
     flops, is its cost.
     """
@@ -110,60 +110,55 @@ class QuadrotorController:
     def reset(self, heading: np.ndarray) -> None:
         self.yaw_ref = np.array(heading, dtype=float)
         self.v_ref = np.zeros((self.phys.n, 2))
-        self.a_ff = np.zeros((self.phys.n, 2))
+        self.accel = np.zeros((self.phys.n, 2))  # outer-loop output: world horizontal m/s^2
+        self.up = np.full(self.phys.n, GRAVITY)  # outer-loop output: vertical specific force
 
-    def plan(self, accel: np.ndarray, active: np.ndarray) -> None:
-        """Once per control step: the feed-forward that takes v_ref to cap(v_ref + a dt) over dt."""
-        dt = self.cfg.dt
+    def outer(self, accel: np.ndarray, active: np.ndarray) -> None:
+        """Once per control step (20 Hz is plenty for these slow loops): velocity reference,
+        speed guard, altitude PD and yaw reference. The inner loop runs every substep."""
+        cfg, dt = self.cfg, self.cfg.dt
+        qpos, qvel = self.phys.qpos, self.phys.qvel
+        vel = qvel[:, :2]
+        speed = np.sqrt((vel * vel).sum(axis=1))
+        # Reference velocity: the point mass's own update, cap included.
         v_end = self.v_ref + accel * dt
-        speed = np.sqrt((v_end * v_end).sum(axis=1))
-        v_end *= np.minimum(1.0, self.cfg.v_max / np.maximum(speed, 1e-12))[:, None]
-        self.a_ff = np.where(active[:, None], (v_end - self.v_ref) / dt, 0.0)
-        self.v_ref[~active] = 0.0
-
-    def advance(self, h: np.ndarray, vel_xy: np.ndarray) -> np.ndarray:
-        """Move v_ref on by one controller period h; returns the desired horizontal acceleration."""
-        self.v_ref += self.a_ff * h
-        slip = self.v_ref - vel_xy
-        norm = np.sqrt((slip * slip).sum(axis=1))
-        slip *= np.minimum(1.0, self.MAX_SLIP / np.maximum(norm, 1e-12))[:, None]
-        self.v_ref = vel_xy + slip
-        return self.a_ff + self.K_VEL * slip
-
-    def capped_accel(self, accel: np.ndarray, vel_xy: np.ndarray) -> np.ndarray:
-        """Remove the part of the command that would push the speed past v_max."""
-        speed = np.sqrt((vel_xy * vel_xy).sum(axis=1))
-        vhat = vel_xy / np.maximum(speed, 1e-9)[:, None]
-        excess = np.maximum((accel * vhat).sum(axis=1) - self.K_SPEED * (self.cfg.v_max - speed), 0.0)
-        return accel - excess[:, None] * vhat
-
-    def rotor_commands(self, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """(N,4) rotor thrusts in N and (N,) yaw torques in N m, clipped to the actuator ranges,
-        for the next controller period h (after `plan` for this control step)."""
-        phys, cfg = self.phys, self.cfg
-        qpos, qvel = phys.qpos, phys.qvel  # (N,7), (N,6): one gather each
-        w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
-        roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-        pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
-        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        vel_xy = qvel[:, :2]
-        a = self.capped_accel(self.advance(h, vel_xy), vel_xy)
+        v_end *= np.minimum(1.0, cfg.v_max / np.maximum(np.sqrt((v_end * v_end).sum(axis=1)), 1e-12))[:, None]
+        a_ff = (v_end - self.v_ref) / dt
+        slip = self.v_ref - vel
+        slip *= np.minimum(1.0, self.MAX_SLIP / np.maximum(np.sqrt((slip * slip).sum(axis=1)), 1e-12))[:, None]
+        a = a_ff + self.K_VEL * slip
+        self.v_ref = np.where(active[:, None], v_end, 0.0)
+        # Guard: drop the part of a that would push the measured speed past v_max.
+        vhat = vel / np.maximum(speed, 1e-9)[:, None]
+        excess = np.maximum((a * vhat).sum(axis=1) - self.K_SPEED * (cfg.v_max - speed), 0.0)
+        self.accel = a - excess[:, None] * vhat
         up = GRAVITY + self.W_ALT ** 2 * (cfg.altitude - qpos[:, 2]) - 2 * self.Z_ALT * self.W_ALT * qvel[:, 2]
-        up = np.maximum(up, 0.2 * GRAVITY)
+        self.up = np.maximum(up, 0.2 * GRAVITY)
+        self.yaw_ref = np.where(speed > TRAVEL_SPEED, np.arctan2(vel[:, 1], vel[:, 0]), self.yaw_ref)
+
+    def inner(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every substep: (N,4) rotor thrusts in N and (N,) yaw torques in N m, clipped to the
+        actuator ranges, realising the outer loop's acceleration at the current attitude."""
+        phys = self.phys
+        qpos, rates = phys.qpos, phys.qvel[:, 3:]  # one gather each
+        w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
+        xx, yy = x * x, y * y
+        r_zz = 1.0 - 2.0 * (xx + yy)  # = cos(roll) cos(pitch)
+        roll = np.arctan2(2.0 * (w * x + y * z), r_zz)
+        pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
+        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
         # Command in the heading frame; tilt-limited so a sustained push never tips the airframe.
+        a, up = self.accel, self.up
         c, s = np.cos(yaw), np.sin(yaw)
         fwd, left = c * a[:, 0] + s * a[:, 1], c * a[:, 1] - s * a[:, 0]
-        scale = np.minimum(1.0, self.tan_tilt * up / np.maximum(np.hypot(fwd, left), 1e-9))
-        pitch_d = np.arctan(fwd * scale / up)
-        roll_d = np.arctan(-left * scale * np.cos(pitch_d) / up)  # exact for R = Rz Ry Rx
-        thrust = phys.mass * up / (1.0 - 2.0 * (x * x + y * y))  # R_zz = cos(roll) cos(pitch)
-        speed2 = (vel_xy * vel_xy).sum(axis=1)
-        self.yaw_ref = np.where(speed2 > TRAVEL_SPEED ** 2, np.arctan2(vel_xy[:, 1], vel_xy[:, 0]), self.yaw_ref)
+        scale = np.minimum(1.0, self.tan_tilt * up / np.maximum(np.hypot(fwd, left), 1e-9)) / up
+        pitch_d = np.arctan(fwd * scale)
         err = self._err
-        err[:, 0], err[:, 1] = roll_d - roll, pitch_d - pitch
-        tau = self.k_att * err - self.d_att * qvel[:, 3:5]
-        tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * qvel[:, 5]
-        rotors = thrust[:, None] * self.mixer_t[0] + tau @ self.mixer_t[1:]
+        err[:, 0] = np.arctan(-left * scale * np.cos(pitch_d)) - roll  # exact for R = Rz Ry Rx
+        err[:, 1] = pitch_d - pitch
+        tau = self.k_att * err - self.d_att * rates[:, :2]
+        tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * rates[:, 2]
+        rotors = (phys.mass * up / r_zz)[:, None] * self.mixer_t[0] + tau @ self.mixer_t[1:]
         # minimum/maximum rather than np.clip: same result, a third of the call overhead.
         rotors = np.minimum(np.maximum(rotors, self.rotor_lo), self.rotor_hi)
         return rotors, np.minimum(np.maximum(tau_z, self.yaw_lo), self.yaw_hi)
@@ -213,11 +208,11 @@ class Quadrotor:
         thrust_sum = np.zeros(phys.n)
         hits = np.zeros((3, phys.n), dtype=bool)
         ticks = 0
-        self.ctrl.plan(accel, active)
-        h = self.ctrl_every * phys.model.opt.timestep
+        self._hold(active)
+        self.ctrl.outer(accel, active)
         for _ in range(0, self.substeps, self.ctrl_every):
             self._hold(active)
-            rotors, tau_z = self.ctrl.rotor_commands(h)
+            rotors, tau_z = self.ctrl.inner()
             rotors[~active] = 0.0
             tau_z[~active] = 0.0
             phys.data.ctrl[phys.rotor_ctrl] = rotors
