@@ -1,0 +1,175 @@
+"""Versioned, self-describing checkpoints and the evaluation hook `load_policy`.
+
+A checkpoint is a dict of tensors, numbers, strings, lists and dicts only, so it loads with
+torch.load(weights_only=True) (no pickled code). It records the format version, the algorithm, the env
+keywords, the observation mode, the observation/action space shapes, the train config, the learner
+(networks, optimisers, alpha), the counters and the RNG states. Files are written atomically: a temp
+file in the same directory, then os.replace, so a crash mid-write never leaves a torn checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import random
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+FORMAT_VERSION = 1
+REQUIRED = ("format_version", "algo", "env_kwargs", "observation", "obs_shapes", "action_shape", "train_config",
+            "agent", "counters")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing, unreadable, of another format version or for other spaces."""
+
+
+# ---- atomic writes ---------------------------------------------------------------------------------
+def atomic_write(path: str | Path, write: Callable[[Path], None]) -> None:
+    """Call write(tmp) on a temp file next to `path`, then rename it over `path` (atomic on POSIX)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+# ---- RNG state (as tensors and plain numbers, for weights_only loading) -----------------------------
+def rng_state(np_rng: np.random.Generator) -> dict:
+    version, mt, gauss = random.getstate()
+    return {"torch": torch.get_rng_state(), "numpy": np_rng.bit_generator.state,
+            "python": {"version": version, "state": list(mt), "gauss": gauss}}
+
+
+def set_rng_state(state: dict, np_rng: np.random.Generator) -> None:
+    torch.set_rng_state(state["torch"])
+    np_rng.bit_generator.state = state["numpy"]
+    py = state["python"]
+    random.setstate((py["version"], tuple(py["state"]), py["gauss"]))
+
+
+# ---- save / load -----------------------------------------------------------------------------------
+def space_shapes(obs_space: gym.spaces.Dict, act_space: gym.spaces.Box) -> tuple[dict[str, list[int]], list[int]]:
+    return {k: list(s.shape) for k, s in obs_space.spaces.items()}, list(act_space.shape)
+
+
+def save_checkpoint(path: str | Path, *, algo: str, env_kwargs: dict, obs_space: gym.spaces.Dict,
+                    act_space: gym.spaces.Box, train_config: dict, agent: dict, counters: dict,
+                    rng: dict | None = None, obs_dtypes: dict[str, str] | None = None) -> None:
+    obs_shapes, action_shape = space_shapes(obs_space, act_space)
+    payload = {"format_version": FORMAT_VERSION, "algo": algo, "env_kwargs": env_kwargs,
+               "observation": env_kwargs.get("observation", "state"), "dynamics": env_kwargs.get("dynamics", ""),
+               "obs_shapes": obs_shapes, "obs_dtypes": {k: str(s.dtype) for k, s in obs_space.spaces.items()},
+               "action_shape": action_shape, "train_config": train_config, "agent": agent,
+               "counters": counters, "rng": rng or {}}
+    atomic_write(path, lambda tmp: torch.save(payload, tmp))
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read and validate a checkpoint file; every failure is a one-line CheckpointError."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError) as err:
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {type(err).__name__}: "
+                              f"{str(err).splitlines()[0] if str(err) else ''}") from err
+    if not isinstance(ckpt, dict) or "format_version" not in ckpt:
+        raise CheckpointError(f"checkpoint {path} is not a swarm_mj checkpoint (no format_version)")
+    if ckpt["format_version"] != FORMAT_VERSION:
+        raise CheckpointError(f"checkpoint {path} has format version {ckpt['format_version']}; "
+                              f"this code reads version {FORMAT_VERSION}")
+    missing = [k for k in REQUIRED if k not in ckpt]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} lacks fields {missing}")
+    return ckpt
+
+
+def check_compatible(ckpt: dict, obs_space: gym.spaces.Dict, act_space: gym.spaces.Box, algo: str,
+                     where: str = "checkpoint") -> None:
+    """Refuse to load a learner into an env with other spaces (or another algorithm)."""
+    obs_shapes, action_shape = space_shapes(obs_space, act_space)
+    if ckpt["algo"] != algo:
+        raise CheckpointError(f"{where} was trained with algo={ckpt['algo']!r}, not {algo!r}")
+    if ckpt["obs_shapes"] != obs_shapes or ckpt["action_shape"] != action_shape:
+        raise CheckpointError(f"{where} spaces do not match the env: checkpoint obs {ckpt['obs_shapes']} action "
+                              f"{ckpt['action_shape']}, env obs {obs_shapes} action {action_shape}")
+
+
+def spaces_from(ckpt: dict) -> tuple[gym.spaces.Dict, gym.spaces.Box]:
+    """Rebuild the spaces a checkpoint was trained on (bounds do not matter to the actor)."""
+    def box(shape: list[int], dtype: str) -> gym.spaces.Box:
+        if dtype == "uint8":
+            return gym.spaces.Box(0, 255, tuple(shape), np.uint8)
+        return gym.spaces.Box(-np.inf, np.inf, tuple(shape), np.dtype(dtype))
+
+    dtypes = ckpt.get("obs_dtypes", {})
+    obs_space = gym.spaces.Dict({k: box(s, dtypes.get(k, "float32")) for k, s in ckpt["obs_shapes"].items()})
+    return obs_space, gym.spaces.Box(-1.0, 1.0, tuple(ckpt["action_shape"]), np.float32)
+
+
+# ---- evaluation hook -------------------------------------------------------------------------------
+class Policy:
+    """A trained swarm policy: joint env observation dict in, (N, act_dim) actions in [-1, 1] out."""
+
+    def __init__(self, ckpt: dict, device: str | torch.device = "cpu") -> None:
+        self.algo: str = ckpt["algo"]
+        self.env_kwargs: dict = dict(ckpt["env_kwargs"])
+        self.observation: str = ckpt["observation"]
+        self.dynamics: str = ckpt.get("dynamics") or self.env_kwargs.get("dynamics", "")
+        self.counters: dict = dict(ckpt["counters"])
+        builder = _POLICY_BUILDERS.get(self.algo)
+        if builder is None:
+            raise CheckpointError(f"no policy loader for algo={self.algo!r}; known: {sorted(_POLICY_BUILDERS)}")
+        self._learner = builder(ckpt, torch.device(device))
+
+    def act(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
+        return self._learner.act(obs, eval_mode=eval_mode)
+
+
+def _offpolicy_learner(ckpt: dict, device: torch.device):
+    from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
+
+    obs_space, act_space = spaces_from(ckpt)
+    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(**ckpt["agent"]["config"]), device)
+    try:
+        agent.actor.load_state_dict(ckpt["agent"]["actor"])
+    except RuntimeError as err:
+        raise CheckpointError(f"actor weights do not fit the recorded spaces: {str(err).splitlines()[0]}") from err
+    agent.actor.eval()
+    return agent
+
+
+# One entry per algorithm family; PPO adds its own loader here.
+_POLICY_BUILDERS: dict[str, Callable[[dict, torch.device], Any]] = {"sac": _offpolicy_learner, "ddpg": _offpolicy_learner}
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A .pt file as given; a run directory -> DIR/policy.pt, else DIR/checkpoints/latest.pt."""
+    path = Path(path)
+    if path.is_dir():
+        for candidate in (path / "policy.pt", path / "checkpoints" / "latest.pt"):
+            if candidate.is_file():
+                return candidate
+        raise CheckpointError(f"run directory {path} holds neither policy.pt nor checkpoints/latest.pt")
+    return path
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> Policy:
+    return Policy(load_checkpoint(resolve_checkpoint(path), map_location=device), device)

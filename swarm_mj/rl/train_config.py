@@ -1,0 +1,148 @@
+"""Training configuration: one typed dataclass, turned into the CLI by tyro (flags are kebab-case).
+
+Defaults are the paper's (Table 2 for SAC, Table 3 for DDPG, which uses the same numbers). Invalid
+values raise ValueError naming the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from swarm_mj.config import DYNAMICS, OBSERVATIONS, SCENARIOS, EnvConfig
+from swarm_mj.rl.offpolicy import OffPolicyConfig
+
+# "ppo" joins here when its learner lands; swarm_mj.train.build_learner is the matching dispatch point.
+ALGOS = ("sac", "ddpg")
+DEVICES = ("auto", "cpu", "cuda")
+Algo = Literal["sac", "ddpg"]
+Scenario = Literal["static", "dynamic", "evasive"]
+Observation = Literal["pixels", "state"]
+Dynamics = Literal["quadrotor", "point_mass"]
+Device = Literal["auto", "cpu", "cuda"]
+DEFAULT_POOL = {"state": 800_000, "pixels": 200_000}  # pixels: 200k x 8.3 KB = 1.7 GB (paper's 800k: 6.6 GB)
+
+
+@dataclass
+class TrainConfig:
+    """Train a shared-experience swarm policy on swarm_mj/RoundUp-v0."""
+
+    algo: Algo = "sac"
+    scenario: Scenario = "static"
+    obs: Observation = "pixels"  # pixels: CNN actor on gray+depth+proprio, critic on privileged state
+    dynamics: Dynamics = "quadrotor"
+    num_drones: int = 5
+    num_obstacles: int = 4
+    camera_size: tuple[int, int] = (64, 64)  # (height, width)
+    max_steps: int = 600  # episode limit (Table 2)
+    total_steps: int = 300_000  # env steps (each gives num_drones transitions); the paper ran 2000 x 600
+    seed: int = 0
+    device: Device = "auto"
+    out: str | None = None  # run directory; default runs/<timestamp>
+    resume: str | None = None  # run directory to continue
+    num_envs: int = 1  # parallel envs (AsyncVectorEnv when > 1)
+    save_pool: bool = False  # also checkpoint the experience pool (so a resume need not refill it)
+    env_id: str = "swarm_mj/RoundUp-v0"
+
+    # Paper Table 2 / 3.
+    batch_size: int = 500
+    pool_size: int | None = None  # None: 800,000 (state) or 200,000 (pixels, to fit a 24 GB machine)
+    actor_lr: float = 1e-4
+    critic_lr: float = 2e-4
+    alpha_lr: float = 1e-4
+    init_alpha: float = 1.0
+    target_entropy: float = -2.0
+    gamma: float = 0.98
+    tau: float = 0.005
+    learning_starts: int = 10_000  # transitions in the pool before the first update
+    updates_per_step: float = 1.0  # gradient updates per env step (fractions accumulate)
+    exploration_noise: float = 0.1  # DDPG
+    feature_dim: int = 64  # pixel encoder output width
+    augment: bool = True  # random-shift augmentation of the actor's images
+
+    # Bookkeeping.
+    checkpoint_every: int = 10_000  # env steps
+    eval_every: int = 0  # env steps between deterministic evaluations; 0: none
+    eval_episodes: int = 5
+    log_every: int = 1_000  # env steps between TensorBoard scalars of the learner
+    torch_threads: int = 2
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        for name, allowed in (("algo", ALGOS), ("scenario", SCENARIOS), ("obs", OBSERVATIONS),
+                              ("dynamics", DYNAMICS), ("device", DEVICES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; choose one of {list(allowed)}")
+        for name in ("total_steps", "num_envs", "batch_size", "checkpoint_every", "eval_episodes", "log_every",
+                     "torch_threads", "feature_dim"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
+        for name in ("learning_starts", "eval_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name}={value!r} is not allowed; it must be a non-negative integer")
+        if self.pool_size is not None and (not isinstance(self.pool_size, int) or self.pool_size < self.batch_size):
+            raise ValueError(f"pool_size={self.pool_size!r} is not allowed; it must be an integer >= batch_size={self.batch_size}")
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "updates_per_step"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive finite number")
+        if not 0 < self.gamma < 1:
+            raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
+        if not 0 < self.tau <= 1:
+            raise ValueError(f"tau={self.tau!r} is not allowed; it must be in (0, 1]")
+        if self.exploration_noise < 0:
+            raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
+        self.env_config()  # the env fields are validated by EnvConfig itself
+
+    # ---- derived ---------------------------------------------------------------------------------
+    def env_config(self) -> EnvConfig:
+        return EnvConfig(scenario=self.scenario, observation=self.obs, dynamics=self.dynamics,
+                         num_drones=self.num_drones, num_obstacles=self.num_obstacles,
+                         camera_size=tuple(self.camera_size), max_steps=self.max_steps)
+
+    def env_kwargs(self) -> dict:
+        kwargs = self.env_config().to_kwargs()
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()}  # JSON-able
+
+    def agent_config(self) -> OffPolicyConfig:
+        return OffPolicyConfig(algo=self.algo, gamma=self.gamma, tau=self.tau, actor_lr=self.actor_lr,
+                               critic_lr=self.critic_lr, alpha_lr=self.alpha_lr, init_alpha=self.init_alpha,
+                               target_entropy=self.target_entropy, exploration_noise=self.exploration_noise,
+                               feature_dim=self.feature_dim, augment=self.augment)
+
+    @property
+    def pool_capacity(self) -> int:
+        return self.pool_size if self.pool_size is not None else DEFAULT_POOL[self.obs]
+
+    def torch_device(self) -> torch.device:
+        if self.device == "auto":
+            return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        return torch.device(self.device)
+
+    def default_out(self) -> str:
+        return self.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}"
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown train config keys {unknown}; known: {sorted(known)}")
+        data = dict(data)
+        if "camera_size" in data:
+            data["camera_size"] = tuple(data["camera_size"])
+        return cls(**data)
