@@ -197,15 +197,27 @@ def test_learner_flags_crash_truncation_and_bootstrap():
     assert metrics is not None and metrics["transitions"] == 7 and learner.rollout.pos == 0
 
 
-def test_learner_vector_autoreset_skips_the_reset_step():
-    obs_space, act_space = spaces_for(n=2)
-    agent = PPOAgent(obs_space, act_space, PPOConfig(rollout_steps=8))
-    learner = PPOLearner(agent, num_envs=2, vector_autoreset=True)
-    obs = {"state": np.zeros((2, 2, 18), np.float32)}
-    info = {"agent_rewards": np.ones((2, 2)), "crashed": np.zeros((2, 2), bool)}
-    assert learner.act(obs).shape == (2, 2, 2)
-    learner.observe(obs, info, np.array([True, False]), np.array([False, False]))  # env 0 rounds up
-    learner.act(obs)
-    learner.observe(obs, info, np.array([False, False]), np.array([False, False]))  # env 0 only resets
-    np.testing.assert_array_equal(learner.rollout.valid[:2], [[1, 1, 1, 1], [0, 0, 1, 1]])
-    np.testing.assert_array_equal(learner.rollout.terminated[0], [1, 1, 0, 0])
+def test_learner_on_a_same_step_vector_env_uses_final_obs_and_info():
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    import swarm_mj
+
+    envs = gym.vector.SyncVectorEnv([lambda: gym.make(swarm_mj.ENV_ID, dynamics="point_mass", max_steps=3)] * 2,
+                                    autoreset_mode=AutoresetMode.SAME_STEP)
+    agent = PPOAgent(envs.single_observation_space, envs.single_action_space, PPOConfig(rollout_steps=7, minibatch_size=10))
+    learner = PPOLearner(agent, num_envs=2)
+    obs, _ = envs.reset(seed=[0, 1])
+    for _ in range(3):
+        action = learner.act(obs)
+        assert action.shape == (2, 5, 2)
+        obs, _, terminated, truncated, info = envs.step(action)
+        assert learner.observe(obs, info, terminated, truncated) is None
+    r = learner.rollout
+    assert truncated.all() and r.truncated[2].all() and r.valid[:3].all()  # nobody crashes in 3 steps
+    final_state = np.concatenate([info["final_obs"][e]["state"] for e in range(2)])
+    np.testing.assert_allclose(r.bootstrap[2], agent.value({"state": final_state}), rtol=1e-6)
+    np.testing.assert_allclose(r.reward[2], info["final_info"]["agent_rewards"].reshape(-1), rtol=1e-6)
+    learner.act(obs)  # the reset obs: the next episode's first row
+    np.testing.assert_array_equal(learner._pending[0]["state"], obs["state"].reshape(10, 18))
+    envs.close()

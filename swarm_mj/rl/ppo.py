@@ -13,14 +13,14 @@ the actor sees gray+depth+proprio and the value still reads `state` (asymmetric 
 Driving it from a train loop (joint env, or a gymnasium vector env of them), one call pair per step:
 
     agent = PPOAgent(env.observation_space, env.action_space, PPOConfig())   # single-env spaces
-    learner = PPOLearner(agent, num_envs=1)          # vector env: num_envs=E, vector_autoreset=True
+    learner = PPOLearner(agent, num_envs=E)          # E = 1 for a raw env
     obs, info = env.reset(seed=0)
     while training:
-        action = learner.act(obs)                    # (N, 2) or (E, N, 2), in [-1, 1]
+        action = learner.act(obs)                    # (N, 2) raw env, (E, N, 2) vector env; in [-1, 1]
         obs, _, terminated, truncated, info = env.step(action)
-        metrics = learner.observe(obs, info, terminated, truncated)   # BEFORE any reset: obs is final
+        metrics = learner.observe(obs, info, terminated, truncated)
         if metrics is not None: log(metrics)         # an update ran: every rollout_steps env steps
-        if terminated or truncated: obs, info = env.reset()           # single env only
+        # a raw env is reset here, after observe; a SAME_STEP vector env (swarm_mj.train) resets itself
 
 Each update consumes rollout_steps env steps x (E x N) drone-streams (600 x 5 = 3000 transitions by
 default, fewer when drones crash), 10 epochs of ~500-transition minibatches.
@@ -212,31 +212,26 @@ class PPOAgent:
 
 
 class PPOLearner:
-    """Per-step bookkeeping between the joint env and PPO: which drones act, which transitions are
-    terminal or truncated, bootstrap values, and an update whenever the rollout fills.
+    """Per-step bookkeeping between the env and PPO: which drones act, which transitions are terminal
+    or truncated, bootstrap values, and an update whenever the rollout fills.
 
-    Streams are drones of envs, env-major (stream = e * N + i). A drone that crashed is inactive until
-    its env's episode ends. `vector_autoreset=True` is for gymnasium vector envs in their default
-    NEXT_STEP mode: the step after an episode end only resets that env (its action is ignored), so it
-    is written as no transition. Without it, the loop must reset the env itself after an episode end.
-    A partly filled rollout is not checkpointed: a resumed run starts a fresh one.
+    Works with one raw joint env (arrays (N, ...); the loop resets it after an episode end) or a
+    gymnasium vector env in SAME_STEP autoreset mode, as swarm_mj.train builds it (arrays (E, N, ...);
+    an ended env's last obs and info arrive in info["final_obs"] / info["final_info"]). Streams are
+    drones of envs, env-major (stream = e * N + i); a crashed drone is inactive until its env's
+    episode ends. A partly filled rollout is not checkpointed: a resumed run starts a fresh one.
     """
 
-    def __init__(self, agent: PPOAgent, num_envs: int = 1, vector_autoreset: bool = False) -> None:
+    def __init__(self, agent: PPOAgent, num_envs: int = 1) -> None:
         self.agent = agent
         self.num_envs, self.n = num_envs, agent.num_drones
         self.streams = num_envs * self.n
-        self.vector_autoreset = vector_autoreset
         self.rollout = Rollout(agent.cfg.rollout_steps, self.streams, agent.obs_shapes, agent.obs_dtypes, agent.act_dim)
         self.active = np.ones(self.streams, bool)
-        self.resetting = np.zeros(self.streams, bool)
         self._pending: tuple | None = None
 
     def _flat(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {k: np.asarray(obs[k]).reshape(self.streams, *s) for k, s in self.agent.obs_shapes.items()}
-
-    def _per_stream(self, x) -> np.ndarray:
-        return np.asarray(x).reshape(-1)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         flat = self._flat(obs)
@@ -245,26 +240,38 @@ class PPOLearner:
         shape = (self.n, self.agent.act_dim) if self.num_envs == 1 else (self.num_envs, self.n, self.agent.act_dim)
         return action.reshape(shape)
 
+    def _last_step(self, next_obs: dict, info: dict, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(E, N) rewards, crashed flags and states of the step just taken; for an env that SAME_STEP
+        autoreset has already reset, they come from its final info and final obs."""
+        E, N = self.num_envs, self.n
+        reward = np.array(info["agent_rewards"], np.float64).reshape(E, N)
+        crashed = np.array(info["crashed"], bool).reshape(E, N)
+        state = np.array(next_obs["state"], np.float32).reshape(E, N, -1)
+        if "final_obs" in info:
+            for e in np.flatnonzero(ended):
+                reward[e] = info["final_info"]["agent_rewards"][e]
+                crashed[e] = info["final_info"]["crashed"][e]
+                state[e] = info["final_obs"][e]["state"]
+        return reward.reshape(-1), crashed.reshape(-1), state.reshape(self.streams, -1)
+
     def observe(self, next_obs: dict[str, np.ndarray], info: dict, terminated, truncated) -> dict[str, float] | None:
-        """Record the step that `act` chose; returns update metrics when the rollout filled, else None."""
+        """Record the step that `act` chose; returns update metrics when the rollout filled, else None.
+        With a raw env, call it BEFORE reset (next_obs and info must be the episode's last)."""
         if self._pending is None:
             raise RuntimeError("observe() needs a preceding act() for the same step")
         obs, u, logp, value = self._pending
         self._pending = None
-        reward = self._per_stream(info["agent_rewards"])
-        crashed = self._per_stream(info["crashed"]).astype(bool)
-        ended_env = np.repeat(self._per_stream(terminated) | self._per_stream(truncated), self.n)
-        valid = self.active & ~self.resetting
-        term = valid & (crashed | np.repeat(self._per_stream(terminated), self.n))
-        trunc = valid & ~term & np.repeat(self._per_stream(truncated), self.n)
+        term_env, trunc_env = (np.asarray(x, bool).reshape(self.num_envs) for x in (terminated, truncated))
+        reward, crashed, final_state = self._last_step(next_obs, info, term_env | trunc_env)
+        valid = self.active
+        term = valid & (crashed | np.repeat(term_env, self.n))
+        trunc = valid & ~term & np.repeat(trunc_env, self.n)
         t = self.rollout.add(obs, u, logp, value, reward, term, trunc, valid)
         if trunc.any() or self.rollout.full:
-            v_next = self.agent.value(self._flat(next_obs))  # next_obs is the final obs at an episode end
+            v_next = self.agent.value({"state": final_state})  # V(final obs) at an episode end
             self.rollout.bootstrap[t] = np.where(trunc | self.rollout.full, v_next, 0.0)
-        # Who acts next step: survivors, plus every drone of an env that ends now (the loop resets it),
-        # except under autoreset, where that next step is the reset itself and records nothing.
-        self.active = ~crashed | ended_env
-        self.resetting = ended_env & self.vector_autoreset
+        # Who acts next step: survivors, plus every drone of an env whose episode just ended (reset).
+        self.active = ~crashed | np.repeat(term_env | trunc_env, self.n)
         if not self.rollout.full:
             return None
         metrics = self.agent.update(self.rollout)
