@@ -32,14 +32,14 @@ from swarm_mj.constants import DRONE_PREFIX, TARGET_BODY
 @dataclass(frozen=True)
 class APFGains:
     ring_radius: float = 1.4
-    k_p: float = 0.8  # 1/s, slot error -> desired speed
+    k_p: float = 1.2  # 1/s, slot error -> desired speed
     k_v: float = 3.0  # 1/s, velocity error -> acceleration
-    v_cap: float = 1.6  # m/s, stays under the reward's 1.8 m/s speed band
+    v_cap: float = 1.7  # m/s, stays under the reward's 1.8 m/s speed band
     obstacle_range: float = 3.0  # m from the cylinder surface: start bending around it
     obstacle_margin: float = 1.0  # m from the surface: no approaching velocity left
     k_slide: float = 0.5
     k_obstacle: float = 0.5
-    drone_range: float = 1.3  # m centre to centre; below the 1.65 m slot spacing so a settled ring is calm
+    drone_range: float = 1.6  # m centre to centre; just under the 1.65 m slot spacing so a settled ring is calm
     k_drone: float = 1.0
     edge_range: float = 2.0  # m from the region boundary
     k_edge: float = 1.5
