@@ -221,3 +221,6 @@ def test_learner_on_a_same_step_vector_env_uses_final_obs_and_info():
     learner.act(obs)  # the reset obs: the next episode's first row
     np.testing.assert_array_equal(learner._pending[0]["state"], obs["state"].reshape(10, 18))
     envs.close()
+    one = PPOLearner(agent, num_envs=1)  # a 1-env vector env keeps its leading env axis
+    assert one.act({"state": np.zeros((1, 5, 18), np.float32)}).shape == (1, 5, 2)
+    assert one.act({"state": np.zeros((5, 18), np.float32)}).shape == (5, 2)

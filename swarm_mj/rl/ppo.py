@@ -237,8 +237,8 @@ class PPOLearner:
         flat = self._flat(obs)
         action, u, logp, value = self.agent.explore(flat)
         self._pending = (flat, u, logp, value)
-        shape = (self.n, self.agent.act_dim) if self.num_envs == 1 else (self.num_envs, self.n, self.agent.act_dim)
-        return action.reshape(shape)
+        # Same leading dims as the obs: (N, 2) for a raw env, (E, N, 2) for a vector env (E = 1 too).
+        return action.reshape(*np.shape(obs["state"])[:-1], self.agent.act_dim)
 
     def _last_step(self, next_obs: dict, info: dict, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(E, N) rewards, crashed flags and states of the step just taken; for an env that SAME_STEP
