@@ -190,6 +190,29 @@ def test_depth_pixel_at_known_distance(point):
     assert gray.shape == depth.shape == (5, 64, 64) and gray.dtype == depth.dtype == np.uint8
 
 
+def test_depth_conversion_matches_mujoco_renderer(point):
+    """Our one-pass colour+depth read and reversed-Z decoding agree with mujoco.Renderer's depth mode."""
+    import mujoco
+
+    obstacles = FAR_OBSTACLES.copy()
+    obstacles[0] = [4.0, 0.7]
+    point.reset(SPREAD, obstacles, [2.0, 0.0], np.zeros(5))
+    cams = DroneCameras(point.model, (64, 64), (64, 64), point.cfg.depth_max)
+    renderer = mujoco.Renderer(point.model, 64, 64)
+    try:
+        ours = cams.render_metric_depth(point.data)[0]
+        option = mujoco.MjvOption()
+        option.geomgroup[:] = (1, 1, 0, 0, 0, 0)  # what the drone cameras draw
+        renderer.enable_depth_rendering()
+        renderer.update_scene(point.data, camera="uav_0/eye", scene_option=option)
+        reference = renderer.render()
+    finally:
+        cams.close()
+        renderer.close()
+    near = reference < 50.0  # the far plane (120 m) differs in float32 rounding only
+    np.testing.assert_allclose(ours[near], reference[near], atol=1e-3)
+
+
 def test_cameras_at_paper_sizes(point):
     point.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
     cams = DroneCameras(point.model, (540, 720), (224, 224), point.cfg.depth_max)
