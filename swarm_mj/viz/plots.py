@@ -138,7 +138,9 @@ def plot_safety(entries: list, path: Path, title: str) -> Path:
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     _bars(ax, entries, ["min_obstacle_clearance", "min_inter_uav_distance"],
           ["min. clearance to obstacle surface", "min. distance between UAVs"])
-    ax.axhline(0.25, color="red", ls=":", lw=1, label="contact (airframe radius 0.25 m)")
+    # Contact thresholds differ per bar group: surface clearance = 1 airframe radius, centre distance = 2.
+    ax.hlines([0.25, 0.5], [-0.45, 0.55], [0.45, 1.45], colors="red", linestyles=":", lw=1.5,
+              label="contact: 0.25 m to a surface, 0.5 m between centres")
     ax.set_ylabel("distance (m)")
     ax.set_title(title)
     ax.legend(fontsize=8)
