@@ -1,0 +1,124 @@
+"""Checkpoints: round trip, resume, every failure as a one-line CheckpointError, config validation."""
+
+import csv
+import json
+
+import fake_swarm  # noqa: F401  (registers FakeSwarm-v0)
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import tyro
+
+from swarm_mj.rl.checkpoint import (FORMAT_VERSION, CheckpointError, check_compatible, load_checkpoint,
+                                    load_policy, save_checkpoint)
+from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
+from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.train import train
+
+N = 3
+
+
+def small_config(tmp_path, **kw) -> TrainConfig:
+    base = dict(env_id="FakeSwarm-v0", obs="state", dynamics="point_mass", num_drones=N, num_obstacles=0,
+                max_steps=20, total_steps=200, learning_starts=150, batch_size=32, checkpoint_every=100,
+                out=str(tmp_path / "run"), torch_threads=1)
+    return TrainConfig(**(base | kw))
+
+
+def spaces():
+    return (gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (N, 18), np.float32)}),
+            gym.spaces.Box(-1, 1, (N, 2), np.float32))
+
+
+def saved_agent(path, algo="sac"):
+    obs_space, act_space = spaces()
+    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=algo))
+    save_checkpoint(path, algo=algo, env_kwargs={"observation": "state", "dynamics": "point_mass", "num_drones": N},
+                    obs_space=obs_space, act_space=act_space, train_config={}, agent=agent.state_dict(),
+                    counters={"env_steps": 7})
+    return agent, obs_space
+
+
+@pytest.mark.parametrize("algo", ["sac", "ddpg"])
+def test_round_trip_and_load_policy(tmp_path, algo):
+    agent, obs_space = saved_agent(tmp_path / "a.pt", algo)
+    ckpt = load_checkpoint(tmp_path / "a.pt")
+    assert ckpt["format_version"] == FORMAT_VERSION and ckpt["counters"]["env_steps"] == 7
+    clone = OffPolicyAgent(*spaces(), OffPolicyConfig(algo=algo))
+    clone.load_state_dict(ckpt["agent"])
+    for a, b in zip(agent.critic.parameters(), clone.critic.parameters()):
+        assert torch.equal(a, b)
+    assert clone.alpha == agent.alpha
+    policy = load_policy(tmp_path / "a.pt")
+    obs = obs_space.sample()
+    np.testing.assert_allclose(policy.act(obs), agent.act(obs, eval_mode=True), rtol=1e-6)
+    assert (policy.algo, policy.observation, policy.dynamics) == (algo, "state", "point_mass")
+    assert policy.env_kwargs["num_drones"] == N
+
+
+def test_missing_corrupt_wrong_version_and_mismatched_raise_clear_errors(tmp_path):
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "nope.pt")
+    with pytest.raises(CheckpointError, match="neither policy.pt nor"):
+        load_policy(tmp_path)
+    (tmp_path / "bad.pt").write_bytes(b"\x00garbage\xffnot a checkpoint" * 10)
+    with pytest.raises(CheckpointError, match="corrupt") as err:
+        load_checkpoint(tmp_path / "bad.pt")
+    assert "\n" not in str(err.value)
+    saved_agent(tmp_path / "v.pt")
+    ckpt = torch.load(tmp_path / "v.pt", weights_only=True)
+    torch.save(ckpt | {"format_version": 999}, tmp_path / "v999.pt")
+    with pytest.raises(CheckpointError, match="format version 999"):
+        load_checkpoint(tmp_path / "v999.pt")
+    other_obs = gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (5, 18), np.float32)})
+    with pytest.raises(CheckpointError, match="spaces do not match"):
+        check_compatible(ckpt, other_obs, gym.spaces.Box(-1, 1, (5, 2), np.float32), "sac")
+    with pytest.raises(CheckpointError, match="algo"):
+        check_compatible(ckpt, *spaces(), "ddpg")
+
+
+def test_train_writes_outputs_and_resume_continues_counters(tmp_path):
+    out = train(small_config(tmp_path, save_pool=True))
+    for name in ("config.json", "metrics.csv", "policy.pt", "learning_curve.png", "checkpoints/latest.pt",
+                 "checkpoints/pool.npz"):
+        assert (out / name).is_file(), name
+    assert list((out / "tb").iterdir())
+    first = load_checkpoint(out / "checkpoints" / "latest.pt")
+    assert first["counters"]["env_steps"] == 200 and first["counters"]["episodes"] == 10
+    updates = first["agent"]["num_updates"]
+    assert updates > 0
+
+    out2 = train(small_config(tmp_path, total_steps=300, resume=str(out), save_pool=True))
+    assert out2 == out
+    second = load_checkpoint(out / "checkpoints" / "latest.pt")
+    assert second["counters"]["env_steps"] == 300 and second["counters"]["episodes"] == 15
+    assert second["agent"]["num_updates"] == updates + 100  # pool restored: updates resume at once
+    with (out / "metrics.csv").open() as f:
+        episodes = [int(r["episode"]) for r in csv.DictReader(f)]
+    assert episodes == list(range(1, 16))
+    assert json.loads((out / "config.json").read_text())["total_steps"] == 300
+    assert load_policy(out).act({"state": np.zeros((N, 18), np.float32)}).shape == (N, 2)
+
+
+def test_resume_without_pool_refills_before_updating(tmp_path):
+    out = train(small_config(tmp_path))
+    updates = load_checkpoint(out / "checkpoints" / "latest.pt")["agent"]["num_updates"]
+    train(small_config(tmp_path, total_steps=300, resume=str(out)))
+    after = load_checkpoint(out / "checkpoints" / "latest.pt")["agent"]["num_updates"]
+    # >= 50 of the 100 new steps refill 150 transitions (fewer per step once drones crash), then 1 update per step.
+    assert 0 < after - updates <= 100 - 150 // N + 1
+
+
+def test_bad_config_values_and_cli_flags_raise():
+    for bad, field in ((dict(algo="ppo2"), "algo"), (dict(obs="rgb"), "obs"), (dict(total_steps=0), "total_steps"),
+                       (dict(gamma=1.0), "gamma"), (dict(num_envs=0), "num_envs"),
+                       (dict(pool_size=10), "pool_size"), (dict(camera_size=(2, 2)), "camera_size")):
+        with pytest.raises(ValueError, match=field):
+            TrainConfig(**bad)
+    with pytest.raises(ValueError, match="unknown train config keys"):
+        TrainConfig.from_dict({"algo": "sac", "lr": 1})
+    for argv in (["--algo", "ppo2"], ["--total-steps", "x"], ["--no-such-flag"], ["--obs", "rgb"]):
+        with pytest.raises(SystemExit):
+            tyro.cli(TrainConfig, args=argv)
+    assert tyro.cli(TrainConfig, args=["--algo", "ddpg", "--num-envs", "2"]).num_envs == 2
