@@ -129,8 +129,8 @@ def env_kwargs_for(spec: PolicySpec, scenario: str, max_steps: int | None) -> di
     """Keywords for gymnasium.make: the policy's trained config with the evaluation choices on top."""
     kw = {k: v for k, v in spec.env_kwargs.items() if k != "render_mode"}
     kw["scenario"] = scenario
-    if max_steps is not None:
-        kw["max_steps"] = max_steps
+    # Every method is judged over the same episode limit (the env default, 600), not its training one.
+    kw["max_steps"] = max_steps if max_steps is not None else EnvConfig().max_steps
     try:
         EnvConfig(**kw)  # validates every keyword up front, before any episode or output
     except (TypeError, ValueError) as exc:

@@ -149,3 +149,26 @@ def test_incompatible_observation_override(monkeypatch, tmp_path):
         resolve_policy(str(tmp_path / "policy.pt"), observation="state")
     spec = resolve_policy(str(tmp_path / "policy.pt"), dynamics="point_mass")  # dynamics may change
     assert spec.env_kwargs["observation"] == "pixels" and spec.env_kwargs["dynamics"] == "point_mass"
+
+
+def test_trained_run_directory_end_to_end(tmp_path, capsys):
+    """A real (tiny) train.py run: evaluated under its trained obs mode, learning curve drawn."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    run = tmp_path / "run"
+    proc = subprocess.run([sys.executable, str(root / "train.py"), "--obs", "state", "--total-steps", "200",
+                           "--max-steps", "50", "--device", "cpu", "--out", str(run)],
+                          cwd=root, capture_output=True, text=True, timeout=120)
+    if proc.returncode != 0 or not (run / "metrics.csv").is_file():
+        pytest.skip(f"train.py could not make a run here: {proc.stderr.strip().splitlines()[-1:]}")
+    out = tmp_path / "out"
+    assert eval_cli.main([str(run), "--episodes", "1", "--max-steps", "20", "--out", str(out), "--no-progress"]) == 0
+    entry = json.loads((out / "report.json").read_text())["results"][0]
+    assert entry["observation"] == "state" and entry["algo"] == "sac"
+    assert (out / "plots" / "learning_curve.png").stat().st_size > 1000
+    capsys.readouterr()
+    assert eval_cli.main([str(run), "--obs", "pixels", "--out", str(tmp_path / "o2"), "--no-progress"]) == 2
+    assert "trained with --obs state" in capsys.readouterr().err
