@@ -15,13 +15,18 @@ import numpy as np
 from swarm_mj.config import LAYOUTS, EnvConfig
 
 START_SPACING = 2.5  # m between neighbouring drones at the start: outside every formation band (2.2 m)
-TARGET_KEEPOUT = 1.5  # m of free space kept between the capture ring (d_goal) and any obstacle surface
-DRONE_KEEPOUT = 1.5  # m of free space kept between a starting drone and any obstacle surface
-APPROACH_RANGE = (13.0, 18.0)  # m from swarm centre to target in random layouts
+# The paper's obstacle reward (eq. 15) penalises any clearance under 2.2 m. Layouts leave room to fly
+# clear of that band: a drone can start, pass between two obstacles and sit on the capture ring with
+# more than SAFE_CLEARANCE to every obstacle surface (the paper's SAC kept 2.42 m, Table 5).
+SAFE_CLEARANCE = 2.2
+TARGET_KEEPOUT = 2.5  # m of free space kept between the capture ring (d_goal) and any obstacle surface
+DRONE_KEEPOUT = 2.5  # m of free space kept between a starting drone and any obstacle surface
+OBSTACLE_GAP = 2 * SAFE_CLEARANCE  # m between neighbouring obstacle surfaces
+APPROACH_RANGE = (16.0, 21.0)  # m from swarm centre to target in random layouts
 _ROTATIONS = {"up": 0.0, "left": 0.5 * np.pi, "down": np.pi, "right": 1.5 * np.pi}
 # Canonical "up" layout, offsets from the region centre: swarm below, target above, obstacles between.
 _UP_TARGET = np.array([0.0, 8.0])
-_UP_OBSTACLES = np.array([[-3.0, -3.5], [2.5, -2.5], [-0.5, 1.5], [4.0, 2.5], [-5.0, 1.0], [1.0, -6.0]])
+_UP_OBSTACLES = np.array([[-4.5, -3.5], [2.5, -3.5], [-1.5, 2.5], [5.5, 3.0]])
 
 
 @dataclass(frozen=True)
@@ -90,7 +95,9 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
     for _ in range(400):
         if len(placed) == cfg.num_obstacles:
             return np.array(placed).reshape(-1, 2)
-        p = start + along * rng.uniform(0.25, 0.75) + side * rng.uniform(-5.0, 5.0)
+        # The first obstacle blocks the straight line from the swarm to the target; the rest scatter.
+        lateral = 1.5 if not placed else 6.5
+        p = start + along * rng.uniform(0.1, 0.9) + side * rng.uniform(-lateral, lateral)
         if _obstacle_fits(p, placed, cfg, drones, path):
             placed.append(p)
     return np.array(placed).reshape(-1, 2) if len(placed) == cfg.num_obstacles else None
@@ -98,7 +105,7 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
 
 def _obstacle_fits(p, placed, cfg: EnvConfig, drones, path) -> bool:
     r = cfg.obstacle_radius
-    gap_ok = all(np.linalg.norm(p - q) >= 2 * r + 2 * cfg.drone_radius + 1.0 for q in placed)
+    gap_ok = all(np.linalg.norm(p - q) >= 2 * r + OBSTACLE_GAP for q in placed)
     drones_ok = np.linalg.norm(drones - p, axis=1).min() >= r + DRONE_KEEPOUT + cfg.drone_radius
     target_ok = np.linalg.norm(path - p, axis=1).min() >= r + cfg.d_goal + TARGET_KEEPOUT
     inside = np.all(np.abs(p - cfg.region_center) <= cfg.region_half - r)
