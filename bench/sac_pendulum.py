@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # sleeping, not spinning, OpenMP workers (see train.py)
 import platform
 import time
 from dataclasses import dataclass

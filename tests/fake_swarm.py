@@ -1,7 +1,7 @@
 """A tiny stand-in for swarm_mj/RoundUp-v0 with the same spaces and info contract, for fast tests.
 
 Drones are points in [-1, 1]^2 that move by 0.1 * action; the target sits at the origin. Reward per
-drone: minus its distance to the target. A drone leaving the box crashes (frozen, out of the episode);
+drone: minus its distance to the target, -30 on crashing. A drone leaving the box crashes (frozen, out of the episode);
 all drones within 0.2 of the target is a round-up (terminated)."""
 
 from __future__ import annotations
@@ -46,9 +46,11 @@ class FakeSwarmEnv(gym.Env):
         self.t += 1
         move = 0.1 * np.clip(np.asarray(action, np.float32), -1, 1)
         self.pos = np.where(self.crashed[:, None], self.pos, self.pos + move)
-        self.crashed |= np.abs(self.pos).max(axis=1) > 1.0
+        new_crash = ~self.crashed & (np.abs(self.pos).max(axis=1) > 1.0)
+        self.crashed |= new_crash
         dist = np.linalg.norm(self.pos, axis=1)
-        rewards = np.where(self.crashed, 0.0, -dist)
+        # A crash costs more than any episode of hovering, so crashing is never the learnt shortcut.
+        rewards = np.where(new_crash, -30.0, np.where(self.crashed, 0.0, -dist))
         rounded_up = bool((dist < 0.2).all() and not self.crashed.any())
         terminated = rounded_up or bool(self.crashed.all())
         info = {"agent_rewards": rewards, "crashed": self.crashed.copy(), "rounded_up": rounded_up,

@@ -12,6 +12,7 @@ from swarm_mj.rl.networks import Critic, random_shift, squashed_sample, tanh_log
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, polyak
 
 N = 3
+torch.set_num_threads(1)  # spinning OpenMP workers on a shared 2-core box make tiny updates 100x slower
 
 
 def spaces(pixels: bool, hw=(36, 36)):

@@ -1,0 +1,74 @@
+"""Learner throughput: SAC updates per second on the swarm's spaces (5 drones), state mode at batch
+500 (paper) and pixel mode (64 x 64 gray+depth CNN actor, privileged critic) at batch 256, on CPU and,
+when present, CUDA. Sampling from a filled shared pool is included. Prints one JSON line."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # sleeping, not spinning, OpenMP workers (see train.py)
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import tyro  # noqa: E402
+
+from swarm_mj.rl.buffer import make_pool  # noqa: E402
+from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig  # noqa: E402
+
+
+@dataclass
+class Args:
+    drones: int = 5
+    image: int = 64
+    state_batch: int = 500
+    pixel_batch: int = 256
+    seconds: float = 10.0  # per measurement, after warm-up
+    threads: int = 2
+    algo: str = "sac"
+
+
+def spaces(n: int, pixels: bool, hw: int):
+    d = {"state": gym.spaces.Box(-5, 5, (n, 18), np.float32)}
+    if pixels:
+        d |= {"proprio": gym.spaces.Box(-5, 5, (n, 8), np.float32),
+              "gray": gym.spaces.Box(0, 255, (n, hw, hw), np.uint8), "depth": gym.spaces.Box(0, 255, (n, hw, hw), np.uint8)}
+    return gym.spaces.Dict(d), gym.spaces.Box(-1, 1, (n, 2), np.float32)
+
+
+def measure(args: Args, pixels: bool, device: str) -> dict:
+    obs_space, act_space = spaces(args.drones, pixels, args.image)
+    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=args.algo), device)
+    pool = make_pool(obs_space, act_space, capacity=20_000, device=device, seed=0)
+    for t in range(1000):
+        pool.add(obs_space.sample(), act_space.sample(), np.zeros(args.drones, np.float32), obs_space.sample(),
+                 np.zeros(args.drones, np.float32), np.full(args.drones, t % 100 == 99), np.arange(args.drones))
+    batch = args.pixel_batch if pixels else args.state_batch
+    for _ in range(5):
+        agent.update(pool.sample(batch))
+    n, start = 0, time.time()
+    while time.time() - start < args.seconds:
+        agent.update(pool.sample(batch))
+        n += 1
+    if device == "cuda":
+        torch.cuda.synchronize()
+    return {"mode": "pixels" if pixels else "state", "device": device, "batch": batch,
+            "updates_per_second": round(n / (time.time() - start), 1), "updates": n}
+
+
+def main(args: Args) -> dict:
+    torch.set_num_threads(args.threads)
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    results = [measure(args, pixels, d) for d in devices for pixels in (False, True)]
+    return {"bench": "sac_throughput", "algo": args.algo, "results": results,
+            "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "torch": torch.__version__,
+                        "threads": args.threads, "load_avg_1m": round(os.getloadavg()[0], 2),
+                        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None}}
+
+
+if __name__ == "__main__":
+    print(json.dumps(main(tyro.cli(Args))))
