@@ -9,6 +9,7 @@ holds `learning_starts` transitions, log finished episodes, checkpoint periodica
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import random
@@ -52,15 +53,23 @@ class EpisodeStats:
 
 
 # ---- construction ---------------------------------------------------------------------------------
-def make_envs(cfg: TrainConfig) -> gym.vector.VectorEnv:
-    import swarm_mj  # noqa: F401  (registers swarm_mj/RoundUp-v0)
+def make_env(env_id: str, kwargs: dict) -> gym.Env:
+    """Module-level (picklable) env factory; importing swarm_mj registers swarm_mj/RoundUp-v0 in
+    whichever process builds the env. Other envs may be named "module:EnvId"."""
+    import swarm_mj  # noqa: F401
 
-    kwargs = cfg.env_kwargs()
-    fns = [lambda: gym.make(cfg.env_id, **kwargs) for _ in range(cfg.num_envs)]
+    return gym.make(env_id, **kwargs)
+
+
+def make_envs(cfg: TrainConfig) -> gym.vector.VectorEnv:
+    fns = [functools.partial(make_env, cfg.env_id, cfg.env_kwargs()) for _ in range(cfg.num_envs)]
     # SAME_STEP: a finished env is reset inside step() and its true last obs arrives in info["final_obs"],
     # so no transition ever spans two episodes.
-    cls = gym.vector.SyncVectorEnv if cfg.num_envs == 1 else gym.vector.AsyncVectorEnv
-    return cls(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+    if cfg.num_envs == 1:
+        return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+    # spawn, not fork: AsyncVectorEnv builds a throw-away env in this process to read the spaces, and a
+    # forked worker inheriting that env's EGL renderer hangs on its first frame.
+    return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP, context="spawn")
 
 
 def build_learner(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.spaces.Box, device: torch.device):
@@ -188,7 +197,7 @@ def restore(out: Path, cfg: TrainConfig, envs, agent, pool, np_rng) -> Counters:
 
 # ---- the loop ---------------------------------------------------------------------------------------
 def evaluate(cfg: TrainConfig, agent, episodes: int, seed: int) -> dict[str, float]:
-    env = gym.make(cfg.env_id, **cfg.env_kwargs())
+    env = make_env(cfg.env_id, cfg.env_kwargs())
     returns, successes = [], []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
