@@ -25,8 +25,8 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from swarm_mj.rl.buffer import FramePool, StatePool, make_pool
-from swarm_mj.rl.checkpoint import (CheckpointError, atomic_write, atomic_write_text, check_compatible,
-                                    load_checkpoint, rng_state, save_checkpoint, set_rng_state)
+from swarm_mj.rl.checkpoint import (atomic_write, atomic_write_text, check_compatible, load_checkpoint, rng_state,
+                                    save_checkpoint, set_rng_state)
 from swarm_mj.rl.offpolicy import OffPolicyAgent
 from swarm_mj.rl.train_config import TrainConfig
 
@@ -86,10 +86,6 @@ def seed_everything(seed: int) -> np.random.Generator:
 
 
 # ---- one env step ---------------------------------------------------------------------------------
-def env_slice(tree: dict, k: int) -> dict:
-    return {key: value[k] for key, value in tree.items()}
-
-
 def store_step(pool: StatePool | FramePool, stats: EpisodeStats, obs: dict, actions: np.ndarray, next_obs: dict,
                team_reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict,
                counters: Counters, n_drones: int) -> list[dict]:
@@ -99,7 +95,7 @@ def store_step(pool: StatePool | FramePool, stats: EpisodeStats, obs: dict, acti
         ended = bool(terminated[k] or truncated[k])
         source = infos["final_info"] if ended else infos
         info = {key: source[key][k] for key in INFO_KEYS}
-        real_next = infos["final_obs"][k] if ended else env_slice(next_obs, k)
+        real_next = infos["final_obs"][k] if ended else {key: v[k] for key, v in next_obs.items()}
         crashed = np.asarray(info["crashed"], bool)
         flying = stats.alive[k]
         # Terminal (no bootstrap): a drone that crashed this step, or everyone at the round-up.
@@ -302,5 +298,3 @@ def save_all(out: Path, cfg: TrainConfig, envs, agent, pool, counters: Counters,
     write_metrics(out / "metrics.csv", rows)
     plot_learning_curve(out / "learning_curve.png", rows, f"{cfg.algo.upper()} {cfg.obs} {cfg.scenario}")
 
-
-__all__ = ["train", "make_envs", "build_learner", "CheckpointError"]

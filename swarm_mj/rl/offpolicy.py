@@ -49,7 +49,7 @@ def per_agent_shapes(obs_space: gym.spaces.Dict) -> dict[str, tuple[int, ...]]:
     return {k: tuple(s.shape[1:]) for k, s in obs_space.spaces.items()}
 
 
-def _adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
+def _adam(params, lr: float) -> torch.optim.Adam:
     # Fused Adam (one kernel for all tensors) exists on CPU and CUDA in recent torch; foreach otherwise.
     try:
         return torch.optim.Adam(params, lr=lr, fused=True)
@@ -74,11 +74,11 @@ class OffPolicyAgent:
         self.critic = Critic(self.obs_shapes["state"][-1], self.act_dim, n_q=2 if self.sac else 1).to(dev)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_target = None if self.sac else copy.deepcopy(self.actor).requires_grad_(False)
-        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr, dev)
-        self.critic_opt = _adam(self.critic.parameters(), cfg.critic_lr, dev)
+        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr)
+        self.critic_opt = _adam(self.critic.parameters(), cfg.critic_lr)
         if self.sac:
             self.log_alpha = torch.tensor(float(np.log(cfg.init_alpha)), device=dev, requires_grad=True)
-            self.alpha_opt = _adam([self.log_alpha], cfg.alpha_lr, dev)
+            self.alpha_opt = _adam([self.log_alpha], cfg.alpha_lr)
             self.target_entropy = -float(self.act_dim) if cfg.target_entropy is None else cfg.target_entropy
         else:
             self.log_alpha, self.alpha_opt = None, None
