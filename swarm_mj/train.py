@@ -88,8 +88,11 @@ def seed_everything(seed: int) -> np.random.Generator:
 # ---- one env step ---------------------------------------------------------------------------------
 def store_step(pool: StatePool | FramePool, stats: EpisodeStats, obs: dict, actions: np.ndarray, next_obs: dict,
                team_reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict,
-               counters: Counters, n_drones: int) -> list[dict]:
-    """Write every flying drone's transition; return the rows of episodes that just ended."""
+               counters: Counters, n_drones: int, reward_scale: float = 1.0, crash_penalty: float = 0.0) -> list[dict]:
+    """Write every flying drone's transition; return the rows of episodes that just ended.
+
+    The stored reward is (agent reward + crash_penalty if the drone crashed this step) * reward_scale.
+    """
     finished = []
     for k in range(len(actions)):
         ended = bool(terminated[k] or truncated[k])
@@ -98,12 +101,15 @@ def store_step(pool: StatePool | FramePool, stats: EpisodeStats, obs: dict, acti
         real_next = infos["final_obs"][k] if ended else {key: v[k] for key, v in next_obs.items()}
         crashed = np.asarray(info["crashed"], bool)
         flying = stats.alive[k]
-        # Terminal (no bootstrap): a drone that crashed this step, or everyone at the round-up.
-        done = (crashed | bool(terminated[k]))[flying]
-        last = done | bool(truncated[k])  # truncation ends the stream but still bootstraps
+        # Terminal (no bootstrap) only for a drone that crashed this step. The round-up ends the episode
+        # but bootstraps: the captured swarm would go on earning +100 a step, and a terminal there would
+        # teach the drones to put off the capture. Truncation ends the stream and bootstraps too.
+        done = crashed[flying]
+        last = done | ended
         if flying.any():
+            reward = (np.asarray(info["agent_rewards"], np.float64) + crash_penalty * crashed) * reward_scale
             pool.add({key: v[k][flying] for key, v in obs.items()}, actions[k][flying],
-                     np.asarray(info["agent_rewards"], np.float32)[flying], {key: v[flying] for key, v in real_next.items()},
+                     reward.astype(np.float32)[flying], {key: v[flying] for key, v in real_next.items()},
                      done.astype(np.float32), last, np.flatnonzero(flying) + k * n_drones)
         stats.team_return[k] += team_reward[k]
         stats.steps[k] += 1
@@ -247,7 +253,7 @@ def train(cfg: TrainConfig) -> Path:
             counters.env_steps += k_envs
             counters.wall_seconds = wall0 + time.time() - start
             finished = store_step(pool, stats, obs, actions, next_obs, reward, terminated, truncated, infos,
-                                  counters, n_drones)
+                                  counters, n_drones, cfg.reward_scale, cfg.crash_penalty)
             obs = next_obs
 
             if len(pool) >= cfg.learning_starts:

@@ -94,15 +94,16 @@ def test_crashed_drone_is_terminal_once_and_silent_after_and_truncation_bootstra
     stats = EpisodeStats(np.zeros(1), np.zeros(1, int), np.ones((1, n), bool))
     counters = Counters()
 
-    def step(t: int, crashed: list[bool], terminated: bool, truncated: bool):
+    def step(t: int, crashed: list[bool], terminated: bool, truncated: bool, rounded_up: bool = False):
         obs = {"state": frame(0, 0, t, rows=n)["state"][None]}
         nxt = {"state": frame(0, 0, t + 1, rows=n)["state"][None]}
-        info = {"agent_rewards": np.full((1, n), -1.0), "crashed": np.array([crashed]), "rounded_up": np.array([False])}
+        info = {"agent_rewards": np.full((1, n), -1.0), "crashed": np.array([crashed]), "rounded_up": np.array([rounded_up])}
         infos = info | ({"final_info": info, "final_obs": np.array([{"state": nxt["state"][0]}], dtype=object)}
                         if terminated or truncated else {})
         counters.env_steps += 1
         return store_step(pool, stats, obs, np.zeros((1, n, 2), np.float32), nxt, np.array([-3.0]),
-                          np.array([terminated]), np.array([truncated]), infos, counters, n)
+                          np.array([terminated]), np.array([truncated]), infos, counters, n,
+                          reward_scale=0.5, crash_penalty=-10.0)
 
     step(0, [False, False, False], False, False)  # 3 rows
     step(1, [False, True, False], False, False)  # drone 1 crashes: its row is terminal
@@ -110,8 +111,13 @@ def test_crashed_drone_is_terminal_once_and_silent_after_and_truncation_bootstra
     rows = step(3, [False, True, False], False, True)  # truncation: not terminal
     assert len(pool) == 3 + 3 + 2 + 2
     np.testing.assert_array_equal(pool.done[:10], [0, 0, 0, 0, 1, 0, 0, 0, 0, 0])
+    # (agent reward + crash penalty on the crash step) * reward scale
+    np.testing.assert_allclose(pool.reward[:10], [-0.5] * 4 + [-5.5] + [-0.5] * 5)
     assert rows and rows[0]["crashes"] == 1 and rows[0]["steps"] == 4
     assert stats.alive.all()  # reset for the next episode
+    rows = step(4, [False, False, False], True, False, rounded_up=True)  # the round-up bootstraps
+    assert rows[0]["success"] == 1
+    np.testing.assert_array_equal(pool.done[10:13], [0, 0, 0])
 
 
 def test_frame_pool_memory_within_ten_percent_of_capacity_times_observation_bytes():

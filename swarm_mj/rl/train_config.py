@@ -62,6 +62,9 @@ class TrainConfig:
     learning_starts: int = 10_000  # transitions in the pool before the first update
     updates_per_step: float = 1.0  # gradient updates per env step (fractions accumulate)
     exploration_noise: float = 0.1  # DDPG
+    # Not in the paper; applied to what the learner stores, never to the env's reward (see README).
+    reward_scale: float = 0.01  # keeps Q near unit scale (the paper's +100 a step gives Q ~ 5,000)
+    crash_penalty: float = -5000.0  # added on the crash step: a crash is as bad as -100 a step forever
     feature_dim: int = 64  # pixel encoder output width
     augment: bool = True  # random-shift augmentation of the actor's images
 
@@ -91,7 +94,7 @@ class TrainConfig:
                 raise ValueError(f"{name}={value!r} is not allowed; it must be a non-negative integer")
         if self.pool_size is not None and (not isinstance(self.pool_size, int) or self.pool_size < self.batch_size):
             raise ValueError(f"pool_size={self.pool_size!r} is not allowed; it must be an integer >= batch_size={self.batch_size}")
-        for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "updates_per_step"):
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "updates_per_step", "reward_scale"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value!r} is not allowed; it must be a positive finite number")
@@ -99,6 +102,8 @@ class TrainConfig:
             raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau={self.tau!r} is not allowed; it must be in (0, 1]")
+        if not (math.isfinite(self.crash_penalty) and self.crash_penalty <= 0):
+            raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if self.exploration_noise < 0:
             raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
         if self.device == "cuda" and not torch.cuda.is_available():
