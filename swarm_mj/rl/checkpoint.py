@@ -134,13 +134,35 @@ class Policy:
         self.observation: str = ckpt["observation"]
         self.dynamics: str = ckpt.get("dynamics") or self.env_kwargs.get("dynamics", "")
         self.counters: dict = dict(ckpt["counters"])
-        builder = _POLICY_BUILDERS.get(self.algo)
-        if builder is None:
-            raise CheckpointError(f"no policy loader for algo={self.algo!r}; known: {sorted(_POLICY_BUILDERS)}")
-        self._learner = builder(ckpt, torch.device(device))
+        self._learner = build_policy(ckpt, torch.device(device))
 
     def act(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
         return self._learner.act(obs, eval_mode=eval_mode)
+
+
+def build_policy(ckpt: dict, device: torch.device):
+    """The acting part of a checkpoint's learner. An --pool independent checkpoint holds one learner per
+    drone (agent["drones"]): each is rebuilt for a one-drone swarm and gets its drone's row."""
+    builder = _POLICY_BUILDERS.get(ckpt["algo"])
+    if builder is None:
+        raise CheckpointError(f"no policy loader for algo={ckpt['algo']!r}; known: {sorted(_POLICY_BUILDERS)}")
+    if "drones" not in ckpt["agent"]:
+        return builder(ckpt, device)
+    from swarm_mj.rl.independent import RowRouter
+
+    drones = ckpt["agent"]["drones"]
+    if len(drones) != ckpt["action_shape"][0]:
+        raise CheckpointError(f"checkpoint holds {len(drones)} per-drone learners for {ckpt['action_shape'][0]} drones")
+    one = {"obs_shapes": {k: [1, *s[1:]] for k, s in ckpt["obs_shapes"].items()},
+           "action_shape": [1, *ckpt["action_shape"][1:]]}
+    return RowRouter([builder(ckpt | one | {"agent": state}, device) for state in drones])
+
+
+def _load_weights(module: torch.nn.Module, state: dict) -> None:
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"actor weights do not fit the recorded spaces: {str(err).splitlines()[0]}") from err
 
 
 def _offpolicy_learner(ckpt: dict, device: torch.device):
@@ -148,16 +170,26 @@ def _offpolicy_learner(ckpt: dict, device: torch.device):
 
     obs_space, act_space = spaces_from(ckpt)
     agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(**ckpt["agent"]["config"]), device)
-    try:
-        agent.actor.load_state_dict(ckpt["agent"]["actor"])
-    except RuntimeError as err:
-        raise CheckpointError(f"actor weights do not fit the recorded spaces: {str(err).splitlines()[0]}") from err
+    _load_weights(agent.actor, ckpt["agent"]["actor"])
     agent.actor.eval()
     return agent
 
 
-# One entry per algorithm family; PPO adds its own loader here.
-_POLICY_BUILDERS: dict[str, Callable[[dict, torch.device], Any]] = {"sac": _offpolicy_learner, "ddpg": _offpolicy_learner}
+def _ppo_learner(ckpt: dict, device: torch.device):
+    from swarm_mj.rl.ppo import PPOAgent, PPOConfig
+
+    obs_space, act_space = spaces_from(ckpt)
+    agent = PPOAgent(obs_space, act_space, PPOConfig(**ckpt["agent"]["config"]), device)
+    _load_weights(agent.actor, ckpt["agent"]["actor"])
+    with torch.no_grad():
+        agent.log_std.copy_(ckpt["agent"]["log_std"])
+    agent.actor.eval()
+    return agent
+
+
+# One entry per algorithm family.
+_POLICY_BUILDERS: dict[str, Callable[[dict, torch.device], Any]] = {"sac": _offpolicy_learner,
+                                                                     "ddpg": _offpolicy_learner, "ppo": _ppo_learner}
 
 
 def resolve_checkpoint(path: str | Path) -> Path:

@@ -63,6 +63,9 @@ class PPOConfig:
     # Returns reach ~100 / (1 - 0.98) = 5000 near the target; scaled by 0.01 the value net's targets are
     # O(10), which lr 2e-4 can track. Normalised advantages make the policy step independent of it.
     reward_scale: float = 0.01
+    # Added to a drone's reward on its crash step, before reward_scale (swarm_mj.train passes its own
+    # knob, so PPO and the off-policy learners store the same shaped reward). 0: the env's reward.
+    crash_penalty: float = 0.0
     feature_dim: int = 64  # pixel encoder output
 
     def __post_init__(self) -> None:
@@ -80,6 +83,8 @@ class PPOConfig:
         for name in ("vf_coef", "ent_coef"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be >= 0")
+        if not (math.isfinite(self.crash_penalty) and self.crash_penalty <= 0):
+            raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if self.target_kl is not None and not self.target_kl > 0:
             raise ValueError(f"target_kl={self.target_kl!r} is not allowed; it must be positive or None")
 
@@ -242,15 +247,21 @@ class PPOLearner:
 
     def _last_step(self, next_obs: dict, info: dict, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(E, N) rewards, crashed flags and states of the step just taken; for an env that SAME_STEP
-        autoreset has already reset, they come from its final info and final obs."""
+        autoreset has already reset, they come from its final info and final obs (when every env
+        ended, the top-level info is the reset info and may hold none of these keys)."""
         E, N = self.num_envs, self.n
-        reward = np.array(info["agent_rewards"], np.float64).reshape(E, N)
-        crashed = np.array(info["crashed"], bool).reshape(E, N)
+
+        def per_env(key: str, dtype) -> np.ndarray:
+            out = np.zeros((E, N), dtype) if key not in info else np.array(info[key], dtype).reshape(E, N)
+            if "final_info" in info:
+                for e in np.flatnonzero(ended):
+                    out[e] = info["final_info"][key][e]
+            return out
+
+        reward, crashed = per_env("agent_rewards", np.float64), per_env("crashed", bool)
         state = np.array(next_obs["state"], np.float32).reshape(E, N, -1)
         if "final_obs" in info:
             for e in np.flatnonzero(ended):
-                reward[e] = info["final_info"]["agent_rewards"][e]
-                crashed[e] = info["final_info"]["crashed"][e]
                 state[e] = info["final_obs"][e]["state"]
         return reward.reshape(-1), crashed.reshape(-1), state.reshape(self.streams, -1)
 
@@ -264,6 +275,7 @@ class PPOLearner:
         term_env, trunc_env = (np.asarray(x, bool).reshape(self.num_envs) for x in (terminated, truncated))
         reward, crashed, final_state = self._last_step(next_obs, info, term_env | trunc_env)
         valid = self.active
+        reward = reward + self.agent.cfg.crash_penalty * crashed  # only valid rows (the crash step) count
         term = valid & (crashed | np.repeat(term_env, self.n))
         trunc = valid & ~term & np.repeat(trunc_env, self.n)
         t = self.rollout.add(obs, u, logp, value, reward, term, trunc, valid)

@@ -1,7 +1,7 @@
 """Training configuration: one typed dataclass, turned into the CLI by tyro (flags are kebab-case).
 
-Defaults are the paper's (Table 2 for SAC, Table 3 for DDPG, which uses the same numbers). Invalid
-values raise ValueError naming the field, the value and what is allowed.
+Defaults are the paper's (Table 2 for SAC, Table 3 for DDPG, which uses the same numbers, Table 4 for
+PPO). Invalid values raise ValueError naming the field, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -16,11 +16,14 @@ import torch
 
 from swarm_mj.config import DYNAMICS, OBSERVATIONS, SCENARIOS, EnvConfig
 from swarm_mj.rl.offpolicy import OffPolicyConfig
+from swarm_mj.rl.ppo import PPOConfig
 
-# "ppo" joins here when its learner lands; swarm_mj.train.build_learner is the matching dispatch point.
-ALGOS = ("sac", "ddpg")
+# swarm_mj.rl.learners.build_learner is the matching dispatch point.
+ALGOS = ("sac", "ddpg", "ppo")
+POOLS = ("shared", "independent")
 DEVICES = ("auto", "cpu", "cuda")
-Algo = Literal["sac", "ddpg"]
+Algo = Literal["sac", "ddpg", "ppo"]
+Pool = Literal["shared", "independent"]
 Scenario = Literal["static", "dynamic", "evasive"]
 Observation = Literal["pixels", "state"]
 Dynamics = Literal["quadrotor", "point_mass"]
@@ -30,9 +33,12 @@ DEFAULT_POOL = {"state": 800_000, "pixels": 200_000}  # pixels: 200k x 8.3 KB = 
 
 @dataclass
 class TrainConfig:
-    """Train a shared-experience swarm policy on swarm_mj/RoundUp-v0."""
+    """Train a swarm policy on swarm_mj/RoundUp-v0: SAC, DDPG or PPO, on a shared or per-drone experience pool."""
 
     algo: Algo = "sac"
+    # shared: one actor/critic and one experience pool for the whole swarm (the paper); independent:
+    # each drone its own networks and pool (or PPO rollout), the ablation (swarm_mj.rl.independent).
+    pool: Pool = "shared"
     scenario: Scenario = "static"
     obs: Observation = "pixels"  # pixels: CNN actor on gray+depth+proprio, critic on privileged state
     dynamics: Dynamics = "quadrotor"
@@ -49,8 +55,8 @@ class TrainConfig:
     save_pool: bool = False  # also checkpoint the experience pool (so a resume need not refill it)
     env_id: str = "swarm_mj/RoundUp-v0"
 
-    # Paper Table 2 / 3.
-    batch_size: int = 500
+    # Paper Table 2 / 3 (and Table 4 where PPO shares the name).
+    batch_size: int = 500  # PPO: the minibatch size
     pool_size: int | None = None  # None: 800,000 (state) or 200,000 (pixels, to fit a 24 GB machine)
     actor_lr: float = 1e-4
     critic_lr: float = 2e-4
@@ -62,7 +68,15 @@ class TrainConfig:
     learning_starts: int = 10_000  # transitions in the pool before the first update
     updates_per_step: float = 1.0  # gradient updates per env step (fractions accumulate)
     exploration_noise: float = 0.1  # DDPG
-    # Not in the paper; applied to what the learner stores, never to the env's reward (see README).
+    # PPO, paper Table 4 (gamma, actor_lr, critic_lr and batch_size above are shared with it).
+    ppo_epochs: int = 10  # "update times": passes over each rollout
+    clip_coef: float = 0.2
+    gae_lambda: float = 0.99  # the paper's "attenuation coefficient"
+    rollout_steps: int = 600  # env steps per PPO update (not in the paper: one full episode per env)
+    ent_coef: float = 1e-3
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    # Not in the paper; applied to what every learner (PPO too) stores, never to the env's reward.
     reward_scale: float = 0.01  # keeps Q near unit scale (the paper's +100 a step gives Q ~ 5,000)
     crash_penalty: float = -5000.0  # added on the crash step: a crash is as bad as -100 a step forever
     feature_dim: int = 64  # pixel encoder output width
@@ -79,7 +93,7 @@ class TrainConfig:
         self.validate()
 
     def validate(self) -> None:
-        for name, allowed in (("algo", ALGOS), ("scenario", SCENARIOS), ("obs", OBSERVATIONS),
+        for name, allowed in (("algo", ALGOS), ("pool", POOLS), ("scenario", SCENARIOS), ("obs", OBSERVATIONS),
                               ("dynamics", DYNAMICS), ("device", DEVICES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; choose one of {list(allowed)}")
@@ -109,6 +123,7 @@ class TrainConfig:
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
         self.env_config()  # the env fields are validated by EnvConfig itself
+        self.ppo_config()  # and the PPO ones by PPOConfig
 
     # ---- derived ---------------------------------------------------------------------------------
     def env_config(self) -> EnvConfig:
@@ -125,6 +140,13 @@ class TrainConfig:
                                critic_lr=self.critic_lr, alpha_lr=self.alpha_lr, init_alpha=self.init_alpha,
                                target_entropy=self.target_entropy, exploration_noise=self.exploration_noise,
                                feature_dim=self.feature_dim, augment=self.augment)
+
+    def ppo_config(self) -> PPOConfig:
+        return PPOConfig(gamma=self.gamma, gae_lambda=self.gae_lambda, clip=self.clip_coef, epochs=self.ppo_epochs,
+                         minibatch_size=self.batch_size, actor_lr=self.actor_lr, critic_lr=self.critic_lr,
+                         rollout_steps=self.rollout_steps, vf_coef=self.vf_coef, ent_coef=self.ent_coef,
+                         max_grad_norm=self.max_grad_norm, reward_scale=self.reward_scale,
+                         crash_penalty=self.crash_penalty, feature_dim=self.feature_dim)
 
     @property
     def pool_capacity(self) -> int:

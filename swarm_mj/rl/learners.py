@@ -1,0 +1,156 @@
+"""What the training loop drives: one interface over the off-policy core (SAC, DDPG) and PPO.
+
+Every learner here answers the same calls, so swarm_mj.train has one loop for all of them:
+
+    actions = learner.explore(obs)                          # joint vector-env obs (K, N, ...) -> (K, N, A)
+    metrics = learner.observe(obs, actions, next_obs, terminated, truncated, infos)   # dict after an update
+    learner.act(obs, eval_mode=True)                        # one env's obs (N, ...) -> (N, A), for evaluation
+    learner.state_dict() / load_state_dict()                # the checkpoint's "agent" entry
+    learner.pool_state() / load_pool_state()                # --save-pool (None: nothing worth saving)
+
+`build_learner` is the one dispatch point on --algo and --pool.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from swarm_mj.rl.buffer import make_pool
+from swarm_mj.rl.loop_parts import write_transitions
+from swarm_mj.rl.offpolicy import OffPolicyAgent
+from swarm_mj.rl.ppo import PPOAgent, PPOLearner
+from swarm_mj.rl.train_config import TrainConfig
+
+
+class OffPolicyLearner:
+    """An OffPolicyAgent and its experience pool, with the update schedule: uniform random actions
+    until the first update (CleanRL), then `updates_per_step` updates per env step (fractions carry
+    over in `update_debt`) once the pool holds `learning_starts` transitions."""
+
+    def __init__(self, agent: OffPolicyAgent, pool, num_envs: int, num_drones: int, *, learning_starts: int,
+                 batch_size: int, updates_per_step: float, reward_scale: float, crash_penalty: float) -> None:
+        self.agent, self.pool = agent, pool
+        self.num_envs, self.num_drones = num_envs, num_drones
+        self.learning_starts, self.batch_size, self.updates_per_step = learning_starts, batch_size, updates_per_step
+        self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
+        self.alive = np.ones((num_envs, num_drones), bool)
+        self.update_debt = 0.0
+        self.rng = np.random.default_rng(0)
+
+    @property
+    def num_updates(self) -> int:
+        return self.agent.num_updates
+
+    def reseed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def explore(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        shape = (self.num_envs, self.num_drones, self.agent.act_dim)
+        if self.agent.num_updates == 0:
+            return self.rng.uniform(-1.0, 1.0, shape).astype(np.float32)
+        flat = {k: v.reshape(self.num_envs * self.num_drones, *v.shape[2:]) for k, v in obs.items()}
+        return self.agent.act(flat).reshape(shape)
+
+    def observe(self, obs, actions, next_obs, terminated, truncated, infos) -> dict[str, float] | None:
+        write_transitions(self.pool, self.alive, obs, actions, next_obs, terminated, truncated, infos,
+                          self.reward_scale, self.crash_penalty)
+        if len(self.pool) < self.learning_starts:
+            return None
+        self.update_debt += self.updates_per_step * self.num_envs
+        metrics = None
+        while self.update_debt >= 1.0:
+            metrics = self.agent.update(self.pool.sample(self.batch_size))
+            self.update_debt -= 1.0
+        return metrics
+
+    def act(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
+        return self.agent.act(obs, eval_mode=eval_mode)
+
+    def state_dict(self) -> dict:
+        # The agent's own dict at top level, so load_policy reads config and actor where it always has.
+        return self.agent.state_dict() | {"update_debt": self.update_debt}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.agent.load_state_dict(state)
+        self.update_debt = float(state.get("update_debt", 0.0))
+
+    def pool_state(self) -> dict[str, np.ndarray]:
+        return self.pool.state_dict()
+
+    def load_pool_state(self, data: dict[str, np.ndarray]) -> None:
+        self.pool.load_state_dict(data)
+
+
+class PPOTrainLearner:
+    """PPOLearner behind the loop's interface. Its rollout is on-policy data, used once: it is never
+    saved, and a resumed run starts a fresh one (a partial rollout is dropped)."""
+
+    def __init__(self, agent: PPOAgent, num_envs: int) -> None:
+        self.agent = agent
+        self.learner = PPOLearner(agent, num_envs=num_envs)
+
+    @property
+    def num_updates(self) -> int:
+        return self.agent.num_updates
+
+    def reseed(self, seed: int) -> None:
+        del seed  # sampling uses torch's global RNG, which the checkpoint restores
+
+    def explore(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        return self.learner.act(obs)
+
+    def observe(self, obs, actions, next_obs, terminated, truncated, infos) -> dict[str, float] | None:
+        del obs, actions  # PPOLearner kept them (and u, log-prob, value) at explore()
+        return self.learner.observe(next_obs, infos, terminated, truncated)
+
+    def act(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
+        return self.agent.act(obs, eval_mode=eval_mode)
+
+    def state_dict(self) -> dict:
+        return self.agent.state_dict()
+
+    def load_state_dict(self, state: dict) -> None:
+        self.agent.load_state_dict(state)
+
+    def pool_state(self) -> None:
+        return None
+
+    def load_pool_state(self, data: dict[str, np.ndarray]) -> None:
+        del data
+
+
+def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.spaces.Box, device: torch.device,
+              share: int = 1, seed: int | None = None):
+    """One learner for these spaces. `share` > 1: it is one of that many independent learners, so its
+    pool holds 1/share of the capacity and starts learning after 1/share of the transitions (see
+    swarm_mj.rl.independent for why)."""
+    seed = cfg.seed if seed is None else seed
+    if cfg.algo == "ppo":
+        return PPOTrainLearner(PPOAgent(obs_space, act_space, cfg.ppo_config(), device), cfg.num_envs)
+    if cfg.algo in ("sac", "ddpg"):
+        agent = OffPolicyAgent(obs_space, act_space, cfg.agent_config(), device)
+        capacity = max(cfg.batch_size, cfg.pool_capacity // share)
+        pool = make_pool(obs_space, act_space, capacity, device, seed=seed)
+        return OffPolicyLearner(agent, pool, cfg.num_envs, int(act_space.shape[0]),
+                                learning_starts=math.ceil(cfg.learning_starts / share), batch_size=cfg.batch_size,
+                                updates_per_step=cfg.updates_per_step, reward_scale=cfg.reward_scale,
+                                crash_penalty=cfg.crash_penalty)
+    raise ValueError(f"algo={cfg.algo!r} has no learner")
+
+
+def build_learner(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.spaces.Box, device: torch.device):
+    """The one dispatch point on --algo and --pool."""
+    if cfg.pool == "shared":
+        return build_one(cfg, obs_space, act_space, device)
+    if cfg.pool == "independent":
+        from swarm_mj.rl.independent import IndependentLearners, drone_spaces
+
+        n = int(act_space.shape[0])
+        sub_obs, sub_act = drone_spaces(obs_space, act_space)
+        return IndependentLearners([build_one(cfg, sub_obs, sub_act, device, share=n, seed=cfg.seed + i)
+                                    for i in range(n)])
+    raise ValueError(f"pool={cfg.pool!r} has no learner")

@@ -1,0 +1,160 @@
+"""Pieces of the training loop that every learner shares: counters, the per-episode bookkeeping that
+becomes metrics.csv, the off-policy pool writer, and the metrics / learning-curve / pool files.
+
+Episode bookkeeping reads only the env's team reward and info, never a learner, so SAC, DDPG and PPO
+(shared or independent) produce the same metrics.csv rows.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from swarm_mj.rl.buffer import FramePool, StatePool
+from swarm_mj.rl.checkpoint import atomic_write, atomic_write_text
+
+METRIC_FIELDS = ("env_step", "episode", "team_return", "success", "steps", "crashes", "wall_seconds")
+INFO_KEYS = ("agent_rewards", "crashed", "rounded_up")  # what the loop reads of the env's step info
+
+
+@dataclass
+class Counters:
+    env_steps: int = 0
+    episodes: int = 0
+    wall_seconds: float = 0.0
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Counters":
+        # Older checkpoints also carry update_debt, which now lives with the off-policy learner.
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+@dataclass
+class EpisodeStats:
+    """Running per-env episode sums, reset when that env's episode ends."""
+    team_return: np.ndarray
+    steps: np.ndarray
+    alive: np.ndarray | None = None  # (K, N) drones still flying; only store_step's callers need it
+    rows: list[dict] = field(default_factory=list)
+
+
+def step_info(infos: dict, k: int, ended: bool) -> dict:
+    """Env k's info of the step just taken: after a SAME_STEP autoreset it is in final_info."""
+    source = infos["final_info"] if ended else infos
+    return {key: source[key][k] for key in INFO_KEYS}
+
+
+def shaped_reward(agent_rewards, crashed, reward_scale: float, crash_penalty: float) -> np.ndarray:
+    """What a learner stores: (agent reward + crash_penalty if the drone crashed) * reward_scale.
+    The env's own reward (and so metrics.csv) is never changed."""
+    return (np.asarray(agent_rewards, np.float64) + crash_penalty * np.asarray(crashed, bool)) * reward_scale
+
+
+# ---- one env step -----------------------------------------------------------------------------------
+def write_transitions(pool: StatePool | FramePool, alive: np.ndarray, obs: dict, actions: np.ndarray,
+                      next_obs: dict, terminated: np.ndarray, truncated: np.ndarray, infos: dict,
+                      reward_scale: float = 1.0, crash_penalty: float = 0.0) -> None:
+    """Write every flying drone's transition (stream id = env * N + drone); update `alive` in place."""
+    n_drones = alive.shape[1]
+    for k in range(len(actions)):
+        ended = bool(terminated[k] or truncated[k])
+        info = step_info(infos, k, ended)
+        real_next = infos["final_obs"][k] if ended else {key: v[k] for key, v in next_obs.items()}
+        crashed = np.asarray(info["crashed"], bool)
+        flying = alive[k]
+        # Terminal (no bootstrap) only for a drone that crashed this step. The round-up ends the episode
+        # but bootstraps: the captured swarm would go on earning +100 a step, and a terminal there would
+        # teach the drones to put off the capture. Truncation ends the stream and bootstraps too.
+        done = crashed[flying]
+        if flying.any():
+            reward = shaped_reward(info["agent_rewards"], crashed, reward_scale, crash_penalty)
+            pool.add({key: v[k][flying] for key, v in obs.items()}, actions[k][flying],
+                     reward.astype(np.float32)[flying], {key: v[flying] for key, v in real_next.items()},
+                     done.astype(np.float32), done | ended, np.flatnonzero(flying) + k * n_drones)
+        alive[k] = True if ended else ~crashed
+
+
+def record_episodes(stats: EpisodeStats, team_reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                    infos: dict, counters: Counters) -> list[dict]:
+    """Add this step to the running sums; return the metrics.csv rows of the episodes that just ended."""
+    finished = []
+    for k in range(len(team_reward)):
+        stats.team_return[k] += team_reward[k]
+        stats.steps[k] += 1
+        if not (terminated[k] or truncated[k]):
+            continue
+        info = step_info(infos, k, True)
+        counters.episodes += 1
+        finished.append({"env_step": counters.env_steps, "episode": counters.episodes,
+                         "team_return": float(stats.team_return[k]), "success": int(bool(info["rounded_up"])),
+                         "steps": int(stats.steps[k]), "crashes": int(np.asarray(info["crashed"], bool).sum()),
+                         "wall_seconds": round(counters.wall_seconds, 2)})
+        stats.team_return[k], stats.steps[k] = 0.0, 0
+    return finished
+
+
+def store_step(pool: StatePool | FramePool, stats: EpisodeStats, obs: dict, actions: np.ndarray, next_obs: dict,
+               team_reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict,
+               counters: Counters, n_drones: int, reward_scale: float = 1.0, crash_penalty: float = 0.0) -> list[dict]:
+    """Both halves at once, with the flying mask kept in stats.alive (the pool's own tests drive this)."""
+    del n_drones  # read from stats.alive
+    write_transitions(pool, stats.alive, obs, actions, next_obs, terminated, truncated, infos, reward_scale,
+                      crash_penalty)
+    return record_episodes(stats, team_reward, terminated, truncated, infos, counters)
+
+
+# ---- files ------------------------------------------------------------------------------------------
+def write_metrics(path: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=METRIC_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def read_metrics(path: Path, max_episode: int) -> list[dict]:
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= max_episode]
+    return [{k: (float(v) if k in ("team_return", "wall_seconds") else int(v)) for k, v in r.items()} for r in rows]
+
+
+def plot_learning_curve(path: Path, rows: list[dict], title: str) -> None:
+    """Episode team return vs env step, raw and smoothed (paper Fig. 6)."""
+    if not rows:
+        return
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r["env_step"] for r in rows])
+    returns = np.array([r["team_return"] for r in rows])
+    window = max(1, min(50, len(returns) // 10))
+    smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, returns, alpha=0.25, label="episode")
+    ax.plot(steps[window - 1:], smooth, label=f"mean of {window}")
+    ax.set(xlabel="env step", ylabel="team return", title=title)
+    ax.legend()
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+    plt.close(fig)
+
+
+def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez(f, **arrays)
+    atomic_write(path, write)
+
+
+def load_arrays(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
