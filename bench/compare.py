@@ -1,0 +1,174 @@
+"""Compare SAC, DDPG and PPO as in the paper's Table 5, and the shared experience pool against per-drone
+pools, at a stated budget; write RESULTS.md.
+
+For every seed it trains (state observations, point_mass dynamics unless --dynamics quadrotor):
+SAC, DDPG and PPO on `static` and on `dynamic`, SAC with --pool independent on `static`, and with
+--obs pixels also SAC on pixels on `static`; each run in its own directory under --out. Then it
+evaluates every run with evaluate.py's code (--episodes random layouts per scenario, plus the four
+fixed layouts on static) next to the APF controller, and writes --results: the Table 5 layout with our
+numbers (mean ± std over seeds of each seed's episode means) beside the paper's, learning curves (mean
+over seeds), shared vs independent curves, trajectory figures, and a reading generated from the numbers.
+
+Resumable: a run directory holding policy.pt is not retrained, one holding only checkpoints/latest.pt
+is resumed, and an evaluation whose report.json is newer than all its policies is not rerun.
+--skip-train only re-evaluates and re-reports whatever run directories exist.
+
+    MUJOCO_GL=egl python bench/compare.py --total-steps 100000 --seeds 0 1 2
+    MUJOCO_GL=egl python bench/compare.py --total-steps 3000 --seeds 0 --max-steps 100 \\
+        --eval-max-steps 100 --episodes 3 --learning-starts 2500 --out /tmp/cmp --results /tmp/cmp/RESULTS.md
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # idle OpenMP threads must not spin on 2 cores
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import tyro  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+from compare_report import write_results  # noqa: E402
+
+from swarm_mj import eval_cli  # noqa: E402
+from swarm_mj.config import LAYOUTS  # noqa: E402
+from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
+from swarm_mj.train import train  # noqa: E402
+
+
+@dataclass
+class CompareConfig:
+    """Train and evaluate SAC, DDPG, PPO (and SAC with per-drone pools); write RESULTS.md."""
+
+    total_steps: int = 100_000  # env steps per run (each gives 5 transitions)
+    seeds: tuple[int, ...] = (0, 1, 2)
+    dynamics: Literal["point_mass", "quadrotor"] = "point_mass"
+    obs: Literal["state", "pixels"] = "state"  # pixels: also a SAC-on-pixels row (static)
+    out: str = "runs/compare"  # one run directory per method, scenario and seed; evaluations in OUT/eval
+    results: str = "RESULTS.md"
+    figures: str = "results"  # PNGs that RESULTS.md links to (relative links when under its folder)
+    episodes: int = 20  # evaluation episodes per policy and scenario (paper: 20)
+    eval_seed: int = 1_000  # first evaluation episode seed: never a training seed's first layout
+    max_steps: int = 600  # training episode limit
+    eval_max_steps: int | None = None  # evaluation episode limit; None: the env's 600
+    num_envs: int = 1
+    learning_starts: int | None = None  # None: TrainConfig's 10,000 transitions
+    checkpoint_every: int = 10_000
+    skip_train: bool = False
+
+
+@dataclass(frozen=True)
+class Method:
+    algo: str
+    scenario: str
+    pool: str = "shared"
+    obs: str = "state"
+
+    @property
+    def name(self) -> str:
+        extra = [x for x in (self.pool if self.pool != "shared" else "", self.obs if self.obs != "state" else "") if x]
+        return " ".join([self.algo.upper(), *extra])
+
+    def run_dir(self, out: Path, seed: int) -> Path:
+        return out / f"{self.name.lower().replace(' ', '_')}_{self.scenario}_seed{seed}"
+
+
+@dataclass
+class Group:
+    """One evaluate.py call: these methods' runs plus APF, on one scenario (random or fixed layouts)."""
+    name: str
+    scenario: str
+    layouts: bool
+    methods: list[Method] = field(default_factory=list)
+
+
+def plan(cfg: CompareConfig) -> list[Method]:
+    methods = [Method(algo, sc) for sc in ("static", "dynamic") for algo in ("sac", "ddpg", "ppo")]
+    methods.append(Method("sac", "static", pool="independent"))
+    if cfg.obs == "pixels":
+        methods.append(Method("sac", "static", obs="pixels"))
+    return methods
+
+
+def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
+    extra = {} if cfg.learning_starts is None else {"learning_starts": cfg.learning_starts}
+    return TrainConfig(algo=m.algo, pool=m.pool, scenario=m.scenario, obs=m.obs, dynamics=cfg.dynamics,
+                       total_steps=cfg.total_steps, seed=seed, max_steps=cfg.max_steps, num_envs=cfg.num_envs,
+                       checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
+
+
+def train_all(cfg: CompareConfig, methods: list[Method]) -> None:
+    for m in methods:
+        for seed in cfg.seeds:
+            run = m.run_dir(Path(cfg.out), seed)
+            if (run / "policy.pt").is_file():
+                print(f"[compare] {run.name}: trained, skipped", flush=True)
+                continue
+            tc = train_config(cfg, m, seed)
+            resume = (run / "checkpoints" / "latest.pt").is_file()
+            if resume:
+                tc = dataclasses.replace(tc, resume=str(run))  # continue an interrupted run
+            print(f"[compare] {run.name}: {'resuming' if resume else 'training'} to {cfg.total_steps} steps", flush=True)
+            train(tc)
+
+
+def policy_file(run: Path) -> Path | None:
+    for p in (run / "policy.pt", run / "checkpoints" / "latest.pt"):
+        if p.is_file():
+            return p
+    return None
+
+
+def run_of(checkpoint: Path) -> Path:
+    """The run directory of RUN/policy.pt or RUN/checkpoints/latest.pt."""
+    return checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else checkpoint.parent
+
+
+def groups(methods: list[Method]) -> list[Group]:
+    static = [m for m in methods if m.scenario == "static"]
+    return [Group("static", "static", False, static), Group("static_layouts", "static", True, static),
+            Group("dynamic", "dynamic", False, [m for m in methods if m.scenario == "dynamic"])]
+
+
+def evaluate_group(cfg: CompareConfig, g: Group) -> Path | None:
+    """Run evaluate.py over the group's existing runs and APF; skip if its report is newer than all of them."""
+    runs = [r for m in g.methods for s in cfg.seeds if policy_file(r := m.run_dir(Path(cfg.out), s))]
+    out = Path(cfg.out) / "eval" / g.name
+    report = out / "report.json"
+    if report.is_file():
+        done = {str(run_of(Path(e["source"]))) for e in json.loads(report.read_text())["results"]}
+        newest = max((policy_file(r).stat().st_mtime for r in runs), default=0.0)
+        if {str(r) for r in runs} <= done and report.stat().st_mtime > newest:
+            print(f"[compare] eval {g.name}: up to date, skipped", flush=True)
+            return out
+    argv = [*map(str, runs), "apf", "--scenario", g.scenario, "--dynamics", cfg.dynamics, "--seed", str(cfg.eval_seed),
+            "--out", str(out), "--no-progress"]
+    argv += ["--layouts", ",".join(LAYOUTS)] if g.layouts else ["--episodes", str(cfg.episodes)]
+    if cfg.eval_max_steps is not None:
+        argv += ["--max-steps", str(cfg.eval_max_steps)]
+    print(f"[compare] eval {g.name}: {len(runs)} runs + apf", flush=True)
+    if eval_cli.main(argv) != 0:
+        raise SystemExit(f"compare: evaluate.py failed on group {g.name} (argv: {' '.join(argv)})")
+    return out
+
+
+def main(cfg: CompareConfig) -> Path:
+    t0 = time.time()
+    methods = plan(cfg)
+    if not cfg.skip_train:
+        train_all(cfg, methods)
+    evals = {g.name: evaluate_group(cfg, g) for g in groups(methods)}
+    path = write_results(cfg, methods, evals, wall_seconds=time.time() - t0)
+    print(f"[compare] wrote {path}", flush=True)
+    return path
+
+
+if __name__ == "__main__":
+    main(tyro.cli(CompareConfig))

@@ -1,0 +1,276 @@
+"""RESULTS.md for bench/compare.py: the Table 5 layout (ours, mean ± std over seeds, beside the paper's),
+fixed-layout results, learning curves averaged over seeds, trajectory figures, and a reading made from
+the numbers. Reads only the run directories (metrics.csv) and the evaluations (report.json, plots/)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from common import machine
+
+from swarm_mj.config import LAYOUTS
+from swarm_mj.eval_cli import slug
+from swarm_mj.rl.loop_parts import read_metrics
+
+# (column, report.json key, decimals), as in the paper's Table 5.
+COLUMNS = (("Efficiency", "efficiency_steps", 0), ("Safety—Obstacle", "min_obstacle_clearance", 2),
+           ("Safety—Inner", "min_inter_uav_distance", 2), ("Consumption", "mean_specific_thrust", 2))
+# The paper's Table 5 (20 test runs; "/" = never reached the target).
+PAPER = {
+    "static": {"SAC": ("153 ± 35", "2.42 ± 0.82", "2.20 ± 0.28", "10.35 ± 1.30", "100%"),
+               "DDPG": ("221 ± 123", "1.36 ± 1.41", "1.76 ± 0.47", "10.90 ± 1.34", "75%"),
+               "PPO": ("/", "0.60 ± 0.16", "1.02 ± 0.27", "12.61 ± 1.17", "0%")},
+    "dynamic": {"SAC": ("147 ± 16", "1.27 ± 0.39", "1.54 ± 0.28", "9.95 ± 1.60", "100%"),
+                "DDPG": ("238 ± 33", "1.15 ± 0.58", "0.13 ± 0.06", "11.59 ± 1.23", "100%"),
+                "PPO": ("157 ± 10", "0.00 ± 0.10", "0.81 ± 0.36", "12.87 ± 1.03", "50%")},
+}
+PAPER_STEPS = 2000 * 600  # the paper trained 2000 episodes of 600 steps
+
+
+def _stat(values) -> tuple[float, float] | None:
+    vals = [v for v in values if v is not None and math.isfinite(v)]
+    return (float(np.mean(vals)), float(np.std(vals))) if vals else None
+
+
+def _cell(stat: tuple[float, float] | None, digits: int, pct: bool = False) -> str:
+    if stat is None:
+        return "/"
+    scale, unit = (100.0, "%") if pct else (1.0, "")
+    return f"{stat[0] * scale:.{digits}f} ± {stat[1] * scale:.{digits}f}{unit}"
+
+
+def load_entries(evals: dict, runs: dict) -> dict[str, dict[str, list[dict]]]:
+    """group -> method name (or "APF") -> report.json entries, one per seed."""
+    out: dict[str, dict[str, list[dict]]] = {}
+    for group, path in evals.items():
+        table: dict[str, list[dict]] = {}
+        for e in json.loads((Path(path) / "report.json").read_text())["results"]:
+            src = Path(e["source"])
+            run = src.parent.parent if src.parent.name == "checkpoints" else src.parent
+            name = "APF" if e["policy"] == "apf" else runs.get(str(run), (None,))[0]
+            if name:
+                table.setdefault(name, []).append(e)
+        out[group] = table
+    return out
+
+
+def summarise(entries: list[dict]) -> dict:
+    """Over seeds: each seed's episode mean; one entry (APF) keeps its std over episodes."""
+    if len(entries) == 1:
+        e = entries[0]
+        stats = {k: (e[k]["mean"], e[k]["std"]) if e[k]["mean"] is not None else None for _, k, _ in COLUMNS}
+        stats["success_rate"] = (e["success_rate"], 0.0)
+    else:
+        stats = {k: _stat(e[k]["mean"] for e in entries) for _, k, _ in COLUMNS}
+        stats["success_rate"] = _stat(e["success_rate"] for e in entries)
+    stats["seeds"] = len(entries)
+    return stats
+
+
+def table5(summaries: dict[str, dict[str, dict]], order: dict[str, list[str]]) -> str:
+    head = ["Scenario", "Method", *[c for c, _, _ in COLUMNS], "Success Rate", "Seeds"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for scenario, names in order.items():
+        first = True
+        for name in names:
+            if name not in summaries[scenario]:
+                continue
+            s = summaries[scenario][name]
+            row = [scenario.capitalize() if first else "", name, *[_cell(s[k], d) for _, k, d in COLUMNS],
+                   _cell(s["success_rate"], 0, pct=True), str(s["seeds"])]
+            lines.append("| " + " | ".join(row) + " |")
+            first = False
+            if name in PAPER[scenario]:
+                lines.append("| | *" + name + " (paper)* | " + " | ".join(PAPER[scenario][name]) + " | 20 runs |")
+    return "\n".join(lines) + "\n"
+
+
+def layouts_table(entries: dict[str, list[dict]], names: list[str]) -> str:
+    lines = ["| Method | " + " | ".join(LAYOUTS) + " |", "|---|" + "---|" * len(LAYOUTS)]
+    for name in names:
+        eps = [ep for e in entries.get(name, []) for ep in e["per_episode"]]
+        if not eps:
+            continue
+        cells = []
+        for layout in LAYOUTS:
+            here = [ep for ep in eps if ep["layout"] == layout]
+            wins = [ep["efficiency_steps"] for ep in here if ep["success"]]
+            cells.append(f"{len(wins)}/{len(here)}" + (f", {np.mean(wins):.0f} steps" if wins else ""))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# ---- learning curves --------------------------------------------------------------------------------
+def seed_curve(run: Path, grid: np.ndarray) -> np.ndarray | None:
+    """A run's team return, moving mean over ~5% of its episodes, sampled on the env-step grid."""
+    rows = read_metrics(run / "metrics.csv", 10**9)
+    if len(rows) < 2:
+        return None
+    x = np.array([r["env_step"] for r in rows], float)
+    y = np.array([r["team_return"] for r in rows], float)
+    w = max(1, min(50, len(y) // 20))
+    smooth = np.convolve(y, np.ones(w) / w, mode="valid")
+    xs = x[w - 1:]
+    return np.where((grid >= xs[0]) & (grid <= xs[-1]), np.interp(grid, xs, smooth), np.nan)
+
+
+def plot_curves(path: Path, curves: dict[str, list[Path]], total_steps: int, title: str) -> bool:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = np.linspace(0, total_steps, 200)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    drawn = False
+    for name, runs in curves.items():
+        ys = [c for c in (seed_curve(r, grid) for r in runs) if c is not None]
+        if not ys:
+            continue
+        ys = np.array(ys)
+        with warnings.catch_warnings():  # grid points no seed reached yet are NaN on purpose
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+        ax.plot(grid, mean, label=f"{name} ({len(ys)} seeds)")
+        ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
+        drawn = True
+    ax.set(xlabel="env step", ylabel="team return per episode", title=title)
+    ax.grid(alpha=0.3)
+    if drawn:
+        ax.legend(fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return drawn
+
+
+def final_return(runs: list[Path]) -> float | None:
+    """Mean over seeds of the last 10% of training episodes' team return."""
+    vals = []
+    for r in runs:
+        rows = read_metrics(r / "metrics.csv", 10**9)
+        if rows:
+            vals.append(np.mean([x["team_return"] for x in rows[-max(1, len(rows) // 10):]]))
+    return float(np.mean(vals)) if vals else None
+
+
+# ---- the reading, generated from the numbers -------------------------------------------------------
+def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float | None], total_steps: int) -> str:
+    lines = [f"- Budget: {total_steps:,} env steps per run, {100 * total_steps / PAPER_STEPS:.1f}% of the paper's "
+             f"{PAPER_STEPS:,} (2000 episodes x 600 steps)."]
+    for scenario, table in summaries.items():
+        algos = {n: s for n, s in table.items() if n in ("SAC", "DDPG", "PPO")}
+        if not algos:
+            continue
+        succ = {n: s["success_rate"][0] if s["success_rate"] else 0.0 for n, s in algos.items()}
+        ranked = sorted(succ, key=lambda n: -succ[n])
+        best = [n for n in ranked if succ[n] == succ[ranked[0]]]
+        listing = ", ".join(f"{n} {100 * succ[n]:.0f}%" for n in ranked)
+        if succ[ranked[0]] == 0:
+            lines.append(f"- {scenario.capitalize()}: no learned method rounded up in any evaluation episode.")
+        else:
+            lines.append(f"- {scenario.capitalize()}: highest success rate {' and '.join(best)}; {listing}.")
+        paper = {n: float(PAPER[scenario][n][4].rstrip("%")) / 100 for n in PAPER[scenario]}
+        pairs = [(a, b) for i, a in enumerate(ranked) for b in ranked[i + 1:] if a in paper and b in paper]
+        agree = sum(np.sign(succ[a] - succ[b]) == np.sign(paper[a] - paper[b]) for a, b in pairs)
+        lines.append(f"  Success ordering: {agree} of {len(pairs)} method pairs ordered as in the paper (paper: "
+                     + ", ".join(f"{n} {PAPER[scenario][n][4]}" for n in PAPER[scenario]) + "; a tie counts as "
+                     "agreeing only where the paper ties too).")
+        for label, key, low in (("lowest energy (mean specific thrust, hover 9.81)", "mean_specific_thrust", True),
+                                ("fastest round-up (steps)", "efficiency_steps", True),
+                                ("largest obstacle clearance (m)", "min_obstacle_clearance", False)):
+            have = {n: s[key][0] for n, s in algos.items() if s[key] is not None}
+            if have:
+                pick = (min if low else max)(have, key=have.get)
+                lines.append(f"  {label.capitalize()}: {pick} ({have[pick]:.2f}); "
+                             + ", ".join(f"{n} {v:.2f}" for n, v in have.items() if n != pick) + ".")
+        if "APF" in table:
+            lines.append(f"  The APF controller (no learning) rounds up in {100 * table['APF']['success_rate'][0]:.0f}% "
+                         f"of the episodes.")
+    shared, indep = pool_returns.get("SAC"), pool_returns.get("SAC independent")
+    st = summaries.get("static", {})
+    if shared is not None and indep is not None and "SAC independent" in st and "SAC" in st:
+        better = "shared" if shared > indep else "independent"
+        lines.append(f"- Shared vs independent pools (SAC, static): final training team return {shared:.0f} (shared) vs "
+                     f"{indep:.0f} (independent), so the {better} pool ends higher; evaluated success "
+                     f"{100 * st['SAC']['success_rate'][0]:.0f}% vs {100 * st['SAC independent']['success_rate'][0]:.0f}%.")
+    return "\n".join(lines) + "\n"
+
+
+# ---- the file ---------------------------------------------------------------------------------------
+def copy_figures(evals: dict, entries: dict, fig_dir: Path) -> dict[str, list[Path]]:
+    """Trajectory (and safety/energy) PNGs of each method's first seed, copied next to RESULTS.md."""
+    copied: dict[str, list[Path]] = {}
+    for group, path in evals.items():
+        plots = Path(path) / "plots"
+        for name, es in entries[group].items():
+            scenario = es[0]["scenario"]
+            src = plots / f"trajectories_{slug(es[0]['policy'])}_{scenario}.png"
+            if src.is_file():
+                dst = fig_dir / f"traj_{group}_{slug(name.lower())}.png"
+                shutil.copyfile(src, dst)
+                copied.setdefault(group, []).append(dst)
+        for extra in (f"safety_{group.split('_')[0]}.png", "energy.png"):
+            if (plots / extra).is_file() and "layouts" not in group:
+                shutil.copyfile(plots / extra, fig_dir / f"{group}_{extra}")
+                copied.setdefault(group, []).append(fig_dir / f"{group}_{extra}")
+    return copied
+
+
+def write_results(cfg, methods, evals: dict, wall_seconds: float) -> Path:
+    out, results = Path(cfg.out), Path(cfg.results)
+    fig_dir = Path(cfg.figures)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    runs = {str(m.run_dir(out, s)): (m.name, s) for m in methods for s in cfg.seeds}
+    entries = load_entries(evals, runs)
+    summaries = {g: {n: summarise(es) for n, es in entries[g].items()} for g in ("static", "dynamic")}
+    names = {sc: [m.name for m in methods if m.scenario == sc] + ["APF"] for sc in ("static", "dynamic")}
+    link = lambda p: os.path.relpath(p, results.parent)  # noqa: E731
+    dirs = {m: [m.run_dir(out, s) for s in cfg.seeds if (m.run_dir(out, s) / "metrics.csv").is_file()] for m in methods}
+    curve_files = []
+    for sc in ("static", "dynamic"):
+        curves = {m.name: dirs[m] for m in methods if m.scenario == sc and m.pool == "shared" and m.obs == "state"}
+        if plot_curves(fig_dir / f"curves_{sc}.png", curves, cfg.total_steps, f"Learning curves, {sc} (mean ± std over seeds)"):
+            curve_files.append(fig_dir / f"curves_{sc}.png")
+    pool_runs = {m.name: dirs[m] for m in methods if m.scenario == "static" and m.algo == "sac" and m.obs == "state"}
+    if plot_curves(fig_dir / "curves_pool.png", pool_runs, cfg.total_steps, "SAC, static: shared vs independent pools"):
+        curve_files.append(fig_dir / "curves_pool.png")
+    figures = copy_figures(evals, entries, fig_dir)
+    train_wall = [r[-1]["wall_seconds"] for d in dirs.values() for run in d if (r := read_metrics(run / "metrics.csv", 10**9))]
+    mach = machine()
+    text = [
+        "# Algorithm comparison (paper Table 5)\n",
+        f"Generated by `bench/compare.py` on {time.strftime('%Y-%m-%d %H:%M')}.\n",
+        f"- Budget: {cfg.total_steps:,} env steps per run; seeds {list(cfg.seeds)}; observations {cfg.obs} "
+        f"(SAC pixel row only with --obs pixels); dynamics {cfg.dynamics}; training episode limit {cfg.max_steps}.",
+        f"- Evaluation: {cfg.episodes} random layouts per scenario from seed {cfg.eval_seed}, plus the four fixed "
+        f"layouts on static; episode limit {cfg.eval_max_steps or 600}.",
+        f"- Machine: {mach.get('processor')}, {mach.get('cpu_count')} cores, GPU {mach.get('cuda') or 'none'}; "
+        f"{mach.get('platform')}; torch {mach.get('torch')}, mujoco {mach.get('mujoco')}.",
+        f"- Wall time: {sum(train_wall):,.0f} s of training over {len(train_wall)} runs (as logged by each run); "
+        f"this invocation {wall_seconds:,.0f} s.\n",
+        "## Table 5\n",
+        "Ours: each seed's mean over its evaluation episodes, then mean ± std over seeds (APF: one controller, "
+        "mean ± std over episodes). Efficiency counts steps to the round-up over successful episodes only; "
+        "\"/\" = no episode rounded up. Safety in m, consumption as mean specific thrust in m/s² (hover 9.81).\n",
+        table5(summaries, names),
+        "## Fixed layouts (static)\n",
+        "Rounded up / episodes over seeds, and mean steps when rounded up.\n",
+        layouts_table(entries.get("static_layouts", {}), names["static"]),
+        "## Learning curves\n",
+        *[f"![{p.stem}]({link(p)})\n" for p in curve_files],
+        "## Trajectories and evaluation figures\n",
+        *[f"- {g}: " + ", ".join(f"[{p.stem}]({link(p)})" for p in ps) for g, ps in figures.items()],
+        "\n## Reading (generated from the numbers above)\n",
+        reading(summaries, {n: final_return(r) for n, r in pool_runs.items()}, cfg.total_steps),
+    ]
+    results.parent.mkdir(parents=True, exist_ok=True)
+    results.write_text("\n".join(text))
+    return results
