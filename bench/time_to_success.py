@@ -1,0 +1,65 @@
+"""Time to success: train with train.py's loop, then evaluate 20 episodes with evaluate.py's code.
+
+Prints JSON: the train budget in env steps, wall seconds, the evaluated success rate and Table-5
+metrics, and where the success rate first crossed each threshold during training (from metrics.csv,
+a running mean of 20 training episodes). Any TrainConfig flag may follow, e.g.
+
+    MUJOCO_GL=egl python bench/time_to_success.py --obs state --dynamics point_mass --total-steps 150000
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # idle OpenMP threads must not spin on 2 cores
+
+import numpy as np  # noqa: E402
+import tyro  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import emit  # noqa: E402
+
+from swarm_mj import evaluate as ev  # noqa: E402
+from swarm_mj.metrics import aggregate  # noqa: E402
+from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
+from swarm_mj.train import read_metrics, train  # noqa: E402
+
+EVAL_EPISODES = 20
+EVAL_SEED = 1_000  # evaluation layouts are never the training seeds' first layouts
+
+
+def first_crossing(rows: list[dict], threshold: float, window: int = 20) -> int | None:
+    """Env step at which the running training success rate first reached threshold."""
+    success = np.array([r["success"] for r in rows], float)
+    for i in range(window - 1, len(rows)):
+        if success[i - window + 1: i + 1].mean() >= threshold:
+            return int(rows[i]["env_step"])
+    return None
+
+
+def main() -> None:
+    cfg = tyro.cli(TrainConfig)
+    t0 = time.time()
+    out = train(cfg)
+    train_seconds = time.time() - t0
+    spec = ev.resolve_policy(str(out))
+    result = ev.evaluate(spec, cfg.scenario, ev.episode_plan(EVAL_EPISODES, None, EVAL_SEED))
+    summary = aggregate(result.per_episode)
+    rows = read_metrics(Path(out) / "metrics.csv", 10**9)
+    emit({
+        "benchmark": "time_to_success", "run_dir": str(out), "algo": cfg.algo, "obs": cfg.obs,
+        "dynamics": cfg.dynamics, "scenario": cfg.scenario, "pool": getattr(cfg, "pool", "shared"),
+        "env_steps": cfg.total_steps, "train_wall_seconds": round(train_seconds, 1),
+        "train_episodes": len(rows),
+        "train_success_running20_first_reached": {str(t): first_crossing(rows, t) for t in (0.5, 0.8, 0.9)},
+        "eval_episodes": EVAL_EPISODES, "eval_success_rate": summary.get("success_rate"), "eval": summary,
+        "hyperparameters": {k: v for k, v in cfg.to_dict().items() if k not in ("out", "resume")},
+    })
+
+
+if __name__ == "__main__":
+    main()
