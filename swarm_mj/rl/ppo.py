@@ -276,8 +276,10 @@ class PPOLearner:
         reward, crashed, final_state = self._last_step(next_obs, info, term_env | trunc_env)
         valid = self.active
         reward = reward + self.agent.cfg.crash_penalty * crashed  # only valid rows (the crash step) count
-        term = valid & (crashed | np.repeat(term_env, self.n))
-        trunc = valid & ~term & np.repeat(trunc_env, self.n)
+        # Only a crash is terminal. A round-up ends the episode but bootstraps like a truncation, as in
+        # the off-policy pool: the captured swarm would go on earning +100 a step.
+        term = valid & crashed
+        trunc = valid & ~term & np.repeat(term_env | trunc_env, self.n)
         t = self.rollout.add(obs, u, logp, value, reward, term, trunc, valid)
         if trunc.any() or self.rollout.full:
             v_next = self.agent.value({"state": final_state})  # V(final obs) at an episode end
