@@ -224,3 +224,16 @@ def test_learner_on_a_same_step_vector_env_uses_final_obs_and_info():
     one = PPOLearner(agent, num_envs=1)  # a 1-env vector env keeps its leading env axis
     assert one.act({"state": np.zeros((1, 5, 18), np.float32)}).shape == (1, 5, 2)
     assert one.act({"state": np.zeros((5, 18), np.float32)}).shape == (5, 2)
+
+
+def test_learner_round_up_bootstraps_and_only_a_crash_is_terminal():
+    obs_space, act_space = spaces_for(n=2)
+    agent = PPOAgent(obs_space, act_space, PPOConfig(rollout_steps=4, minibatch_size=4, epochs=1))
+    learner = PPOLearner(agent)
+    obs = lambda v: {"state": np.full((2, 18), v, np.float32)}  # noqa: E731
+    learner.act(obs(0))
+    learner.observe(obs(1), joint_info([100, 100], [0, 0]), True, False)  # rounded up: terminated, no crash
+    r = learner.rollout
+    np.testing.assert_array_equal(r.terminated[0], [0, 0])
+    np.testing.assert_array_equal(r.truncated[0], [1, 1])
+    np.testing.assert_allclose(r.bootstrap[0], agent.value(obs(1)), rtol=1e-6)
