@@ -62,6 +62,10 @@ class CompareConfig:
     learning_starts: int | None = None  # None: TrainConfig's 10,000 transitions
     checkpoint_every: int = 10_000
     skip_train: bool = False
+    # Overrides of the paper's hyperparameters, applied to every method alike (None: the paper's).
+    gamma: float | None = None
+    lr: float | None = None  # actor, critic and (SAC) alpha learning rates
+    batch_size: int | None = None  # SAC/DDPG batch, PPO minibatch
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,12 @@ def plan(cfg: CompareConfig) -> list[Method]:
 
 def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
     extra = {} if cfg.learning_starts is None else {"learning_starts": cfg.learning_starts}
+    if cfg.gamma is not None:
+        extra["gamma"] = cfg.gamma
+    if cfg.lr is not None:
+        extra.update(actor_lr=cfg.lr, critic_lr=cfg.lr, alpha_lr=cfg.lr)
+    if cfg.batch_size is not None:
+        extra["batch_size"] = cfg.batch_size
     return TrainConfig(algo=m.algo, pool=m.pool, scenario=m.scenario, obs=m.obs, dynamics=cfg.dynamics,
                        total_steps=cfg.total_steps, seed=seed, max_steps=cfg.max_steps, num_envs=cfg.num_envs,
                        checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
