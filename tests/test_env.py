@@ -26,6 +26,7 @@ def test_gymnasium_check_env(observation, dynamics):
     env.close()
 
 
+@pytest.mark.filterwarnings("ignore:reset options .* are ignored")  # the API test passes arbitrary options
 def test_pettingzoo_parallel_api():
     env = swarm_mj.parallel_env(dynamics="point_mass", max_steps=40)
     parallel_api_test(env, num_cycles=60)
