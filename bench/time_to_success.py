@@ -5,6 +5,9 @@ metrics, and where the success rate first crossed each threshold during training
 a running mean of 20 training episodes). Any TrainConfig flag may follow, e.g.
 
     MUJOCO_GL=egl python bench/time_to_success.py --obs state --dynamics point_mass --total-steps 150000
+
+An interrupted run is evaluated as it stands with `--resume RUN_DIR --total-steps N` (N at or below the
+steps it reached); a larger N continues its training first.
 """
 
 from __future__ import annotations
@@ -12,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # idle OpenMP threads must not spin on 2 cores
@@ -43,9 +45,7 @@ def first_crossing(rows: list[dict], threshold: float, window: int = 20) -> int 
 
 def main() -> None:
     cfg = tyro.cli(TrainConfig)
-    t0 = time.time()
-    out = train(cfg)
-    train_seconds = time.time() - t0
+    out = train(cfg)  # with --resume DIR and --total-steps at or below its steps: just evaluates DIR
     spec = ev.resolve_policy(str(out))
     result = ev.evaluate(spec, cfg.scenario, ev.episode_plan(EVAL_EPISODES, None, EVAL_SEED))
     summary = aggregate(result.per_episode)
@@ -53,7 +53,8 @@ def main() -> None:
     emit({
         "benchmark": "time_to_success", "run_dir": str(out), "algo": cfg.algo, "obs": cfg.obs,
         "dynamics": cfg.dynamics, "scenario": cfg.scenario, "pool": getattr(cfg, "pool", "shared"),
-        "env_steps": cfg.total_steps, "train_wall_seconds": round(train_seconds, 1),
+        "env_steps": rows[-1]["env_step"] if rows else 0,
+        "train_wall_seconds": rows[-1]["wall_seconds"] if rows else 0.0,  # the run's own clock, across resumes
         "train_episodes": len(rows),
         "train_success_running20_first_reached": {str(t): first_crossing(rows, t) for t in (0.5, 0.8, 0.9)},
         "eval_episodes": EVAL_EPISODES, "eval_success_rate": summary.get("success_rate"), "eval": summary,

@@ -11,6 +11,8 @@ from __future__ import annotations
 import functools
 import json
 import random
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -130,7 +132,23 @@ def log_learner(writer: SummaryWriter, bar: tqdm, metrics: dict[str, float], env
     writer.add_scalar("train/steps_per_second", bar.format_dict.get("rate") or 0.0, env_step)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def train(cfg: TrainConfig) -> Path:
+    # SIGTERM (kill, a scheduler's preemption) stops the run like Ctrl-C: checkpoint, then return.
+    # Jobs started in the background of a non-interactive shell ignore SIGINT, so this is their way out.
+    if threading.current_thread() is not threading.main_thread():
+        return _train(cfg)  # signal handlers can only be installed from the main thread
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return _train(cfg)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _train(cfg: TrainConfig) -> Path:
     if cfg.resume:
         cfg = resumed_config(cfg)
     out = Path(cfg.default_out())

@@ -122,3 +122,26 @@ def test_bad_config_values_and_cli_flags_raise():
         with pytest.raises(SystemExit):
             tyro.cli(TrainConfig, args=argv)
     assert tyro.cli(TrainConfig, args=["--algo", "ddpg", "--num-envs", "2"]).num_envs == 2
+
+
+def test_sigterm_checkpoints_and_stops_cleanly_then_resume_finishes(tmp_path, monkeypatch):
+    import os
+    import signal
+
+    import swarm_mj.train as loop
+
+    real = loop.record_episodes
+
+    def record_then_terminate(stats, reward, terminated, truncated, infos, counters):
+        if counters.env_steps == 120:
+            os.kill(os.getpid(), signal.SIGTERM)  # as `kill PID` or a scheduler's preemption would
+        return real(stats, reward, terminated, truncated, infos, counters)
+
+    monkeypatch.setattr(loop, "record_episodes", record_then_terminate)
+    out = train(small_config(tmp_path))
+    assert not (out / "policy.pt").exists()  # stopped early: no final policy
+    assert load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"] == 120
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is removed again
+    monkeypatch.setattr(loop, "record_episodes", real)
+    train(small_config(tmp_path, resume=str(out)))
+    assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] == 200
