@@ -1,16 +1,18 @@
 """Train a swarm round-up policy. `python train.py` = SAC, pixel observations, static scenario, paper
 hyperparameters, 300,000 env steps, output in runs/<timestamp>. `python train.py --help` lists flags."""
 
-import os
+import sys
 
-# Idle OpenMP workers must sleep, not spin: on a busy 2-core machine spinning threads made a torch
-# update 300x slower (0.5 vs 150 updates/s). Set before torch loads its OpenMP runtime.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+import tyro
 
-import tyro  # noqa: E402
-
-from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
-from swarm_mj.train import train  # noqa: E402
+from swarm_mj.rl.checkpoint import CheckpointError
+from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.train import train
 
 if __name__ == "__main__":
-    print(f"run directory: {train(tyro.cli(TrainConfig))}")
+    config = tyro.cli(TrainConfig)  # bad flags and values: tyro's one error box, exit code 2
+    try:
+        print(f"run directory: {train(config)}")
+    except (CheckpointError, ValueError) as err:  # a bad --resume directory or checkpoint: one line
+        print(f"train.py: error: {err}", file=sys.stderr)
+        sys.exit(2)

@@ -145,3 +145,19 @@ def test_sigterm_checkpoints_and_stops_cleanly_then_resume_finishes(tmp_path, mo
     monkeypatch.setattr(loop, "record_episodes", real)
     train(small_config(tmp_path, resume=str(out)))
     assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] == 200
+
+
+def test_train_cli_bad_resume_is_one_line_and_exit_code_2(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    (tmp_path / "run" / "checkpoints").mkdir(parents=True)
+    (tmp_path / "run" / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint at all")
+    script = Path(__file__).resolve().parent.parent / "train.py"
+    for target, message in ((tmp_path / "missing", "checkpoint not found"), (tmp_path / "run", "is corrupt")):
+        proc = subprocess.run([sys.executable, str(script), "--resume", str(target)], capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 2
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], proc.stderr

@@ -88,8 +88,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError) as err:
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {type(err).__name__}: "
-                              f"{str(err).splitlines()[0] if str(err) else ''}") from err
+        # The exception's class says enough; torch's own text would advise loading with weights_only=False.
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file ({type(err).__name__})") from err
     if not isinstance(ckpt, dict) or "format_version" not in ckpt:
         raise CheckpointError(f"checkpoint {path} is not a swarm_mj checkpoint (no format_version)")
     if ckpt["format_version"] != FORMAT_VERSION:
