@@ -17,7 +17,9 @@ from common import machine
 
 from swarm_mj.config import LAYOUTS
 from swarm_mj.eval_cli import slug
+from swarm_mj.report import write_text
 from swarm_mj.rl.loop_parts import read_metrics
+from swarm_mj.rl.train_config import TrainConfig
 
 # (column, report.json key, decimals), as in the paper's Table 5.
 COLUMNS = (("Efficiency", "efficiency_steps", 0), ("Safety—Obstacle", "min_obstacle_clearance", 2),
@@ -252,7 +254,8 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float) -> Path:
         f"(SAC pixel row only with --obs pixels); dynamics {cfg.dynamics}; training episode limit {cfg.max_steps}.",
         "- Hyperparameters: the paper's Tables 2-4 except, for every method alike: "
         + (", ".join(f"{k}={getattr(cfg, k)}" for k in ("gamma", "lr", "batch_size") if getattr(cfg, k) is not None)
-           or "none") + ".",
+           or "none") + f"; learner reward scale {TrainConfig.reward_scale} and crash penalty "
+        f"{TrainConfig.crash_penalty:,.0f} (README: not in the paper, never applied to the env's reward).",
         f"- Evaluation: {cfg.episodes} random layouts per scenario from seed {cfg.eval_seed}, plus the four fixed "
         f"layouts on static; episode limit {cfg.eval_max_steps or 600}.",
         f"- Machine: {mach.get('processor')}, {mach.get('cpu_count')} cores, GPU {mach.get('cuda') or 'none'}; "
@@ -274,6 +277,10 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float) -> Path:
         "\n## Reading (generated from the numbers above)\n",
         reading(summaries, {n: final_return(r) for n, r in pool_runs.items()}, cfg.total_steps),
     ]
+    # A reading written by people lives beside the figures, so regenerating the numbers keeps it.
+    human = fig_dir / "reading.md"
+    if human.is_file():
+        text += ["\n## Reading (by the developers)\n", human.read_text().strip(), ""]
     results.parent.mkdir(parents=True, exist_ok=True)
-    results.write_text("\n".join(text))
+    write_text(results, "\n".join(text))
     return results
