@@ -19,7 +19,6 @@ from swarm_mj.config import LAYOUTS
 from swarm_mj.eval_cli import slug
 from swarm_mj.report import write_text
 from swarm_mj.rl.loop_parts import read_metrics
-from swarm_mj.rl.train_config import TrainConfig
 
 # (column, report.json key, decimals), as in the paper's Table 5.
 COLUMNS = (("Efficiency", "efficiency_steps", 0), ("Safety—Obstacle", "min_obstacle_clearance", 2),
@@ -163,6 +162,15 @@ def final_return(runs: list[Path]) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+def learner_knobs(out: Path) -> str:
+    """The reward scale and crash penalty the runs were trained with, read from their config.json."""
+    seen = set()
+    for path in sorted(out.glob("*/config.json")):
+        c = json.loads(path.read_text())
+        seen.add((c.get("reward_scale"), c.get("crash_penalty")))
+    return "; ".join(f"learner reward scale {rs} and crash penalty {cp:,.0f}" for rs, cp in sorted(seen)) or "no runs"
+
+
 # ---- the reading, generated from the numbers -------------------------------------------------------
 def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float | None], total_steps: int) -> str:
     lines = [f"- Budget: {total_steps:,} env steps per run, {100 * total_steps / PAPER_STEPS:.1f}% of the paper's "
@@ -254,8 +262,7 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float) -> Path:
         f"(SAC pixel row only with --obs pixels); dynamics {cfg.dynamics}; training episode limit {cfg.max_steps}.",
         "- Hyperparameters: the paper's Tables 2-4 except, for every method alike: "
         + (", ".join(f"{k}={getattr(cfg, k)}" for k in ("gamma", "lr", "batch_size") if getattr(cfg, k) is not None)
-           or "none") + f"; learner reward scale {TrainConfig.reward_scale} and crash penalty "
-        f"{TrainConfig.crash_penalty:,.0f} (README: not in the paper, never applied to the env's reward).",
+           or "none") + f"; {learner_knobs(Path(cfg.out))} (README: not in the paper, never applied to the env's reward).",
         f"- Evaluation: {cfg.episodes} random layouts per scenario from seed {cfg.eval_seed}, plus the four fixed "
         f"layouts on static; episode limit {cfg.eval_max_steps or 600}.",
         f"- Machine: {mach.get('processor')}, {mach.get('cpu_count')} cores, GPU {mach.get('cuda') or 'none'}; "

@@ -77,8 +77,9 @@ class TrainConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     # Not in the paper; applied to what every learner (PPO too) stores, never to the env's reward.
-    reward_scale: float = 0.01  # keeps Q near unit scale (the paper's +100 a step gives Q ~ 5,000)
-    crash_penalty: float = -5000.0  # added on the crash step: a crash is as bad as -100 a step forever
+    # Chosen from measured runs (BENCHMARKS.md): 0.1 / -1,000 cut crashes fastest; 0.01 drowned the shaping.
+    reward_scale: float = 0.1  # Q near 500 instead of 5,000 (the paper's +100 a step)
+    crash_penalty: float = -1000.0  # added on the crash step: ten steps in the obstacle band's -100
     feature_dim: int = 64  # pixel encoder output width
     augment: bool = True  # random-shift augmentation of the actor's images
 
