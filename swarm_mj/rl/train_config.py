@@ -36,9 +36,9 @@ class TrainConfig:
     """Train a swarm policy on swarm_mj/RoundUp-v0: SAC, DDPG or PPO, on a shared or per-drone experience pool."""
 
     algo: Algo = "sac"
-    # shared: one actor/critic and one experience pool for the whole swarm (the paper); independent:
-    # each drone its own networks and pool (or PPO rollout), the ablation (swarm_mj.rl.independent).
     pool: Pool = "shared"
+    """shared: one actor/critic and one experience pool for the whole swarm (the paper); independent:
+    each drone its own networks and pool (or PPO rollout), the ablation (swarm_mj.rl.independent)."""
     scenario: Scenario = "static"
     obs: Observation = "pixels"  # pixels: CNN actor on gray+depth+proprio, critic on privileged state
     dynamics: Dynamics = "quadrotor"
