@@ -1,12 +1,15 @@
 """MuJoCo simulator layer: scene composition, dynamics, physics accessors, cameras.
 
-MUJOCO_GL must be chosen before mujoco/dm_control open a GL backend; headless EGL is the default here
-(a caller that exported another backend keeps it).
+MUJOCO_GL must be chosen before mujoco/dm_control open a GL backend. On a Linux machine without a
+display, headless EGL is the default; a caller that exported another backend keeps it, and machines
+with a display (or macOS, which has no EGL) keep MuJoCo's own default.
 """
 
 import os
+import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 from swarm_mj.sim.arena import build_mjcf, build_model  # noqa: E402
 from swarm_mj.sim.simulator import Simulator  # noqa: E402
