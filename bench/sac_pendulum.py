@@ -64,7 +64,7 @@ def run(args: Args) -> dict:
     for step in range(args.total_steps):
         action = env.action_space.sample() if step < args.learning_starts else agent.act(obs)
         next_obs, reward, terminated, truncated, _ = env.step(action)
-        pool.add(obs, action, np.array([reward], np.float32), next_obs, np.array([terminated], np.float32),
+        pool.add(obs, action, np.array([reward], np.float32), next_obs, np.array([0.0 if terminated else args.gamma], np.float32),
                  np.array([terminated or truncated]), np.array([0]))
         obs, episode_return = next_obs, episode_return + reward
         if terminated or truncated:

@@ -23,13 +23,12 @@ from gymnasium.vector import AutoresetMode
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from swarm_mj.rl.checkpoint import (atomic_write_text, check_compatible, load_checkpoint, rng_state, save_checkpoint,
-                                    set_rng_state)
+from swarm_mj.rl.checkpoint import (ActionHold, atomic_write_text, check_compatible, load_checkpoint, rng_state,
+                                    save_checkpoint, set_rng_state)
 from swarm_mj.rl.learners import build_learner
-# Re-exported: the pool tests and bench/time_to_success.py import these from here.
+# Re-exported: bench/time_to_success.py imports read_metrics from here.
 from swarm_mj.rl.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, load_arrays,  # noqa: F401
-                                    plot_learning_curve, read_metrics, record_episodes, save_arrays, store_step,
-                                    write_metrics)
+                                    plot_learning_curve, read_metrics, record_episodes, save_arrays, write_metrics)
 from swarm_mj.rl.train_config import TrainConfig
 
 RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "save_pool", "resume", "out")  # a resume may change these
@@ -102,12 +101,14 @@ def save_all(out: Path, cfg: TrainConfig, envs, learner, counters: Counters, np_
 # ---- the loop ---------------------------------------------------------------------------------------
 def evaluate(cfg: TrainConfig, learner, episodes: int, seed: int) -> dict[str, float]:
     env = make_env(cfg.env_id, cfg.env_kwargs())
+    act = ActionHold(learner.act, cfg.action_repeat)
     returns, successes = [], []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
+        act.reset()
         total, done, info = 0.0, False, {}
         while not done:
-            obs, reward, terminated, truncated, info = env.step(learner.act(obs, eval_mode=True))
+            obs, reward, terminated, truncated, info = env.step(act(obs, eval_mode=True))
             total += float(reward)
             done = terminated or truncated
         returns.append(total)

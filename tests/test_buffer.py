@@ -1,13 +1,15 @@
-"""The shared experience pool: next-frame alignment, terminal flags, memory bound, refusal."""
+"""The shared experience pool: next-frame alignment, discounts, n-step returns, memory bound, refusal;
+and the decision writer that fills it (held actions, crashed drones)."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from swarm_mj.rl.buffer import FramePool, StatePool, make_pool
-from swarm_mj.train import EpisodeStats, Counters, store_step
+from swarm_mj.rl.decisions import DecisionWriter
 
 HW = (8, 8)
+GAMMA = 0.9
 
 
 def pixel_shapes():
@@ -26,7 +28,7 @@ def frame(stream: int, episode: int, t: int, rows: int = 1) -> dict[str, np.ndar
 
 def feed(pool, n_streams: int, episodes: int, length: int, seed: int = 0) -> None:
     """Interleave streams whose episodes have random lengths up to `length`; alternate truncation
-    (last, not done) and termination (last and done)."""
+    (last, discount GAMMA) and termination (last, discount 0). Reward = t, action = t."""
     rng = np.random.default_rng(seed)
     for ep in range(episodes):
         lengths = rng.integers(1, length + 1, n_streams)
@@ -35,8 +37,9 @@ def feed(pool, n_streams: int, episodes: int, length: int, seed: int = 0) -> Non
                 if t >= lengths[s]:
                     continue
                 last = t == lengths[s] - 1
+                terminal = last and ep % 2 == 0
                 pool.add(frame(s, ep, t), np.full((1, 2), t, np.float32), np.array([float(t)], np.float32),
-                         frame(s, ep, t + 1), np.array([float(last and ep % 2 == 0)], np.float32),
+                         frame(s, ep, t + 1), np.array([0.0 if terminal else GAMMA], np.float32),
                          np.array([last]), np.array([s]))
 
 
@@ -80,44 +83,94 @@ def test_frame_pool_stores_each_frame_once():
     assert len(pool) == 11 and pool.num_transitions() == 10
 
 
-def test_state_pool_round_trip_and_flags():
-    pool = StatePool({"state": (18,)}, {"state": np.float32}, 2, capacity=50, seed=0)
-    feed(pool, n_streams=2, episodes=10, length=6)
-    b = pool.sample(500)
-    np.testing.assert_array_equal(b.next_obs["state"][:, 2].numpy(), b.obs["state"][:, 2].numpy() + 1)
+def both_pools(capacity: int, n_step: int, seed: int = 0):
+    shapes, dtypes = pixel_shapes()
+    return (FramePool(shapes, dtypes, 2, capacity=capacity, seed=seed, n_step=n_step),
+            StatePool({"state": (18,)}, {"state": np.float32}, 2, capacity=capacity, seed=seed, n_step=n_step))
+
+
+@pytest.mark.parametrize("capacity", [10_000, 41])  # 41: wraps many times, links get overwritten
+def test_n_step_returns_match_a_hand_sum_and_stop_at_episode_ends(capacity):
+    for pool in both_pools(capacity, n_step=3, seed=capacity):
+        feed(pool, n_streams=3, episodes=40, length=7, seed=5)
+        b = pool.sample(3000)
+        obs, nxt = b.obs["state"].numpy(), b.next_obs["state"].numpy()
+        np.testing.assert_array_equal(nxt[:, :2], obs[:, :2])  # same stream, same episode
+        t, steps = obs[:, 2], nxt[:, 2] - obs[:, 2]
+        assert set(np.unique(steps)) <= {1, 2, 3} and (steps == 3).any() and (steps < 3).any()
+        # reward t at step t: r_t + g r_(t+1) + g^2 r_(t+2) over the steps actually covered
+        expect = sum(np.where(j < steps, GAMMA ** j * (t + j), 0.0) for j in range(3))
+        np.testing.assert_allclose(b.reward.numpy(), expect, rtol=1e-5)
+        disc = b.discount.numpy()
+        bootstrap = disc > 0
+        np.testing.assert_allclose(disc[bootstrap], GAMMA ** steps[bootstrap], rtol=1e-5)
+        assert (~bootstrap).any() and (steps[~bootstrap] <= 3).all()  # a terminal inside the window: 0
+
+
+def test_one_step_pools_bootstrap_with_the_stored_discount():
+    for pool in both_pools(1000, n_step=1):
+        feed(pool, n_streams=2, episodes=10, length=6)
+        b = pool.sample(500)
+        np.testing.assert_array_equal(b.next_obs["state"][:, 2].numpy(), b.obs["state"][:, 2].numpy() + 1)
+        np.testing.assert_allclose(np.unique(b.discount.numpy()), [0.0, GAMMA], rtol=1e-6)
+
+
+def writer_step(writer, t: int, n: int, crashed: list[bool], terminated=False, truncated=False, reward=-1.0):
+    obs = {"state": frame(0, 0, t, rows=n)["state"][None]}
+    nxt = {"state": frame(0, 0, t + 1, rows=n)["state"][None]}
+    info = {"agent_rewards": np.full((1, n), reward), "crashed": np.array([crashed])}
+    infos = info | ({"final_info": info, "final_obs": np.array([{"state": nxt["state"][0]}], dtype=object)}
+                    if terminated or truncated else {})
+    executed = writer.hold(np.full((1, n, 2), t, np.float32), obs)
+    writer.write(nxt, np.array([terminated]), np.array([truncated]), infos)
+    return executed
+
+
+def state_pool(n: int, capacity: int = 100) -> StatePool:
+    space = gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (n, 18), np.float32)})
+    return make_pool(space, gym.spaces.Box(-1, 1, (n, 2), np.float32), capacity=capacity)
 
 
 def test_crashed_drone_is_terminal_once_and_silent_after_and_truncation_bootstraps():
     n = 3
-    space = gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (n, 18), np.float32)})
-    pool = make_pool(space, gym.spaces.Box(-1, 1, (n, 2), np.float32), capacity=100)
-    stats = EpisodeStats(np.zeros(1), np.zeros(1, int), np.ones((1, n), bool))
-    counters = Counters()
-
-    def step(t: int, crashed: list[bool], terminated: bool, truncated: bool, rounded_up: bool = False):
-        obs = {"state": frame(0, 0, t, rows=n)["state"][None]}
-        nxt = {"state": frame(0, 0, t + 1, rows=n)["state"][None]}
-        info = {"agent_rewards": np.full((1, n), -1.0), "crashed": np.array([crashed]), "rounded_up": np.array([rounded_up])}
-        infos = info | ({"final_info": info, "final_obs": np.array([{"state": nxt["state"][0]}], dtype=object)}
-                        if terminated or truncated else {})
-        counters.env_steps += 1
-        return store_step(pool, stats, obs, np.zeros((1, n, 2), np.float32), nxt, np.array([-3.0]),
-                          np.array([terminated]), np.array([truncated]), infos, counters, n,
-                          reward_scale=0.5, crash_penalty=-10.0)
-
-    step(0, [False, False, False], False, False)  # 3 rows
-    step(1, [False, True, False], False, False)  # drone 1 crashes: its row is terminal
-    step(2, [False, True, False], False, False)  # drone 1 writes nothing
-    rows = step(3, [False, True, False], False, True)  # truncation: not terminal
+    pool = state_pool(n)
+    writer = DecisionWriter(pool, 1, n, gamma=GAMMA, reward_scale=0.5, crash_penalty=-10.0)
+    writer_step(writer, 0, n, [False, False, False])  # 3 rows
+    writer_step(writer, 1, n, [False, True, False])  # drone 1 crashes: its row is terminal
+    writer_step(writer, 2, n, [False, True, False])  # drone 1 writes nothing
+    writer_step(writer, 3, n, [False, True, False], truncated=True)  # truncation: bootstraps
     assert len(pool) == 3 + 3 + 2 + 2
-    np.testing.assert_array_equal(pool.done[:10], [0, 0, 0, 0, 1, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(pool.discount[:10], [GAMMA] * 4 + [0.0] + [GAMMA] * 5)
     # (agent reward + crash penalty on the crash step) * reward scale
     np.testing.assert_allclose(pool.reward[:10], [-0.5] * 4 + [-5.5] + [-0.5] * 5)
-    assert rows and rows[0]["crashes"] == 1 and rows[0]["steps"] == 4
-    assert stats.alive.all()  # reset for the next episode
-    rows = step(4, [False, False, False], True, False, rounded_up=True)  # the round-up bootstraps
-    assert rows[0]["success"] == 1
-    np.testing.assert_array_equal(pool.done[10:13], [0, 0, 0])
+    assert writer.alive.all()  # reset for the next episode
+    writer_step(writer, 4, n, [False, False, False], terminated=True)  # the round-up bootstraps
+    np.testing.assert_allclose(pool.discount[10:13], [GAMMA] * 3)
+
+
+def test_held_actions_make_one_transition_per_decision_with_the_discounted_sum():
+    n, repeat = 2, 3
+    pool = state_pool(n)
+    writer = DecisionWriter(pool, 1, n, gamma=GAMMA, action_repeat=repeat)
+    executed = [writer_step(writer, t, n, [False, False], reward=float(t + 1))[0, 0, 0] for t in range(6)]
+    np.testing.assert_array_equal(executed, [0, 0, 0, 3, 3, 3])  # chosen at t = 0 and 3, held between
+    assert len(pool) == 2 * n
+    np.testing.assert_array_equal(pool.obs["state"][:4, 2], [0, 0, 3, 3])  # the decision's own obs
+    np.testing.assert_array_equal(pool.next_obs["state"][:4, 2], [3, 3, 6, 6])
+    np.testing.assert_array_equal(pool.action[:4, 0], [0, 0, 3, 3])
+    np.testing.assert_allclose(pool.reward[:2], 1 + 2 * GAMMA + 3 * GAMMA ** 2)
+    np.testing.assert_allclose(pool.discount[:4], GAMMA ** 3)
+    # A crash two steps into a decision ends that drone's decision there, terminal; an episode end
+    # one step into the next closes the other drone's with gamma^1.
+    writer_step(writer, 6, n, [False, False], reward=1.0)
+    writer_step(writer, 7, n, [True, False], reward=1.0)
+    assert len(pool) == 2 * n + 1
+    np.testing.assert_allclose(pool.reward[4], 1 + GAMMA) and np.testing.assert_allclose(pool.discount[4], 0.0)
+    writer_step(writer, 8, n, [True, False], reward=1.0, truncated=True)
+    assert len(pool) == 2 * n + 2
+    np.testing.assert_allclose(pool.reward[5], 1 + GAMMA + GAMMA ** 2)
+    np.testing.assert_allclose(pool.discount[5], GAMMA ** 3)
+    assert writer.deciding().all()  # the next episode starts with a fresh decision
 
 
 def test_frame_pool_memory_within_ten_percent_of_capacity_times_observation_bytes():

@@ -21,7 +21,7 @@ N = 3
 
 def small_config(tmp_path, **kw) -> TrainConfig:
     base = dict(env_id="FakeSwarm-v0", obs="state", dynamics="point_mass", num_drones=N, num_obstacles=0,
-                max_steps=20, total_steps=200, learning_starts=150, batch_size=32, checkpoint_every=100,
+                max_steps=20, total_steps=200, learning_starts=60, batch_size=32, checkpoint_every=100,
                 out=str(tmp_path / "run"), torch_threads=1)
     return TrainConfig(**(base | kw))
 
@@ -31,11 +31,11 @@ def spaces():
             gym.spaces.Box(-1, 1, (N, 2), np.float32))
 
 
-def saved_agent(path, algo="sac"):
+def saved_agent(path, algo="sac", train_config: dict | None = None):
     obs_space, act_space = spaces()
     agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=algo))
     save_checkpoint(path, algo=algo, env_kwargs={"observation": "state", "dynamics": "point_mass", "num_drones": N},
-                    obs_space=obs_space, act_space=act_space, train_config={}, agent=agent.state_dict(),
+                    obs_space=obs_space, act_space=act_space, train_config=train_config or {}, agent=agent.state_dict(),
                     counters={"env_steps": 7})
     return agent, obs_space
 
@@ -113,7 +113,10 @@ def test_resume_without_pool_refills_before_updating(tmp_path):
 def test_bad_config_values_and_cli_flags_raise():
     for bad, field in ((dict(algo="ppo2"), "algo"), (dict(obs="rgb"), "obs"), (dict(total_steps=0), "total_steps"),
                        (dict(gamma=1.0), "gamma"), (dict(num_envs=0), "num_envs"),
-                       (dict(pool_size=10), "pool_size"), (dict(camera_size=(2, 2)), "camera_size")):
+                       (dict(pool_size=10), "pool_size"), (dict(camera_size=(2, 2)), "camera_size"),
+                       (dict(action_repeat=0), "action_repeat"), (dict(n_step=1.5), "n_step"),
+                       (dict(algo="ppo", action_repeat=4), "action_repeat=4 is not allowed with algo='ppo'"),
+                       (dict(algo="ppo", n_step=3), "n_step")):
         with pytest.raises(ValueError, match=field):
             TrainConfig(**bad)
     with pytest.raises(ValueError, match="unknown train config keys"):
@@ -122,6 +125,28 @@ def test_bad_config_values_and_cli_flags_raise():
         with pytest.raises(SystemExit):
             tyro.cli(TrainConfig, args=argv)
     assert tyro.cli(TrainConfig, args=["--algo", "ddpg", "--num-envs", "2"]).num_envs == 2
+
+
+def test_decision_defaults_per_algorithm_and_for_older_saved_configs():
+    assert (TrainConfig().action_repeat, TrainConfig().n_step) == (4, 3)
+    assert (TrainConfig(algo="ppo").action_repeat, TrainConfig(algo="ppo").n_step) == (1, 1)
+    # A config saved before these fields existed is an every-step, one-step-target run: keep it so.
+    old = {k: v for k, v in TrainConfig().to_dict().items() if k not in ("action_repeat", "n_step")}
+    assert (TrainConfig.from_dict(old).action_repeat, TrainConfig.from_dict(old).n_step) == (1, 1)
+
+
+@pytest.mark.parametrize("repeat", [1, 3])
+def test_loaded_policy_holds_its_action_for_action_repeat_calls(tmp_path, repeat):
+    saved_agent(tmp_path / "a.pt", "sac", train_config=TrainConfig(action_repeat=repeat).to_dict())
+    policy = load_policy(tmp_path / "a.pt")
+    obs_space = spaces()[0]
+    obs_space.seed(1)
+    actions = [policy.act(obs_space.sample()) for _ in range(2 * repeat)]
+    for i in range(1, 2 * repeat):
+        same = np.array_equal(actions[i], actions[i - 1])
+        assert same == (i % repeat != 0), i  # a new decision exactly every `repeat` calls
+    policy.reset()  # a new episode decides at once
+    assert not np.array_equal(policy.act(obs_space.sample()), actions[-1])
 
 
 def test_sigterm_checkpoints_and_stops_cleanly_then_resume_finishes(tmp_path, monkeypatch):

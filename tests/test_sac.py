@@ -29,7 +29,7 @@ def filled_pool(obs_space, act_space, steps: int = 40):
     pool = make_pool(obs_space, act_space, capacity=1000, seed=0)
     for t in range(steps):
         pool.add(obs_space.sample(), act_space.sample(), np.random.randn(N).astype(np.float32), obs_space.sample(),
-                 (np.random.rand(N) < 0.1).astype(np.float32), np.full(N, t % 10 == 9), np.arange(N))
+                 np.where(np.random.rand(N) < 0.1, 0.0, 0.98).astype(np.float32), np.full(N, t % 10 == 9), np.arange(N))
     return pool
 
 

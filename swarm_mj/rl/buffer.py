@@ -1,9 +1,15 @@
 """The shared experience pool: one replay buffer that every drone of every env writes to.
 
-Writers call `add` once per env step with one row per *stream* (a drone in an env) that was still
-flying when it acted. `done` marks a true terminal (crash, or the round-up) and turns bootstrapping
-off; `last` marks the end of the stream's episode, which also covers truncation at max_steps (last but
-not done: the target still bootstraps). A crashed drone is simply not passed again until reset.
+Writers call `add` once per decision with one row per *stream* (a drone in an env) that was still
+flying when it acted. `discount` is what the next observation's value is worth: gamma^m for a decision
+that covered m env steps, 0 for a true terminal (a crash), so the critic's target is
+reward + discount * Q(next). `last` marks the end of the stream's episode, which also covers
+truncation at max_steps (last, discount > 0: the target still bootstraps). A crashed drone is simply
+not passed again until reset.
+
+Both pools link each transition to its stream's next one, so `n_step > 1` builds n-step returns at
+sample time, following the links until n decisions, a terminal, an episode end or an overwritten slot:
+reward r0 + d0 r1 + d0 d1 r2 ..., discount d0 d1 ... d(n-1), next observation that of the last one.
 
 `StatePool` stores obs and next_obs as float32 rows (small). `FramePool` stores every observation
 ONCE (gray/depth uint8, proprio, state) and links each transition to its next frame by slot index,
@@ -27,7 +33,7 @@ class Batch(NamedTuple):
     action: torch.Tensor
     reward: torch.Tensor
     next_obs: dict[str, torch.Tensor]
-    done: torch.Tensor
+    discount: torch.Tensor  # gamma^(env steps to next_obs); 0 after a terminal
 
 
 def check_fits(capacity: int, bytes_per_item: int, what: str) -> int:
@@ -47,7 +53,10 @@ class _Pool:
     """Shared plumbing: storage spec from the per-agent observation shapes, sampling to tensors."""
 
     def __init__(self, obs_shapes: dict[str, tuple[int, ...]], obs_dtypes: dict[str, np.dtype], act_dim: int,
-                 capacity: int, device: torch.device | str = "cpu", seed: int | None = None) -> None:
+                 capacity: int, device: torch.device | str = "cpu", seed: int | None = None, n_step: int = 1) -> None:
+        if not isinstance(n_step, int) or n_step < 1:
+            raise ValueError(f"n_step={n_step!r} is not allowed; it must be a positive integer")
+        self.n_step = n_step
         self.obs_shapes = {k: tuple(v) for k, v in obs_shapes.items()}
         self.obs_dtypes = {k: np.dtype(v) for k, v in obs_dtypes.items()}
         self.act_dim = act_dim
@@ -78,6 +87,23 @@ class _Pool:
     def _arrays(self) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
+    def _successor(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(next transition of each idx, whether that link still holds)."""
+        raise NotImplementedError
+
+    def _n_step(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n-step reward and discount of the transitions at idx, and the index whose next obs ends them."""
+        reward, discount, end = self.reward[idx].astype(np.float32), self.discount[idx].astype(np.float32), idx.copy()
+        for _ in range(self.n_step - 1):
+            nxt, ok = self._successor(end)
+            ok &= discount > 0
+            if not ok.any():
+                break
+            reward[ok] += discount[ok] * self.reward[nxt[ok]]
+            discount[ok] *= self.discount[nxt[ok]]
+            end[ok] = nxt[ok]
+        return reward, discount, end
+
     def __len__(self) -> int:
         return self.capacity if self.full else self.pos
 
@@ -98,40 +124,67 @@ class _Pool:
 
 
 class StatePool(_Pool):
-    """obs and next_obs stored side by side (an 18-float state is cheaper to copy than to index)."""
+    """obs and next_obs stored side by side (an 18-float state is cheaper to copy than to index), plus
+    each row's link to its stream's next row for n-step returns (`stamp` detects an overwritten one)."""
 
-    def __init__(self, obs_shapes, obs_dtypes, act_dim, capacity=800_000, device="cpu", seed=None) -> None:
-        super().__init__(obs_shapes, obs_dtypes, act_dim, capacity, device, seed)
-        check_fits(capacity, 2 * self.obs_bytes() + 4 * (act_dim + 2), "state pool")
+    def __init__(self, obs_shapes, obs_dtypes, act_dim, capacity=800_000, device="cpu", seed=None, n_step=1) -> None:
+        super().__init__(obs_shapes, obs_dtypes, act_dim, capacity, device, seed, n_step)
+        check_fits(capacity, 2 * self.obs_bytes() + 4 * (act_dim + 2) + 24, "state pool")
         self.obs, self.next_obs = self._alloc_obs(), self._alloc_obs()
         self.action = np.empty((capacity, act_dim), np.float32)
         self.reward = np.empty(capacity, np.float32)
-        self.done = np.empty(capacity, np.float32)
+        self.discount = np.empty(capacity, np.float32)
+        self.next_row = np.full(capacity, -1, np.int64)  # -1: no successor (yet, or ever)
+        self.next_stamp = np.full(capacity, -1, np.int64)
+        self.stamp = np.full(capacity, -1, np.int64)
+        self.writes = 0
+        self.current: dict[int, tuple[int, int]] = {}  # stream -> (row, stamp) of its latest transition
 
     def _arrays(self) -> dict[str, np.ndarray]:
         return {**{f"obs/{k}": v for k, v in self.obs.items()}, **{f"next_obs/{k}": v for k, v in self.next_obs.items()},
-                "action": self.action, "reward": self.reward, "done": self.done}
+                "action": self.action, "reward": self.reward, "discount": self.discount, "next_row": self.next_row,
+                "next_stamp": self.next_stamp, "stamp": self.stamp}
 
-    def add(self, obs: Obs, action: np.ndarray, reward: np.ndarray, next_obs: Obs, done: np.ndarray,
+    def add(self, obs: Obs, action: np.ndarray, reward: np.ndarray, next_obs: Obs, discount: np.ndarray,
             last: np.ndarray, stream: np.ndarray) -> None:
-        del last, stream  # rows are self-contained here
         i = (self.pos + np.arange(len(action))) % self.capacity
         for k in self.obs:
             self.obs[k][i] = obs[k]
             self.next_obs[k][i] = next_obs[k]
-        self.action[i], self.reward[i], self.done[i] = action, reward, done
+        self.action[i], self.reward[i], self.discount[i] = action, reward, discount
+        self.stamp[i] = self.writes + np.arange(len(i))
+        self.writes += len(i)
+        self.next_row[i] = -1
+        for row, s, end in zip(i.tolist(), np.asarray(stream).tolist(), np.asarray(last).tolist()):
+            prev = self.current.pop(s, None)
+            if prev is not None and self.stamp[prev[0]] == prev[1]:
+                self.next_row[prev[0]], self.next_stamp[prev[0]] = row, self.stamp[row]
+            if not end:
+                self.current[s] = (row, int(self.stamp[row]))
         self.full = self.full or self.pos + len(action) >= self.capacity
         self.pos = (self.pos + len(action)) % self.capacity
 
+    def _successor(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        nxt = self.next_row[idx]
+        ok = nxt >= 0
+        ok[ok] = self.stamp[nxt[ok]] == self.next_stamp[idx[ok]]
+        return nxt, ok
+
     def sample(self, batch_size: int) -> Batch:
         idx = self.rng.integers(0, len(self), batch_size)
-        return Batch(self._obs_tensors(self.obs, idx), self._tensor(self.action[idx]), self._tensor(self.reward[idx]),
-                     self._obs_tensors(self.next_obs, idx), self._tensor(self.done[idx]))
+        reward, discount, end = self._n_step(idx)
+        return Batch(self._obs_tensors(self.obs, idx), self._tensor(self.action[idx]), self._tensor(reward),
+                     self._obs_tensors(self.next_obs, end), self._tensor(discount))
+
+    def load_state_dict(self, data: dict[str, np.ndarray]) -> None:
+        super().load_state_dict(data)
+        self.writes = int(self.stamp[: len(self)].max()) + 1 if len(self) else 0
+        self.current.clear()
 
 
 class FramePool(_Pool):
     """Each slot holds one frame and, once the stream has acted from it, that transition's action,
-    reward, done flag and the slot index of its next frame.
+    reward, discount and the slot index of its next frame.
 
     - A stream's first frame is written on its first `add`; every `add` then writes only next_obs.
     - An episode's final next-frame occupies a slot whose `valid` flag stays 0: it is a next
@@ -141,13 +194,13 @@ class FramePool(_Pool):
       and the transition is no longer sampled.
     """
 
-    def __init__(self, obs_shapes, obs_dtypes, act_dim, capacity=200_000, device="cpu", seed=None) -> None:
-        super().__init__(obs_shapes, obs_dtypes, act_dim, capacity, device, seed)
+    def __init__(self, obs_shapes, obs_dtypes, act_dim, capacity=200_000, device="cpu", seed=None, n_step=1) -> None:
+        super().__init__(obs_shapes, obs_dtypes, act_dim, capacity, device, seed, n_step)
         check_fits(capacity, self.obs_bytes() + 4 * (act_dim + 2) + 8 + 8 + 8 + 1, "pixel pool")
         self.frames = self._alloc_obs()
         self.action = np.empty((capacity, act_dim), np.float32)
         self.reward = np.empty(capacity, np.float32)
-        self.done = np.empty(capacity, np.float32)
+        self.discount = np.empty(capacity, np.float32)
         self.next_idx = np.empty(capacity, np.int64)
         self.next_stamp = np.empty(capacity, np.int64)
         self.stamp = np.full(capacity, -1, np.int64)  # -1: never written (np.full touches only 8 B/slot)
@@ -157,7 +210,7 @@ class FramePool(_Pool):
 
     def _arrays(self) -> dict[str, np.ndarray]:
         return {**{f"frames/{k}": v for k, v in self.frames.items()}, "action": self.action, "reward": self.reward,
-                "done": self.done, "next_idx": self.next_idx, "next_stamp": self.next_stamp, "stamp": self.stamp,
+                "discount": self.discount, "next_idx": self.next_idx, "next_stamp": self.next_stamp, "stamp": self.stamp,
                 "valid": self.valid}
 
     def _write_frame(self, obs: Obs, row: int) -> int:
@@ -171,14 +224,14 @@ class FramePool(_Pool):
         self.full = self.full or self.pos == 0
         return i
 
-    def add(self, obs: Obs, action: np.ndarray, reward: np.ndarray, next_obs: Obs, done: np.ndarray,
+    def add(self, obs: Obs, action: np.ndarray, reward: np.ndarray, next_obs: Obs, discount: np.ndarray,
             last: np.ndarray, stream: np.ndarray) -> None:
         for row, s in enumerate(np.asarray(stream).tolist()):
             cur, stamp = self.current.get(s, (-1, -1))
             if cur < 0 or self.stamp[cur] != stamp:  # new episode, or its frame was overwritten meanwhile
                 cur = self._write_frame(obs, row)
             nxt = self._write_frame(next_obs, row)
-            self.action[cur], self.reward[cur], self.done[cur] = action[row], reward[row], done[row]
+            self.action[cur], self.reward[cur], self.discount[cur] = action[row], reward[row], discount[row]
             self.next_idx[cur], self.next_stamp[cur] = nxt, self.stamp[nxt]
             self.valid[cur] = True
             if last[row]:
@@ -191,6 +244,12 @@ class FramePool(_Pool):
         linked = idx[ok]  # next_idx of an invalid slot is uninitialised memory: look only at valid ones
         ok[ok] = self.stamp[self.next_idx[linked]] == self.next_stamp[linked]
         return ok
+
+    def _successor(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # The next transition lives in the next frame's slot, once the stream has acted from that frame.
+        nxt = self.next_idx[idx]
+        ok = self.valid[nxt] & (self.stamp[nxt] == self.next_stamp[idx])
+        return nxt, ok
 
     def num_transitions(self) -> int:
         n = len(self)
@@ -207,9 +266,9 @@ class FramePool(_Pool):
             bad = ~self.sampleable(idx)
         if bad.any():
             raise RuntimeError("the pool holds no sampleable transition yet")
-        nxt = self.next_idx[idx]
-        return Batch(self._obs_tensors(self.frames, idx), self._tensor(self.action[idx]), self._tensor(self.reward[idx]),
-                     self._obs_tensors(self.frames, nxt), self._tensor(self.done[idx]))
+        reward, discount, end = self._n_step(idx)
+        return Batch(self._obs_tensors(self.frames, idx), self._tensor(self.action[idx]), self._tensor(reward),
+                     self._obs_tensors(self.frames, self.next_idx[end]), self._tensor(discount))
 
     def load_state_dict(self, data: dict[str, np.ndarray]) -> None:
         super().load_state_dict(data)
@@ -217,9 +276,10 @@ class FramePool(_Pool):
         self.current.clear()
 
 
-def make_pool(obs_space, act_space, capacity: int, device="cpu", seed: int | None = None) -> StatePool | FramePool:
+def make_pool(obs_space, act_space, capacity: int, device="cpu", seed: int | None = None,
+              n_step: int = 1) -> StatePool | FramePool:
     """Pick the pool from the env's joint observation space (Dict of (N, ...) boxes): frames -> FramePool."""
     shapes = {k: tuple(s.shape[1:]) for k, s in obs_space.spaces.items()}
     dtypes = {k: s.dtype for k, s in obs_space.spaces.items()}
     cls = FramePool if "gray" in shapes else StatePool
-    return cls(shapes, dtypes, int(act_space.shape[-1]), capacity, device, seed)
+    return cls(shapes, dtypes, int(act_space.shape[-1]), capacity, device, seed, n_step)

@@ -125,8 +125,30 @@ def spaces_from(ckpt: dict) -> tuple[gym.spaces.Dict, gym.spaces.Box]:
 
 
 # ---- evaluation hook -------------------------------------------------------------------------------
+class ActionHold:
+    """A policy's `act` that decides every `repeat` calls and repeats its action in between: the
+    evaluation side of TrainConfig.action_repeat. `reset()` at each episode start."""
+
+    def __init__(self, act: Callable[..., np.ndarray], repeat: int) -> None:
+        self._act, self.repeat = act, repeat
+        self._held: np.ndarray | None = None
+        self._age = 0
+
+    def reset(self) -> None:
+        self._held = None
+
+    def __call__(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
+        if self._held is None or self._age >= self.repeat:
+            self._held, self._age = np.asarray(self._act(obs, eval_mode=eval_mode)), 0
+        self._age += 1
+        return self._held.copy()
+
+
 class Policy:
-    """A trained swarm policy: joint env observation dict in, (N, act_dim) actions in [-1, 1] out."""
+    """A trained swarm policy: joint env observation dict in, (N, act_dim) actions in [-1, 1] out.
+
+    It decides every `action_repeat` calls, as it did in training, and repeats its action in between;
+    call `reset()` at each episode start (the evaluator does)."""
 
     def __init__(self, ckpt: dict, device: str | torch.device = "cpu") -> None:
         self.algo: str = ckpt["algo"]
@@ -134,10 +156,15 @@ class Policy:
         self.observation: str = ckpt["observation"]
         self.dynamics: str = ckpt.get("dynamics") or self.env_kwargs.get("dynamics", "")
         self.counters: dict = dict(ckpt["counters"])
-        self._learner = build_policy(ckpt, torch.device(device))
+        # Checkpoints from before action_repeat existed acted every step.
+        self.action_repeat: int = int(ckpt["train_config"].get("action_repeat", 1))
+        self._hold = ActionHold(build_policy(ckpt, torch.device(device)).act, self.action_repeat)
+
+    def reset(self) -> None:
+        self._hold.reset()
 
     def act(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
-        return self._learner.act(obs, eval_mode=eval_mode)
+        return self._hold(obs, eval_mode=eval_mode)
 
 
 def build_policy(ckpt: dict, device: torch.device):

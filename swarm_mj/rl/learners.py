@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from swarm_mj.rl.buffer import make_pool
-from swarm_mj.rl.loop_parts import write_transitions
+from swarm_mj.rl.decisions import DecisionWriter
 from swarm_mj.rl.offpolicy import OffPolicyAgent
 from swarm_mj.rl.ppo import PPOAgent, PPOLearner
 from swarm_mj.rl.train_config import TrainConfig
@@ -29,15 +29,17 @@ from swarm_mj.rl.train_config import TrainConfig
 class OffPolicyLearner:
     """An OffPolicyAgent and its experience pool, with the update schedule: uniform random actions
     until the first update (CleanRL), then `updates_per_step` updates per env step (fractions carry
-    over in `update_debt`) once the pool holds `learning_starts` transitions."""
+    over in `update_debt`) once the pool holds `learning_starts` transitions. Actions are chosen every
+    `action_repeat` env steps and held in between (swarm_mj.rl.decisions writes the pool)."""
 
     def __init__(self, agent: OffPolicyAgent, pool, num_envs: int, num_drones: int, *, learning_starts: int,
-                 batch_size: int, updates_per_step: float, reward_scale: float, crash_penalty: float) -> None:
+                 batch_size: int, updates_per_step: float, reward_scale: float, crash_penalty: float,
+                 action_repeat: int = 1) -> None:
         self.agent, self.pool = agent, pool
         self.num_envs, self.num_drones = num_envs, num_drones
         self.learning_starts, self.batch_size, self.updates_per_step = learning_starts, batch_size, updates_per_step
-        self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
-        self.alive = np.ones((num_envs, num_drones), bool)
+        self.writer = DecisionWriter(pool, num_envs, num_drones, gamma=agent.cfg.gamma, action_repeat=action_repeat,
+                                     reward_scale=reward_scale, crash_penalty=crash_penalty)
         self.update_debt = 0.0
         self.rng = np.random.default_rng(0)
 
@@ -51,13 +53,17 @@ class OffPolicyLearner:
     def explore(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         shape = (self.num_envs, self.num_drones, self.agent.act_dim)
         if self.agent.num_updates == 0:
-            return self.rng.uniform(-1.0, 1.0, shape).astype(np.float32)
-        flat = {k: v.reshape(self.num_envs * self.num_drones, *v.shape[2:]) for k, v in obs.items()}
-        return self.agent.act(flat).reshape(shape)
+            fresh = self.rng.uniform(-1.0, 1.0, shape).astype(np.float32)
+        elif self.writer.deciding().any():
+            flat = {k: v.reshape(self.num_envs * self.num_drones, *v.shape[2:]) for k, v in obs.items()}
+            fresh = self.agent.act(flat).reshape(shape)
+        else:
+            fresh = self.writer.held
+        return self.writer.hold(fresh, obs)
 
     def observe(self, obs, actions, next_obs, terminated, truncated, infos) -> dict[str, float] | None:
-        write_transitions(self.pool, self.alive, obs, actions, next_obs, terminated, truncated, infos,
-                          self.reward_scale, self.crash_penalty)
+        del obs, actions  # the writer holds the decision's own observation and action
+        self.writer.write(next_obs, terminated, truncated, infos)
         if len(self.pool) < self.learning_starts:
             return None
         self.update_debt += self.updates_per_step * self.num_envs
@@ -134,11 +140,11 @@ def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.space
     if cfg.algo in ("sac", "ddpg"):
         agent = OffPolicyAgent(obs_space, act_space, cfg.agent_config(), device)
         capacity = max(cfg.batch_size, cfg.pool_capacity // share)
-        pool = make_pool(obs_space, act_space, capacity, device, seed=seed)
+        pool = make_pool(obs_space, act_space, capacity, device, seed=seed, n_step=cfg.n_step)
         return OffPolicyLearner(agent, pool, cfg.num_envs, int(act_space.shape[0]),
                                 learning_starts=math.ceil(cfg.learning_starts / share), batch_size=cfg.batch_size,
                                 updates_per_step=cfg.updates_per_step, reward_scale=cfg.reward_scale,
-                                crash_penalty=cfg.crash_penalty)
+                                crash_penalty=cfg.crash_penalty, action_repeat=cfg.action_repeat)
     raise ValueError(f"algo={cfg.algo!r} has no learner")
 
 

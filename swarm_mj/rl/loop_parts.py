@@ -1,5 +1,6 @@
 """Pieces of the training loop that every learner shares: counters, the per-episode bookkeeping that
-becomes metrics.csv, the off-policy pool writer, and the metrics / learning-curve / pool files.
+becomes metrics.csv, and the metrics / learning-curve / pool files (the off-policy pool writer is
+swarm_mj.rl.decisions).
 
 Episode bookkeeping reads only the env's team reward and info, never a learner, so SAC, DDPG and PPO
 (shared or independent) produce the same metrics.csv rows.
@@ -15,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_mj.rl.buffer import FramePool, StatePool
 from swarm_mj.rl.checkpoint import atomic_write, atomic_write_text
 
 METRIC_FIELDS = ("env_step", "episode", "team_return", "success", "steps", "crashes", "wall_seconds")
@@ -40,44 +40,13 @@ class EpisodeStats:
     """Running per-env episode sums, reset when that env's episode ends."""
     team_return: np.ndarray
     steps: np.ndarray
-    alive: np.ndarray | None = None  # (K, N) drones still flying; only store_step's callers need it
     rows: list[dict] = field(default_factory=list)
 
 
-def step_info(infos: dict, k: int, ended: bool) -> dict:
+def step_info(infos: dict, k: int, ended: bool, keys: tuple[str, ...] = INFO_KEYS) -> dict:
     """Env k's info of the step just taken: after a SAME_STEP autoreset it is in final_info."""
     source = infos["final_info"] if ended else infos
-    return {key: source[key][k] for key in INFO_KEYS}
-
-
-def shaped_reward(agent_rewards, crashed, reward_scale: float, crash_penalty: float) -> np.ndarray:
-    """What a learner stores: (agent reward + crash_penalty if the drone crashed) * reward_scale.
-    The env's own reward (and so metrics.csv) is never changed."""
-    return (np.asarray(agent_rewards, np.float64) + crash_penalty * np.asarray(crashed, bool)) * reward_scale
-
-
-# ---- one env step -----------------------------------------------------------------------------------
-def write_transitions(pool: StatePool | FramePool, alive: np.ndarray, obs: dict, actions: np.ndarray,
-                      next_obs: dict, terminated: np.ndarray, truncated: np.ndarray, infos: dict,
-                      reward_scale: float = 1.0, crash_penalty: float = 0.0) -> None:
-    """Write every flying drone's transition (stream id = env * N + drone); update `alive` in place."""
-    n_drones = alive.shape[1]
-    for k in range(len(actions)):
-        ended = bool(terminated[k] or truncated[k])
-        info = step_info(infos, k, ended)
-        real_next = infos["final_obs"][k] if ended else {key: v[k] for key, v in next_obs.items()}
-        crashed = np.asarray(info["crashed"], bool)
-        flying = alive[k]
-        # Terminal (no bootstrap) only for a drone that crashed this step. The round-up ends the episode
-        # but bootstraps: the captured swarm would go on earning +100 a step, and a terminal there would
-        # teach the drones to put off the capture. Truncation ends the stream and bootstraps too.
-        done = crashed[flying]
-        if flying.any():
-            reward = shaped_reward(info["agent_rewards"], crashed, reward_scale, crash_penalty)
-            pool.add({key: v[k][flying] for key, v in obs.items()}, actions[k][flying],
-                     reward.astype(np.float32)[flying], {key: v[flying] for key, v in real_next.items()},
-                     done.astype(np.float32), done | ended, np.flatnonzero(flying) + k * n_drones)
-        alive[k] = True if ended else ~crashed
+    return {key: source[key][k] for key in keys}
 
 
 def record_episodes(stats: EpisodeStats, team_reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
@@ -97,16 +66,6 @@ def record_episodes(stats: EpisodeStats, team_reward: np.ndarray, terminated: np
                          "wall_seconds": round(counters.wall_seconds, 2)})
         stats.team_return[k], stats.steps[k] = 0.0, 0
     return finished
-
-
-def store_step(pool: StatePool | FramePool, stats: EpisodeStats, obs: dict, actions: np.ndarray, next_obs: dict,
-               team_reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, infos: dict,
-               counters: Counters, n_drones: int, reward_scale: float = 1.0, crash_penalty: float = 0.0) -> list[dict]:
-    """Both halves at once, with the flying mask kept in stats.alive (the pool's own tests drive this)."""
-    del n_drones  # read from stats.alive
-    write_transitions(pool, stats.alive, obs, actions, next_obs, terminated, truncated, infos, reward_scale,
-                      crash_penalty)
-    return record_episodes(stats, team_reward, terminated, truncated, infos, counters)
 
 
 # ---- files ------------------------------------------------------------------------------------------

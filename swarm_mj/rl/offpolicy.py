@@ -119,7 +119,8 @@ class OffPolicyAgent:
             next_q = self.critic_target(batch.next_obs["state"], next_action).min(dim=0).values
             if self.sac:
                 next_q = next_q - alpha * next_logp
-            target = batch.reward + self.cfg.gamma * (1.0 - batch.done) * next_q
+            # The pool's discount is gamma^(env steps to next_obs), 0 after a crash (see buffer.py).
+            target = batch.reward + batch.discount * next_q
         q = self.critic(batch.obs["state"], batch.action)
         # Sum over the ensemble of per-Q MSEs: the twin losses of CleanRL in one expression.
         return F.mse_loss(q, target.expand_as(q), reduction="none").mean(dim=1).sum()

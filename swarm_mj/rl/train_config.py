@@ -22,6 +22,11 @@ from swarm_mj.rl.ppo import PPOConfig
 ALGOS = ("sac", "ddpg", "ppo")
 POOLS = ("shared", "independent")
 DEVICES = ("auto", "cpu", "cuda")
+# Chosen from measured runs (BENCHMARKS.md, "Action repeat and n-step"); not in the paper.
+OFF_POLICY_DEFAULTS = {"action_repeat": 4, "n_step": 3}
+# Fields added after the first release: a saved config without them is an older run, which acted every
+# step with one-step targets; resuming it must not silently change that.
+LEGACY_DEFAULTS = {"action_repeat": 1, "n_step": 1}
 Algo = Literal["sac", "ddpg", "ppo"]
 Pool = Literal["shared", "independent"]
 Scenario = Literal["static", "dynamic", "evasive"]
@@ -67,6 +72,11 @@ class TrainConfig:
     tau: float = 0.005
     learning_starts: int = 10_000  # transitions in the pool before the first update
     updates_per_step: float = 1.0  # gradient updates per env step (fractions accumulate)
+    action_repeat: int | None = None
+    """env steps each decision of the policy is held for (None: 4 for sac/ddpg, 1 for ppo); not in the
+    paper. A checkpoint's policy holds its actions the same way when evaluated."""
+    n_step: int | None = None
+    """decisions summed into each critic target (None: 3 for sac/ddpg; ppo uses GAE and needs 1)."""
     exploration_noise: float = 0.1  # DDPG
     # PPO, paper Table 4 (gamma, actor_lr, critic_lr and batch_size above are shared with it).
     ppo_epochs: int = 10  # "update times": passes over each rollout
@@ -91,6 +101,10 @@ class TrainConfig:
     torch_threads: int = 2
 
     def __post_init__(self) -> None:
+        off_policy = self.algo != "ppo"
+        for name in ("action_repeat", "n_step"):
+            if getattr(self, name) is None:
+                setattr(self, name, OFF_POLICY_DEFAULTS[name] if off_policy else 1)
         self.validate()
 
     def validate(self) -> None:
@@ -103,6 +117,12 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
+        for name in ("action_repeat", "n_step"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
+            if self.algo == "ppo" and value != 1:
+                raise ValueError(f"{name}={value!r} is not allowed with algo='ppo'; PPO acts every step and uses GAE (use 1)")
         for name in ("learning_starts", "eval_every"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
@@ -170,7 +190,7 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown train config keys {unknown}; known: {sorted(known)}")
-        data = dict(data)
+        data = LEGACY_DEFAULTS | dict(data)
         if "camera_size" in data:
             data["camera_size"] = tuple(data["camera_size"])
         return cls(**data)

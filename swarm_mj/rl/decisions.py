@@ -1,0 +1,84 @@
+"""From env steps to the pool's transitions: action repeat, discounted reward sums, crashed drones.
+
+The policy decides every `action_repeat` env steps (per env) and holds its action in between; one
+transition per drone and decision goes to the pool:
+
+    (obs at the decision, held action, sum_j gamma^j r_j over the steps it covered, next obs, discount)
+
+with discount = gamma^(steps covered), or 0 if the drone crashed (the only terminal). A decision ends
+early when its episode ends (round-up or truncation: it still bootstraps) or for a drone that crashes;
+a crashed drone writes nothing more until its env resets. Stream id = env * N + drone. With
+action_repeat = 1 this is the plain one-transition-per-step writer.
+
+Why hold actions: one 50 ms step of a 2 m/s^2 acceleration moves the velocity by 0.1 m/s, so the
+critic's Q differs across actions by less than its own noise (measured: the Q of 8 compass actions
+spanned 0.5 of a -10 value); a held decision makes each action's effect visible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_mj.rl.buffer import FramePool, StatePool
+from swarm_mj.rl.loop_parts import step_info
+
+
+def shaped_reward(agent_rewards, crashed, reward_scale: float, crash_penalty: float) -> np.ndarray:
+    """What a learner stores: (agent reward + crash_penalty if the drone crashed) * reward_scale.
+    The env's own reward (and so metrics.csv) is never changed."""
+    return (np.asarray(agent_rewards, np.float64) + crash_penalty * np.asarray(crashed, bool)) * reward_scale
+
+
+class DecisionWriter:
+    def __init__(self, pool: StatePool | FramePool, num_envs: int, num_drones: int, *, gamma: float,
+                 action_repeat: int = 1, reward_scale: float = 1.0, crash_penalty: float = 0.0) -> None:
+        self.pool, self.gamma, self.action_repeat = pool, gamma, action_repeat
+        self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
+        self.n_drones = num_drones
+        self.alive = np.ones((num_envs, num_drones), bool)  # drones that have not crashed this episode
+        self.since = np.zeros(num_envs, np.int64)  # env steps into the current decision
+        self.reward_sum = np.zeros((num_envs, num_drones))
+        self.held: np.ndarray | None = None  # (K, N, A) the actions being held
+        self.start_obs: dict[str, np.ndarray] | None = None  # (K, N, ...) observations they were chosen on
+
+    def deciding(self) -> np.ndarray:
+        """(K,) envs whose policy picks a fresh action this step."""
+        return self.since == 0
+
+    def hold(self, fresh: np.ndarray, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The actions to execute: `fresh` for the deciding envs (remembered with their obs), the held
+        ones elsewhere."""
+        new = self.deciding()
+        if self.held is None:
+            self.held = np.array(fresh, np.float32)
+            self.start_obs = {k: np.array(v) for k, v in obs.items()}
+        for k in np.flatnonzero(new):
+            self.held[k] = fresh[k]
+            for key, v in obs.items():
+                self.start_obs[key][k] = v[k]
+        return self.held.copy()
+
+    def write(self, next_obs: dict, terminated: np.ndarray, truncated: np.ndarray, infos: dict) -> None:
+        """Account the step just taken (call once per env step, after `hold`)."""
+        for k in range(len(self.since)):
+            ended = bool(terminated[k] or truncated[k])
+            info = step_info(infos, k, ended, ("agent_rewards", "crashed"))
+            crashed = np.asarray(info["crashed"], bool)
+            flying = self.alive[k]
+            reward = shaped_reward(info["agent_rewards"], crashed, self.reward_scale, self.crash_penalty)
+            self.reward_sum[k, flying] += self.gamma ** self.since[k] * reward[flying]
+            self.since[k] += 1
+            decided = ended or self.since[k] >= self.action_repeat
+            crashed_now = crashed & flying
+            rows = np.flatnonzero(flying & (crashed_now | decided))
+            if len(rows):
+                real_next = infos["final_obs"][k] if ended else {key: v[k] for key, v in next_obs.items()}
+                discount = np.where(crashed_now, 0.0, self.gamma ** self.since[k])[rows]
+                self.pool.add({key: v[k][rows] for key, v in self.start_obs.items()}, self.held[k][rows],
+                              self.reward_sum[k][rows].astype(np.float32), {key: v[rows] for key, v in real_next.items()},
+                              discount.astype(np.float32), (crashed_now | ended)[rows], rows + k * self.n_drones)
+                self.reward_sum[k][rows] = 0.0
+            self.alive[k] = True if ended else ~crashed
+            if decided:
+                self.since[k] = 0
+                self.reward_sum[k] = 0.0
