@@ -74,6 +74,7 @@ class EnvConfig:
     target_speed: float = 0.6  # dynamic: speed along the known trajectory (slower than the drones)
     evasive_speed: float = 1.2  # evasive: flee speed, still below v_max
     # Task.
+    approach_range: tuple[float, float] = (16.0, 21.0)  # m, swarm centre to target in random layouts
     d_goal: float = 2.0
     hold_steps: int = 10
     camera_fovy_deg: float = 90.0
@@ -100,6 +101,14 @@ class EnvConfig:
             raise ValueError(f"region_low={self.region_low!r} must be below region_high={self.region_high!r}")
         if self.obstacle_height <= self.altitude:
             raise ValueError(f"obstacle_height={self.obstacle_height!r} must exceed altitude={self.altitude!r}")
+        try:
+            near, far = (float(v) for v in self.approach_range)
+        except (TypeError, ValueError):
+            raise ValueError(f"approach_range={self.approach_range!r} is not allowed; it must be (near, far) in metres") from None
+        if not (math.isfinite(near) and math.isfinite(far) and self.d_goal < near <= far <= self.region_high - self.region_low):
+            raise ValueError(f"approach_range={self.approach_range!r} is not allowed; it must satisfy d_goal={self.d_goal} "
+                             f"< near <= far <= {self.region_high - self.region_low} (the region's width)")
+        object.__setattr__(self, "approach_range", (near, far))
         camera = _image_size("camera_size", self.camera_size)
         object.__setattr__(self, "camera_size", camera)
         object.__setattr__(self, "gray_hw", camera if self.gray_size is None else _image_size("gray_size", self.gray_size))

@@ -131,6 +131,8 @@ def env_kwargs_for(spec: PolicySpec, scenario: str, max_steps: int | None) -> di
     kw["scenario"] = scenario
     # Every method is judged over the same episode limit (the env default, 600), not its training one.
     kw["max_steps"] = max_steps if max_steps is not None else EnvConfig().max_steps
+    # ... and from the same start distribution, whatever a policy's training started it from.
+    kw["approach_range"] = list(EnvConfig().approach_range)
     try:
         EnvConfig(**kw)  # validates every keyword up front, before any episode or output
     except (TypeError, ValueError) as exc:

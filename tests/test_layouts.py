@@ -41,6 +41,24 @@ def test_random_layouts_are_valid_and_seeded():
     np.testing.assert_array_equal(a.obstacles, b.obstacles)
 
 
+def test_a_wider_approach_range_keeps_layouts_valid_and_spans_it():
+    cfg = EnvConfig(approach_range=(4.0, 21.0))
+    dist = []
+    for seed in range(60):
+        lay = layouts.random_layout(np.random.default_rng(seed), cfg)
+        layouts.validate_layout(lay, cfg)
+        assert lay.obstacles.shape == (4, 2)
+        clear = np.linalg.norm(lay.obstacles - lay.target, axis=1) - cfg.obstacle_radius
+        assert clear.min() >= cfg.d_goal + layouts.TARGET_KEEPOUT - 1e-9
+        dist.append(np.linalg.norm(lay.target - lay.drones.mean(axis=0)))
+    dist = np.array(dist)
+    assert dist.min() >= 4.0 - 1e-9 and dist.max() <= 21.0 + 1e-9
+    assert (dist < 10).mean() > 0.2 and (dist > 16).mean() > 0.2  # near starts are not rejected away
+    for bad in ((1.0, 5.0), (9.0, 8.0), (5.0, 40.0), "far"):
+        with pytest.raises(ValueError, match="approach_range"):
+            EnvConfig(approach_range=bad)
+
+
 def test_options_place_everything_exactly():
     opts = {"drones": [[-10, -10], [-8, -10], [-6, -10], [-4, -10], [-2, -10]], "obstacles": [[-5, -5], [0, 0], [5, 5], [-15, 5]], "target": [-5, 3]}
     lay = layouts.layout_from_options(opts, np.random.default_rng(0), CFG)

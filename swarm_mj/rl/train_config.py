@@ -51,6 +51,9 @@ class TrainConfig:
     num_obstacles: int = 4
     camera_size: tuple[int, int] = (64, 64)  # (height, width)
     max_steps: int = 600  # episode limit (Table 2)
+    approach_range: tuple[float, float] = (16.0, 21.0)
+    """m from swarm centre to target in training's random layouts (evaluation always uses the env's
+    default, 16-21 m). A nearer lower end lets early training find the capture ring."""
     total_steps: int = 300_000  # env steps (each gives num_drones transitions); the paper ran 2000 x 600
     seed: int = 0
     device: Device = "auto"
@@ -150,7 +153,8 @@ class TrainConfig:
     def env_config(self) -> EnvConfig:
         return EnvConfig(scenario=self.scenario, observation=self.obs, dynamics=self.dynamics,
                          num_drones=self.num_drones, num_obstacles=self.num_obstacles,
-                         camera_size=tuple(self.camera_size), max_steps=self.max_steps)
+                         camera_size=tuple(self.camera_size), max_steps=self.max_steps,
+                         approach_range=tuple(self.approach_range))
 
     def env_kwargs(self) -> dict:
         kwargs = self.env_config().to_kwargs()
@@ -191,6 +195,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown train config keys {unknown}; known: {sorted(known)}")
         data = LEGACY_DEFAULTS | dict(data)
-        if "camera_size" in data:
-            data["camera_size"] = tuple(data["camera_size"])
+        for key in ("camera_size", "approach_range"):
+            if key in data:
+                data[key] = tuple(data[key])
         return cls(**data)

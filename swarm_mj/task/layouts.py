@@ -22,7 +22,9 @@ SAFE_CLEARANCE = 2.2
 TARGET_KEEPOUT = 2.5  # m of free space kept between the capture ring (d_goal) and any obstacle surface
 DRONE_KEEPOUT = 2.5  # m of free space kept between a starting drone and any obstacle surface
 OBSTACLE_GAP = 2 * SAFE_CLEARANCE  # m between neighbouring obstacle surfaces
-APPROACH_RANGE = (16.0, 21.0)  # m from swarm centre to target in random layouts
+# Shorter corridors than this cannot hold the obstacles with their keep-outs: obstacles then scatter
+# over the whole region instead (only start distributions wider than the default reach here).
+MIN_CORRIDOR = 12.0
 _ROTATIONS = {"up": 0.0, "left": 0.5 * np.pi, "down": np.pi, "right": 1.5 * np.pi}
 # Canonical "up" layout, offsets from the region centre: swarm below, target above, obstacles between.
 _UP_TARGET = np.array([0.0, 8.0])
@@ -75,7 +77,7 @@ def random_layout(rng: np.random.Generator, cfg: EnvConfig, target_path: np.ndar
     for _ in range(200):
         theta = rng.uniform(0.0, 2.0 * np.pi)
         axis = np.array([np.cos(theta), np.sin(theta)])
-        approach = rng.uniform(*APPROACH_RANGE)
+        approach = rng.uniform(*cfg.approach_range)
         swarm_centre = centre - axis * approach * rng.uniform(0.45, 0.55)
         target = swarm_centre + axis * approach
         path = target + (np.zeros((1, 2)) if target_path is None else _rotate(target_path, theta))
@@ -92,12 +94,16 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
     placed: list[np.ndarray] = []
     along = goal - start
     side = np.array([-along[1], along[0]]) / max(np.linalg.norm(along), 1e-9)
+    corridor = np.linalg.norm(along) >= MIN_CORRIDOR
     for _ in range(400):
         if len(placed) == cfg.num_obstacles:
             return np.array(placed).reshape(-1, 2)
-        # The first obstacle blocks the straight line from the swarm to the target; the rest scatter.
-        lateral = 1.5 if not placed else 6.5
-        p = start + along * rng.uniform(0.1, 0.9) + side * rng.uniform(-lateral, lateral)
+        if corridor:
+            # The first obstacle blocks the straight line from the swarm to the target; the rest scatter.
+            lateral = 1.5 if not placed else 6.5
+            p = start + along * rng.uniform(0.1, 0.9) + side * rng.uniform(-lateral, lateral)
+        else:
+            p = rng.uniform(cfg.region_low, cfg.region_high, 2)
         if _obstacle_fits(p, placed, cfg, drones, path):
             placed.append(p)
     return np.array(placed).reshape(-1, 2) if len(placed) == cfg.num_obstacles else None
