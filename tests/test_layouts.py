@@ -110,7 +110,7 @@ def test_state_observation_layout_and_scales():
     vel = np.array([[1.0, 0.0], [0.0, -2.0]])
     obs = state_observation(EnvConfig(num_drones=2, num_obstacles=1), drones, vel, np.array([10.0, -5.0]), np.array([0.5, 0.0]), np.array([[-5.0, -3.0]]))
     assert obs.shape == (2, 18) and obs.dtype == np.float32
-    np.testing.assert_allclose(obs[0, :8], [0.5, 0, 0, 0, 1.0, 0, 0.25, 0])
+    np.testing.assert_allclose(obs[0, :8], [0.5, 0, 0, 0, 15 / LOCAL_SCALE, 0, 0.25, 0])
     np.testing.assert_allclose(obs[0, 8:10], [0, 2 / LOCAL_SCALE])
     np.testing.assert_allclose(obs[0, 10:12], [OBS_LIMIT, OBS_LIMIT])  # no second obstacle: far corner
     np.testing.assert_allclose(obs[0, 12:14], [3 / LOCAL_SCALE, 0])

@@ -4,9 +4,11 @@
 position (2), target velocity (2), nearest 2 obstacles' relative positions (4), nearest 3 other drones'
 relative positions (6). `proprio` (8) is its first 8 entries: what GPS and the mission order give.
 
-Scales: velocities by v_max; own and target positions by the region half-width (15 m by default);
-obstacle and neighbour offsets by LOCAL_SCALE (5 m), since avoidance needs metre resolution near the
-drone. Everything is clipped to [-OBS_LIMIT, OBS_LIMIT]. A missing obstacle or neighbour (fewer than 2
+Scales: velocities by v_max; the own position by the region half-width (15 m by default); every
+relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m): the capture ring (2 m) and the
+penalty bands (2.2 m) need metre resolution near the drone. With the target offset on the 15 m scale
+the 2 m ring was 0.13 wide in input units and a one-drone, obstacle-free SAC run reached 25% success
+in 100k steps; on the 5 m scale, 80% (BENCHMARKS.md, "Learning diagnostics"). Everything is clipped to [-OBS_LIMIT, OBS_LIMIT]. A missing obstacle or neighbour (fewer than 2
 or 3 exist) reads as an object at the far corner (OBS_LIMIT, OBS_LIMIT): out of reach, never "here".
 """
 
@@ -57,7 +59,7 @@ def state_observation(
     parts = [
         drone_vel_xy / cfg.v_max,
         (drone_xy - cfg.region_center) / half,
-        (target_xy[None, :] - drone_xy) / half,
+        (target_xy[None, :] - drone_xy) / LOCAL_SCALE,
         np.broadcast_to(target_vel_xy / cfg.v_max, (n, 2)),
         _nearest_offsets(drone_xy, obstacle_xy, NEAREST_OBSTACLES, False).reshape(n, -1) / LOCAL_SCALE,
         _nearest_offsets(drone_xy, drone_xy, NEAREST_DRONES, True).reshape(n, -1) / LOCAL_SCALE,
