@@ -22,7 +22,7 @@ from swarm_mj.rl.ppo import PPOConfig
 ALGOS = ("sac", "ddpg", "ppo")
 POOLS = ("shared", "independent")
 DEVICES = ("auto", "cpu", "cuda")
-# Chosen from measured runs (BENCHMARKS.md, "Action repeat and n-step"); not in the paper.
+# Chosen from measured runs (BENCHMARKS.md, "Learning diagnostics"); not in the paper.
 OFF_POLICY_DEFAULTS = {"action_repeat": 4, "n_step": 3}
 # Fields added after the first release: a saved config without them is an older run, which acted every
 # step with one-step targets; resuming it must not silently change that.
@@ -90,9 +90,12 @@ class TrainConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     # Not in the paper; applied to what every learner (PPO too) stores, never to the env's reward.
-    # Chosen from measured runs (BENCHMARKS.md): 0.1 / -1,000 cut crashes fastest; 0.01 drowned the shaping.
+    # Chosen from measured runs (BENCHMARKS.md): 0.01 drowned the shaping terms.
     reward_scale: float = 0.1  # Q near 500 instead of 5,000 (the paper's +100 a step)
-    crash_penalty: float = -1000.0  # added on the crash step: ten steps in the obstacle band's -100
+    # Added on the crash step. It must outweigh what rushing in earns: a drone inside the ring earns +100
+    # a step, worth 100 / (1 - gamma) = 5,000-10,000 ahead; at -1,000 the swarm reached the ring and
+    # crashed 3.6 times an episode, at -10,000 0.5-1 times and began to round up (BENCHMARKS.md).
+    crash_penalty: float = -10000.0
     feature_dim: int = 64  # pixel encoder output width
     augment: bool = True  # random-shift augmentation of the actor's images
 
