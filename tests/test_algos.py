@@ -39,6 +39,7 @@ if "IndexedFakeSwarm-v0" not in gym.registry:
 def config(tmp_path, **kw) -> TrainConfig:
     base = dict(env_id="FakeSwarm-v0", obs="state", dynamics="point_mass", num_drones=N, num_obstacles=0,
                 max_steps=20, total_steps=200, learning_starts=60, batch_size=32, rollout_steps=50,
+                updates_per_step=1.0,  # the counts below assume one update per env step
                 checkpoint_every=100, out=str(tmp_path / "run"), torch_threads=1)
     return TrainConfig(**(base | kw))
 

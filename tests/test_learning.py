@@ -29,7 +29,8 @@ def test_sac_beats_random_on_the_fake_swarm(tmp_path):
     cfg = TrainConfig(env_id="FakeSwarm-v0", obs="state", dynamics="point_mass", num_drones=3, num_obstacles=0,
                       max_steps=20, total_steps=2500, learning_starts=600, batch_size=128, actor_lr=1e-3,
                       critic_lr=1e-3, alpha_lr=1e-3, checkpoint_every=10_000, out=str(tmp_path / "run"),
-                      torch_threads=1, reward_scale=0.01, crash_penalty=-5000.0)  # the knobs it was calibrated on
+                      torch_threads=1, reward_scale=0.01, crash_penalty=-5000.0,  # the knobs it was calibrated on
+                      updates_per_step=1.0)
     out = train(cfg)
     with (out / "metrics.csv").open() as f:
         returns = [float(r["team_return"]) for r in csv.DictReader(f)]

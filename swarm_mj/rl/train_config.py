@@ -74,7 +74,9 @@ class TrainConfig:
     gamma: float = 0.98
     tau: float = 0.005
     learning_starts: int = 10_000  # transitions in the pool before the first update
-    updates_per_step: float = 1.0  # gradient updates per env step (fractions accumulate)
+    # Gradient updates per env step (fractions accumulate); 0.25 with the default action_repeat 4 is one
+    # update per decision. Measured: 1.0 (four per decision) learned no faster per env step at 4x the time.
+    updates_per_step: float = 0.25
     action_repeat: int | None = None
     """env steps each decision of the policy is held for (None: 4 for sac/ddpg, 1 for ppo); not in the
     paper. A checkpoint's policy holds its actions the same way when evaluated."""
