@@ -46,6 +46,8 @@ def first_crossing(rows: list[dict], threshold: float, window: int = 20) -> int 
 def main() -> None:
     cfg = tyro.cli(TrainConfig)
     out = train(cfg)  # with --resume DIR and --total-steps at or below its steps: just evaluates DIR
+    # The run's own config: with --resume the command line holds only the runtime flags, not the scenario.
+    cfg = TrainConfig.from_dict(json.loads((Path(out) / "config.json").read_text()))
     spec = ev.resolve_policy(str(out))
     result = ev.evaluate(spec, cfg.scenario, ev.episode_plan(EVAL_EPISODES, None, EVAL_SEED))
     summary = aggregate(result.per_episode)
