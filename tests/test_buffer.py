@@ -190,3 +190,15 @@ def test_impossible_capacity_is_refused_with_the_numbers():
         FramePool(shapes, dtypes, 2, capacity=100_000_000)
     with pytest.raises(ValueError, match="capacity"):
         StatePool({"state": (18,)}, {"state": np.float32}, 2, capacity=0)
+
+
+def test_a_saved_pool_round_trips_and_an_older_one_is_refused_by_name():
+    for pool in both_pools(200, n_step=2, seed=3):
+        feed(pool, n_streams=2, episodes=8, length=6)
+        state = pool.state_dict()
+        clone = type(pool)(pool.obs_shapes, pool.obs_dtypes, 2, capacity=200, seed=3, n_step=2)
+        clone.load_state_dict(state)
+        np.testing.assert_array_equal(clone.sample(64).reward.numpy(), pool.sample(64).reward.numpy())
+        older = {k: v for k, v in state.items() if k != "discount"} | {"done": np.zeros(len(pool))}
+        with pytest.raises(ValueError, match=r"lacks arrays \['discount'\].*without --save-pool"):
+            clone.load_state_dict(older)

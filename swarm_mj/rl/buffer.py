@@ -115,6 +115,10 @@ class _Pool:
         return out
 
     def load_state_dict(self, data: dict[str, np.ndarray]) -> None:
+        missing = sorted(set(self._arrays()) - set(data))
+        if missing:
+            raise ValueError(f"saved pool lacks arrays {missing} (saved by an older version of this pool?); "
+                             "resume without --save-pool to refill it")
         self.pos, full = (int(x) for x in data["_meta"])
         self.full = bool(full)
         for k, v in self._arrays().items():
