@@ -172,3 +172,12 @@ def test_trained_run_directory_end_to_end(tmp_path, capsys):
     capsys.readouterr()
     assert eval_cli.main([str(run), "--obs", "pixels", "--out", str(tmp_path / "o2"), "--no-progress"]) == 2
     assert "trained with --obs state" in capsys.readouterr().err
+
+
+def test_every_policy_is_judged_from_the_default_start_distance_and_episode_limit():
+    from swarm_mj.evaluate import PolicySpec, env_kwargs_for
+
+    trained = PolicySpec("sac:x", "x.pt", "sac", {"observation": "state", "dynamics": "point_mass",
+                                                   "approach_range": [4.0, 21.0], "max_steps": 100})
+    kw = env_kwargs_for(trained, "static", None)
+    assert kw["approach_range"] == [16.0, 21.0] and kw["max_steps"] == 600
