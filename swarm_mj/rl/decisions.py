@@ -77,8 +77,7 @@ class DecisionWriter:
                 self.pool.add({key: v[k][rows] for key, v in self.start_obs.items()}, self.held[k][rows],
                               self.reward_sum[k][rows].astype(np.float32), {key: v[rows] for key, v in real_next.items()},
                               discount.astype(np.float32), (crashed_now | ended)[rows], rows + k * self.n_drones)
-                self.reward_sum[k][rows] = 0.0
             self.alive[k] = True if ended else ~crashed
-            if decided:
+            if decided:  # a drone that crashed mid-decision adds nothing more, so its sum waits here
                 self.since[k] = 0
                 self.reward_sum[k] = 0.0

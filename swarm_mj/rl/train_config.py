@@ -121,14 +121,12 @@ class TrainConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; choose one of {list(allowed)}")
         for name in ("total_steps", "num_envs", "batch_size", "checkpoint_every", "eval_episodes", "log_every",
-                     "torch_threads", "feature_dim"):
+                     "torch_threads", "feature_dim", "action_repeat", "n_step"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
         for name in ("action_repeat", "n_step"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
             if self.algo == "ppo" and value != 1:
                 raise ValueError(f"{name}={value!r} is not allowed with algo='ppo'; PPO acts every step and uses GAE (use 1)")
         for name in ("learning_starts", "eval_every"):
