@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -59,6 +61,7 @@ class CompareConfig:
     max_steps: int = 600  # training episode limit
     eval_max_steps: int | None = None  # evaluation episode limit; None: the env's 600
     num_envs: int = 1
+    jobs: int = 1  # training runs at once, each in its own process with one torch thread (spawned)
     learning_starts: int | None = None  # None: TrainConfig's 10,000 transitions
     checkpoint_every: int = 10_000
     skip_train: bool = False
@@ -66,6 +69,10 @@ class CompareConfig:
     gamma: float | None = None
     lr: float | None = None  # actor, critic and (SAC) alpha learning rates
     batch_size: int | None = None  # SAC/DDPG batch, PPO minibatch
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.jobs, int) or self.jobs < 1:
+            raise ValueError(f"jobs={self.jobs!r} is not allowed; it must be a positive integer")
 
 
 @dataclass(frozen=True)
@@ -114,8 +121,11 @@ def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
                        checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
 
 
-def train_all(cfg: CompareConfig, methods: list[Method]) -> None:
-    for m in methods:
+def pending_runs(cfg: CompareConfig, methods: list[Method]) -> list[TrainConfig]:
+    """The runs still to train (a run holding policy.pt is done; one holding a checkpoint resumes),
+    per-drone pools first: five learners update five times as often, so they are the longest."""
+    todo = []
+    for m in sorted(methods, key=lambda m: m.pool == "shared"):
         for seed in cfg.seeds:
             run = m.run_dir(Path(cfg.out), seed)
             if (run / "policy.pt").is_file():
@@ -126,7 +136,21 @@ def train_all(cfg: CompareConfig, methods: list[Method]) -> None:
             if resume:
                 tc = dataclasses.replace(tc, resume=str(run))  # continue an interrupted run
             print(f"[compare] {run.name}: {'resuming' if resume else 'training'} to {cfg.total_steps} steps", flush=True)
+            todo.append(tc)
+    return todo
+
+
+def train_all(cfg: CompareConfig, methods: list[Method]) -> None:
+    todo = pending_runs(cfg, methods)
+    if cfg.jobs == 1:
+        for tc in todo:
             train(tc)
+        return
+    # Spawned workers, one torch thread each, so `jobs` runs share the cores instead of oversubscribing.
+    todo = [dataclasses.replace(tc, torch_threads=1) for tc in todo]
+    with ProcessPoolExecutor(cfg.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for out in pool.map(train, todo):
+            print(f"[compare] {out}: done", flush=True)
 
 
 def policy_file(run: Path) -> Path | None:

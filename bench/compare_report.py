@@ -71,6 +71,7 @@ def summarise(entries: list[dict]) -> dict:
     else:
         stats = {k: _stat(e[k]["mean"] for e in entries) for _, k, _ in COLUMNS}
         stats["success_rate"] = _stat(e["success_rate"] for e in entries)
+    stats["crashes"] = _stat(sum(e["collisions"].values()) / max(e["episodes"], 1) for e in entries)
     stats["seeds"] = len(entries)
     return stats
 
@@ -201,6 +202,10 @@ def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float
                 pick = (min if low else max)(have, key=have.get)
                 lines.append(f"  {label.capitalize()}: {pick} ({have[pick]:.2f}); "
                              + ", ".join(f"{n} {v:.2f}" for n, v in have.items() if n != pick) + ".")
+        crashes = {n: s["crashes"][0] for n, s in table.items() if s.get("crashes") is not None}
+        if crashes:
+            lines.append("  Crashed drones per evaluation episode (obstacle, drone and other contacts; of 5): "
+                         + ", ".join(f"{n} {v:.1f}" for n, v in crashes.items()) + ".")
         if "APF" in table:
             lines.append(f"  The APF controller (no learning) rounds up in {100 * table['APF']['success_rate'][0]:.0f}% "
                          f"of the episodes.")
@@ -211,6 +216,8 @@ def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float
         lines.append(f"- Shared vs independent pools (SAC, static): final training team return {shared:.0f} (shared) vs "
                      f"{indep:.0f} (independent), so the {better} pool ends higher; evaluated success "
                      f"{100 * st['SAC']['success_rate'][0]:.0f}% vs {100 * st['SAC independent']['success_rate'][0]:.0f}%.")
+    lines.append("- Longer single-seed SAC runs (to 2,000,000 steps, where SAC rounds up in 80%) and the measurements "
+                 "behind the learner's settings: BENCHMARKS.md, \"Learning diagnostics\".")
     return "\n".join(lines) + "\n"
 
 
