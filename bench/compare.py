@@ -9,8 +9,9 @@ fixed layouts on static) next to the APF controller, and writes --results: the T
 numbers (mean ± std over seeds of each seed's episode means) beside the paper's, learning curves (mean
 over seeds), shared vs independent curves, trajectory figures, and a reading generated from the numbers.
 
-Resumable: a run directory holding policy.pt is not retrained, one holding only checkpoints/latest.pt
-is resumed, and an evaluation whose report.json is newer than all its policies is not rerun.
+Resumable: a run directory whose policy.pt reached --total-steps is not retrained, any other holding
+checkpoints/latest.pt is resumed (a larger --total-steps continues finished runs, their pools
+refilled), and an evaluation whose report.json is newer than all its policies is not rerun.
 --skip-train only re-evaluates and re-reports whatever run directories exist.
 
     MUJOCO_GL=egl python bench/compare.py --total-steps 100000 --seeds 0 1 2
@@ -41,6 +42,7 @@ from compare_report import write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS  # noqa: E402
+from swarm_mj.rl.checkpoint import load_checkpoint  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
@@ -121,14 +123,18 @@ def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
                        checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
 
 
+def trained_steps(policy: Path) -> int:
+    return int(load_checkpoint(policy)["counters"]["env_steps"])
+
+
 def pending_runs(cfg: CompareConfig, methods: list[Method]) -> list[TrainConfig]:
-    """The runs still to train (a run holding policy.pt is done; one holding a checkpoint resumes),
-    per-drone pools first: five learners update five times as often, so they are the longest."""
+    """The runs still to train (one whose policy.pt has the budget is done; one holding a checkpoint
+    resumes, so a larger --total-steps continues finished runs), per-drone pools first: five learners update five times as often, so they are the longest."""
     todo = []
     for m in sorted(methods, key=lambda m: m.pool == "shared"):
         for seed in cfg.seeds:
             run = m.run_dir(Path(cfg.out), seed)
-            if (run / "policy.pt").is_file():
+            if (run / "policy.pt").is_file() and trained_steps(run / "policy.pt") >= cfg.total_steps:
                 print(f"[compare] {run.name}: trained, skipped", flush=True)
                 continue
             tc = train_config(cfg, m, seed)
