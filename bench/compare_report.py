@@ -216,8 +216,8 @@ def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float
         lines.append(f"- Shared vs independent pools (SAC, static): final training team return {shared:.0f} (shared) vs "
                      f"{indep:.0f} (independent), so the {better} pool ends higher; evaluated success "
                      f"{100 * st['SAC']['success_rate'][0]:.0f}% vs {100 * st['SAC independent']['success_rate'][0]:.0f}%.")
-    lines.append("- Longer single-seed SAC runs (to 2,000,000 steps, where SAC rounds up in 80%) and the measurements "
-                 "behind the learner's settings: BENCHMARKS.md, \"Learning diagnostics\".")
+    lines.append("- Longer SAC runs (1-2M steps, several seeds) and the measurements behind the learner's settings: "
+                 "BENCHMARKS.md, \"Learning on the swarm task\" and \"Learning diagnostics\".")
     return "\n".join(lines) + "\n"
 
 
