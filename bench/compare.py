@@ -129,7 +129,8 @@ def trained_steps(policy: Path) -> int:
 
 def pending_runs(cfg: CompareConfig, methods: list[Method]) -> list[TrainConfig]:
     """The runs still to train (one whose policy.pt has the budget is done; one holding a checkpoint
-    resumes, so a larger --total-steps continues finished runs), per-drone pools first: five learners update five times as often, so they are the longest."""
+    resumes, so a larger --total-steps continues finished runs), per-drone pools first: five learners
+    update five times as often, so they are the longest."""
     todo = []
     for m in sorted(methods, key=lambda m: m.pool == "shared"):
         for seed in cfg.seeds:

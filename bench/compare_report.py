@@ -202,7 +202,7 @@ def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float
                 pick = (min if low else max)(have, key=have.get)
                 lines.append(f"  {label.capitalize()}: {pick} ({have[pick]:.2f}); "
                              + ", ".join(f"{n} {v:.2f}" for n, v in have.items() if n != pick) + ".")
-        crashes = {n: s["crashes"][0] for n, s in table.items() if s.get("crashes") is not None}
+        crashes = {n: s["crashes"][0] for n, s in table.items() if s["crashes"] is not None}
         if crashes:
             lines.append("  Crashed drones per evaluation episode (obstacle, drone and other contacts; of 5): "
                          + ", ".join(f"{n} {v:.1f}" for n, v in crashes.items()) + ".")
