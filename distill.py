@@ -1,0 +1,20 @@
+"""Distil a state-observation SAC run into a pixel-camera actor (DAgger), e.g.
+
+    MUJOCO_GL=egl python distill.py --teacher runs/state_run --out runs/pixel_student
+
+The student directory is a pixel-mode SAC run: `evaluate.py` reads it, `train.py --resume` continues it."""
+
+import sys
+
+import tyro
+
+from swarm_mj.rl.checkpoint import CheckpointError
+from swarm_mj.rl.distill import DistillConfig, distill
+
+if __name__ == "__main__":
+    config = tyro.cli(DistillConfig)
+    try:
+        print(f"student run directory: {distill(config)}")
+    except (CheckpointError, ValueError) as err:
+        print(f"distill.py: error: {err}", file=sys.stderr)
+        sys.exit(2)

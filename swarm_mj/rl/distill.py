@@ -1,0 +1,253 @@
+"""Teacher-student distillation: a state-observation SAC policy (the teacher) taught to a pixel actor
+(the student) by DAgger, written as a pixel-mode SAC checkpoint that `train.py --resume` continues.
+
+Why this exists: pixel SAC from scratch needs as many env steps as state SAC (~1.6M for 80%) at a
+tenth of the speed (53 env steps/s on a 2-core CPU, 8+ hours). In asymmetric SAC the critic already
+reads the privileged `state`, so a trained state run's critic IS the pixel run's critic; only the actor
+has to learn to see. Round 0 flies the teacher; every later round flies the student, and every
+decision it visits is labelled with the teacher's action on the privileged state (DAgger, Ross et al.
+2011), so the student learns to recover from its own mistakes: a plain behaviour clone of the APF
+controller rounded up 0 of 5 probe episodes (BENCHMARKS.md, "Learning diagnostics").
+
+The student is an ordinary OffPolicyAgent in pixel mode: its critic, target critic, temperature and
+their optimisers are the teacher's, its actor (CNN encoder + the paper's MLP) is fitted to the
+teacher's pre-tanh mean and log-std. Data flows one way: teacher checkpoint -> pixel env -> decision
+set -> student actor -> checkpoint (+ distill.csv, TensorBoard).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from swarm_mj.rl.checkpoint import (CheckpointError, atomic_write_text, load_checkpoint, resolve_checkpoint,
+                                    rng_state, save_checkpoint)
+from swarm_mj.rl.networks import PIXEL_KEYS
+from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
+from swarm_mj.rl.train_config import TrainConfig
+
+STUDENT_KEYS = (*PIXEL_KEYS, "proprio")
+ROUND_FIELDS = ("round", "flown_by", "env_steps", "decisions", "episodes", "success", "crashes", "bc_loss",
+                "wall_seconds")
+LOG_STD_WEIGHT = 0.1  # the mean decides where the swarm flies; log-std only seeds SAC's exploration
+
+
+@dataclass
+class DistillConfig:
+    """Distil a state-observation SAC run into a pixel (gray+depth+proprio) actor by DAgger."""
+
+    teacher: str
+    """run directory or .pt of an `--obs state` SAC policy"""
+    out: str | None = None  # student run directory; default <teacher>_pixels
+    rounds: int = 5  # round 0 flies the teacher, rounds 1.. fly the student
+    steps_per_round: int = 20_000  # env steps of data per round
+    updates_per_round: int = 3_000  # actor gradient steps on all data so far, after each round
+    batch_size: int = 256
+    lr: float = 3e-4
+    camera_size: tuple[int, int] = (64, 64)  # (height, width) of the student's cameras
+    seed: int = 0
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    torch_threads: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "torch_threads"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
+        if not (isinstance(self.lr, (int, float)) and np.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr={self.lr!r} is not allowed; it must be a positive finite number")
+
+    def out_dir(self) -> Path:
+        return Path(self.out) if self.out else Path(str(Path(self.teacher)).rstrip("/") + "_pixels")
+
+
+def load_teacher(path: str) -> dict:
+    """The teacher's checkpoint, refused unless it is a shared-pool SAC policy on state observations."""
+    ckpt = load_checkpoint(resolve_checkpoint(path))
+    if ckpt["algo"] != "sac" or "drones" in ckpt["agent"]:
+        raise CheckpointError(f"teacher {path} is algo={ckpt['algo']!r}"
+                              f"{' with per-drone pools' if 'drones' in ckpt['agent'] else ''}; "
+                              "distillation needs a shared-pool SAC policy")
+    if ckpt["observation"] != "state":
+        raise CheckpointError(f"teacher {path} reads {ckpt['observation']!r} observations; "
+                              "distillation needs an --obs state policy")
+    return ckpt
+
+
+def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
+    """The teacher's train config in pixel mode, pointing at the student's run directory."""
+    saved = dict(teacher["train_config"])
+    saved.update(obs="pixels", camera_size=list(cfg.camera_size), out=str(cfg.out_dir()), resume=None,
+                 save_pool=False, device=cfg.device, torch_threads=cfg.torch_threads)
+    return TrainConfig.from_dict(saved)
+
+
+def build_student(teacher: dict, obs_space, act_space, device: torch.device) -> tuple[OffPolicyAgent, OffPolicyAgent]:
+    """(teacher agent on state, student agent on pixels sharing the teacher's critic side)."""
+    from swarm_mj.rl.checkpoint import spaces_from
+
+    agent_cfg = OffPolicyConfig(**teacher["agent"]["config"])
+    t_obs, t_act = spaces_from(teacher)
+    teacher_agent = OffPolicyAgent(t_obs, t_act, agent_cfg, device)
+    teacher_agent.load_state_dict(teacher["agent"])
+    student = OffPolicyAgent(obs_space, act_space, agent_cfg, device)
+    state = teacher["agent"]
+    student.critic.load_state_dict(state["critic"])
+    student.critic_target.load_state_dict(state["critic_target"])
+    student.critic_opt.load_state_dict(state["critic_opt"])
+    with torch.no_grad():
+        student.log_alpha.copy_(state["log_alpha"])
+    student.alpha_opt.load_state_dict(state["alpha_opt"])
+    # Counted as trained: a resumed run acts with its policy at once instead of uniform random actions.
+    student.num_updates = teacher_agent.num_updates
+    return teacher_agent, student
+
+
+class DecisionSet:
+    """Every decision the student will learn from: its camera frames and proprio (uint8 / float32) and
+    the teacher's pre-tanh mean and log-std on the privileged state. Preallocated, filled in order."""
+
+    def __init__(self, capacity: int, shapes: dict[str, tuple[int, ...]], act_dim: int) -> None:
+        self.obs = {k: np.zeros((capacity, *shapes[k]), np.uint8 if k in PIXEL_KEYS else np.float32)
+                    for k in STUDENT_KEYS}
+        self.mean = np.zeros((capacity, act_dim), np.float32)
+        self.log_std = np.zeros((capacity, act_dim), np.float32)
+        self.size = 0
+
+    def add(self, obs: dict[str, np.ndarray], rows: np.ndarray, mean: np.ndarray, log_std: np.ndarray) -> None:
+        n = len(rows)
+        end = self.size + n
+        for k, store in self.obs.items():
+            store[self.size:end] = obs[k][rows]
+        self.mean[self.size:end], self.log_std[self.size:end] = mean[rows], log_std[rows]
+        self.size = end
+
+    def sample(self, idx: np.ndarray, device: torch.device):
+        obs = {k: torch.as_tensor(v[idx], device=device) for k, v in self.obs.items()}
+        return obs, torch.as_tensor(self.mean[idx], device=device), torch.as_tensor(self.log_std[idx], device=device)
+
+
+@torch.no_grad()
+def _actor_out(agent: OffPolicyAgent, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    agent.actor.eval()
+    mean, log_std = agent.actor({k: torch.as_tensor(np.asarray(obs[k]), device=agent.device) for k in agent.actor.obs_keys})
+    return mean.cpu().numpy(), log_std.cpu().numpy()
+
+
+def collect(env, teacher: OffPolicyAgent, student: OffPolicyAgent, data: DecisionSet, steps: int, repeat: int,
+            fly_student: bool, rng: np.random.Generator, bar: tqdm) -> dict[str, float]:
+    """Fly `steps` env steps (the student or the teacher deciding every `repeat` steps, deterministic),
+    recording every flying drone's decision with the teacher's label. Episodes run to their end."""
+    done_steps, successes, crashes = 0, [], []
+    while done_steps < steps:
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        crashed = np.zeros(env.unwrapped.num_drones, bool)
+        age, action, over = 0, None, False
+        while not over:
+            if age % repeat == 0:
+                t_mean, t_log_std = _actor_out(teacher, {"state": obs["state"]})
+                data.add(obs, np.flatnonzero(~crashed), t_mean, t_log_std)
+                action = np.tanh(_actor_out(student, obs)[0] if fly_student else t_mean)
+            obs, _, terminated, truncated, info = env.step(action)
+            crashed = info["crashed"]
+            age, done_steps = age + 1, done_steps + 1
+            bar.update(1)
+            over = terminated or truncated
+        successes.append(float(info["rounded_up"]))
+        crashes.append(float(crashed.sum()))
+    return {"env_steps": done_steps, "episodes": len(successes), "success": float(np.mean(successes)),
+            "crashes": float(np.mean(crashes))}
+
+
+def imitation_loss(student: OffPolicyAgent, obs, mean, log_std) -> torch.Tensor:
+    """Squared error of the executed (tanh) action plus a small pull of log-std toward the teacher's."""
+    s_mean, s_log_std = student.actor(obs)
+    return F.mse_loss(torch.tanh(s_mean), torch.tanh(mean)) + LOG_STD_WEIGHT * F.mse_loss(s_log_std, log_std)
+
+
+def fit(student: OffPolicyAgent, optimiser: torch.optim.Optimizer, data: DecisionSet, updates: int,
+        batch_size: int, rng: np.random.Generator) -> float:
+    """`updates` Adam steps on minibatches of all decisions so far; returns the mean loss of the last 100."""
+    student.actor.train()  # random-shift augmentation on, as in pixel SAC's own actor updates
+    losses = []
+    for _ in range(updates):
+        obs, mean, log_std = data.sample(rng.integers(data.size, size=batch_size), student.device)
+        loss = imitation_loss(student, obs, mean, log_std)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        losses.append(loss.item())
+    return float(np.mean(losses[-100:]))
+
+
+def write_rounds(path: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=ROUND_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def save_student(path: Path, train_cfg: TrainConfig, env, student: OffPolicyAgent, counters: dict,
+                 rng: np.random.Generator) -> None:
+    save_checkpoint(path, algo="sac", env_kwargs=train_cfg.env_kwargs(), obs_space=env.observation_space,
+                    act_space=env.action_space, train_config=train_cfg.to_dict(),
+                    agent=student.state_dict() | {"update_debt": 0.0}, counters=counters, rng=rng_state(rng))
+
+
+def distill(cfg: DistillConfig) -> Path:
+    """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end."""
+    from swarm_mj.rl.offpolicy import per_agent_shapes
+    from swarm_mj.train import make_env
+
+    teacher_ckpt = load_teacher(cfg.teacher)
+    train_cfg = student_config(teacher_ckpt, cfg)
+    out = cfg.out_dir()
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.json", json.dumps(train_cfg.to_dict(), indent=2))
+    torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
+    teacher, student = build_student(teacher_ckpt, env.observation_space, env.action_space, train_cfg.torch_device())
+    repeat, n = train_cfg.action_repeat, env.unwrapped.num_drones
+    # A round runs its last episode to the end, so it can overshoot steps_per_round by one episode.
+    per_round = (cfg.steps_per_round + train_cfg.max_steps) // repeat + 2
+    data = DecisionSet(cfg.rounds * per_round * n, per_agent_shapes(env.observation_space), student.act_dim)
+    optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.lr)
+    writer = SummaryWriter(str(out / "tb"))
+    taught = teacher_ckpt["counters"]
+    rows, steps, start = [], 0, time.time()
+    bar = tqdm(total=cfg.rounds * cfg.steps_per_round, unit="step", dynamic_ncols=True)
+    try:
+        for r in range(cfg.rounds):
+            stats = collect(env, teacher, student, data, cfg.steps_per_round, repeat, r > 0, rng, bar)
+            loss = fit(student, optimiser, data, cfg.updates_per_round, cfg.batch_size, rng)
+            steps += stats["env_steps"]
+            rows.append({"round": r, "flown_by": "student" if r else "teacher", **stats, "decisions": data.size,
+                         "bc_loss": loss, "wall_seconds": round(time.time() - start, 2)})
+            for name in ("success", "crashes", "bc_loss"):
+                writer.add_scalar(f"distill/{name}", rows[-1][name], steps)
+            bar.set_postfix(round=r, flown=rows[-1]["flown_by"], success=f"{stats['success']:.2f}", loss=f"{loss:.4f}")
+            write_rounds(out / "distill.csv", rows)
+            counters = {"env_steps": int(taught["env_steps"]) + steps, "episodes": 0,
+                        "wall_seconds": float(taught.get("wall_seconds", 0.0)) + time.time() - start,
+                        "teacher_env_steps": int(taught["env_steps"]), "distill_env_steps": steps}
+            save_student(out / "checkpoints" / "latest.pt", train_cfg, env, student, counters, rng)
+    finally:
+        bar.close()
+        writer.close()
+        env.close()
+    save_student(out / "policy.pt", train_cfg, env, student, counters, rng)
+    return out

@@ -1,0 +1,101 @@
+"""Distillation of a state SAC run into a pixel actor: the student is a pixel SAC run with the teacher's
+critic, imitation lowers its error to the teacher, train.py continues it, bad inputs are refused."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from swarm_mj.rl.checkpoint import CheckpointError, load_checkpoint, load_policy
+from swarm_mj.rl.distill import (DecisionSet, DistillConfig, build_student, collect, distill, fit,
+                                 imitation_loss, load_teacher, student_config)
+from swarm_mj.rl.offpolicy import per_agent_shapes
+from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.train import make_env, train
+
+SMALL_ENV = dict(dynamics="point_mass", num_drones=2, num_obstacles=1, max_steps=30)
+
+
+@pytest.fixture(scope="module")
+def teacher_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("teacher") / "run"
+    train(TrainConfig(obs="state", total_steps=120, learning_starts=40, batch_size=16, checkpoint_every=60,
+                      out=str(out), torch_threads=1, **SMALL_ENV))
+    return out
+
+
+def small_distill(teacher, out, **kw) -> DistillConfig:
+    base = dict(teacher=str(teacher), out=str(out), rounds=2, steps_per_round=40, updates_per_round=4,
+                batch_size=16, camera_size=(36, 36), torch_threads=1)
+    return DistillConfig(**(base | kw))
+
+
+def test_student_is_a_pixel_sac_run_with_the_teachers_critic(teacher_dir, tmp_path):
+    out = distill(small_distill(teacher_dir, tmp_path / "student"))
+    teacher = load_checkpoint(teacher_dir / "policy.pt")
+    student = load_checkpoint(out / "policy.pt")
+    assert (student["algo"], student["observation"]) == ("sac", "pixels")
+    assert student["obs_shapes"]["gray"] == [2, 36, 36]
+    for name in ("critic", "critic_target"):
+        for key, value in teacher["agent"][name].items():
+            assert torch.equal(student["agent"][name][key], value), (name, key)
+    assert torch.equal(student["agent"]["log_alpha"], teacher["agent"]["log_alpha"])
+    counters = student["counters"]
+    assert counters["teacher_env_steps"] == teacher["counters"]["env_steps"]
+    assert counters["env_steps"] == counters["teacher_env_steps"] + counters["distill_env_steps"]
+    with (out / "distill.csv").open() as f:
+        rounds = list(csv.DictReader(f))
+    assert [r["flown_by"] for r in rounds] == ["teacher", "student"]
+    assert counters["distill_env_steps"] == sum(int(r["env_steps"]) for r in rounds) >= 80
+    env = make_env("swarm_mj/RoundUp-v0", student["env_kwargs"])
+    obs, _ = env.reset(seed=3)
+    action = load_policy(out).act(obs)
+    env.close()
+    assert action.shape == (2, 2) and np.all(np.abs(action) <= 1.0)
+
+
+def test_imitation_lowers_the_students_error_to_the_teacher(teacher_dir, tmp_path):
+    cfg = small_distill(teacher_dir, tmp_path / "s")
+    teacher_ckpt = load_teacher(cfg.teacher)
+    train_cfg = student_config(teacher_ckpt, cfg)
+    env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
+    teacher, student = build_student(teacher_ckpt, env.observation_space, env.action_space, torch.device("cpu"))
+    data = DecisionSet(200, per_agent_shapes(env.observation_space), 2)
+    from tqdm import tqdm
+
+    collect(env, teacher, student, data, 60, train_cfg.action_repeat, False, np.random.default_rng(0), tqdm(disable=True))
+    env.close()
+    obs, mean, log_std = data.sample(np.arange(data.size), student.device)
+
+    def error() -> float:
+        student.actor.eval()  # no augmentation: the same images before and after
+        with torch.no_grad():
+            return imitation_loss(student, obs, mean, log_std).item()
+
+    before = error()
+    fit(student, torch.optim.Adam(student.actor.parameters(), lr=1e-3), data, 150, 16, np.random.default_rng(1))
+    assert error() < 0.3 * before
+
+
+def test_train_resumes_a_distilled_student(teacher_dir, tmp_path):
+    out = distill(small_distill(teacher_dir, tmp_path / "student", rounds=1))
+    start = load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"]
+    train(TrainConfig(resume=str(out), total_steps=start + 20, torch_threads=1))
+    resumed = load_checkpoint(out / "policy.pt")
+    assert resumed["counters"]["env_steps"] == start + 20
+    assert resumed["observation"] == "pixels"
+
+
+def test_a_pixel_or_missing_teacher_is_refused(teacher_dir, tmp_path):
+    student = distill(small_distill(teacher_dir, tmp_path / "student", rounds=1))
+    with pytest.raises(CheckpointError, match="needs an --obs state policy"):
+        load_teacher(str(student))
+    with pytest.raises(CheckpointError, match="not found"):
+        load_teacher(str(tmp_path / "nothing.pt"))
+
+
+@pytest.mark.parametrize("field, value", [("rounds", 0), ("steps_per_round", -5), ("batch_size", 1.5), ("lr", float("nan"))])
+def test_bad_distill_settings_name_the_field(field, value, teacher_dir):
+    with pytest.raises(ValueError, match=field):
+        DistillConfig(teacher=str(teacher_dir), **{field: value})
