@@ -17,8 +17,6 @@ set -> student actor -> checkpoint (+ distill.csv, TensorBoard).
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import time
 from dataclasses import dataclass
@@ -32,9 +30,10 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from swarm_mj.rl.checkpoint import (CheckpointError, atomic_write_text, load_checkpoint, resolve_checkpoint,
-                                    rng_state, save_checkpoint)
+                                    rng_state, save_checkpoint, spaces_from)
+from swarm_mj.rl.loop_parts import write_csv
 from swarm_mj.rl.networks import PIXEL_KEYS
-from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
+from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, per_agent_shapes
 from swarm_mj.rl.train_config import TrainConfig
 
 STUDENT_KEYS = (*PIXEL_KEYS, "proprio")
@@ -95,8 +94,6 @@ def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
 
 def build_student(teacher: dict, obs_space, act_space, device: torch.device) -> tuple[OffPolicyAgent, OffPolicyAgent]:
     """(teacher agent on state, student agent on pixels sharing the teacher's critic side)."""
-    from swarm_mj.rl.checkpoint import spaces_from
-
     agent_cfg = OffPolicyConfig(**teacher["agent"]["config"])
     t_obs, t_act = spaces_from(teacher)
     teacher_agent = OffPolicyAgent(t_obs, t_act, agent_cfg, device)
@@ -191,14 +188,6 @@ def fit(student: OffPolicyAgent, optimiser: torch.optim.Optimizer, data: Decisio
     return float(np.mean(losses[-100:]))
 
 
-def write_rounds(path: Path, rows: list[dict]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=ROUND_FIELDS)
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_text(path, buf.getvalue())
-
-
 def save_student(path: Path, train_cfg: TrainConfig, env, student: OffPolicyAgent, counters: dict,
                  rng: np.random.Generator) -> None:
     save_checkpoint(path, algo="sac", env_kwargs=train_cfg.env_kwargs(), obs_space=env.observation_space,
@@ -208,8 +197,7 @@ def save_student(path: Path, train_cfg: TrainConfig, env, student: OffPolicyAgen
 
 def distill(cfg: DistillConfig) -> Path:
     """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end."""
-    from swarm_mj.rl.offpolicy import per_agent_shapes
-    from swarm_mj.train import make_env
+    from swarm_mj.train import make_env  # swarm_mj.train imports the learners; import it only when run
 
     teacher_ckpt = load_teacher(cfg.teacher)
     train_cfg = student_config(teacher_ckpt, cfg)
@@ -240,7 +228,7 @@ def distill(cfg: DistillConfig) -> Path:
             for name in ("success", "crashes", "bc_loss"):
                 writer.add_scalar(f"distill/{name}", rows[-1][name], steps)
             bar.set_postfix(round=r, flown=rows[-1]["flown_by"], success=f"{stats['success']:.2f}", loss=f"{loss:.4f}")
-            write_rounds(out / "distill.csv", rows)
+            write_csv(out / "distill.csv", rows, ROUND_FIELDS)
             counters = {"env_steps": int(taught["env_steps"]) + steps, "episodes": 0,
                         "wall_seconds": float(taught.get("wall_seconds", 0.0)) + time.time() - start,
                         "teacher_env_steps": int(taught["env_steps"]), "distill_env_steps": steps}

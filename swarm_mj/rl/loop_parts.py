@@ -69,12 +69,17 @@ def record_episodes(stats: EpisodeStats, team_reward: np.ndarray, terminated: np
 
 
 # ---- files ------------------------------------------------------------------------------------------
-def write_metrics(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict], fieldnames: tuple[str, ...]) -> None:
+    """The whole table, written atomically (a reader never sees half a file)."""
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=METRIC_FIELDS)
+    writer = csv.DictWriter(buf, fieldnames=fieldnames)
     writer.writeheader()
     writer.writerows(rows)
     atomic_write_text(path, buf.getvalue())
+
+
+def write_metrics(path: Path, rows: list[dict]) -> None:
+    write_csv(path, rows, METRIC_FIELDS)
 
 
 def read_metrics(path: Path, max_episode: int) -> list[dict]:
