@@ -8,9 +8,9 @@ Per row (t, s): the observation the drone acted from, the pre-tanh Gaussian samp
 action is tanh(u)), its log-prob, the value estimate, the reward, and three flags:
 - `valid`: the drone acted (a crashed drone writes nothing after its crash, and the reset step of a
   NEXT_STEP-autoreset vector env is no transition either);
-- `terminated`: true terminal for this drone (its crash, the round-up, or the whole swarm crashed):
-  nothing to bootstrap;
-- `truncated`: the episode hit max_steps; the target bootstraps from `bootstrap[t, s]` = V(final obs).
+- `terminated`: true terminal for this drone (its crash): nothing to bootstrap;
+- `truncated`: the episode ended otherwise (max_steps, or the round-up, which bootstraps as in the
+  off-policy pool); the target bootstraps from `bootstrap[t, s]` = V(final obs).
 `bootstrap` also holds V(next obs) of the rollout's last row, whose successor is not in the buffer.
 """
 
