@@ -18,3 +18,7 @@ if __name__ == "__main__":
     except (CheckpointError, ValueError) as err:
         print(f"distill.py: error: {err}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt:
+        print(f"distill.py: interrupted; the last finished round's student is in "
+              f"{config.out_dir() / 'checkpoints' / 'latest.pt'}", file=sys.stderr)
+        sys.exit(130)

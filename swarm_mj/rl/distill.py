@@ -210,9 +210,11 @@ def distill(cfg: DistillConfig) -> Path:
     env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
     teacher, student = build_student(teacher_ckpt, env.observation_space, env.action_space, train_cfg.torch_device())
     repeat, n = train_cfg.action_repeat, env.unwrapped.num_drones
-    # A round runs its last episode to the end, so it can overshoot steps_per_round by one episode.
-    per_round = (cfg.steps_per_round + train_cfg.max_steps) // repeat + 2
-    data = DecisionSet(cfg.rounds * per_round * n, per_agent_shapes(env.observation_space), student.act_dim)
+    # At most one decision per drone and env step, and a round runs its last episode to the end. The
+    # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
+    # space, not memory (a round of 20,000 steps fills about 200 MB at 64 x 64).
+    bound = cfg.rounds * (cfg.steps_per_round + train_cfg.max_steps) * n
+    data = DecisionSet(bound, per_agent_shapes(env.observation_space), student.act_dim)
     optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.lr)
     writer = SummaryWriter(str(out / "tb"))
     taught = teacher_ckpt["counters"]
