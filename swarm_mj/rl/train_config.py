@@ -54,7 +54,7 @@ class TrainConfig:
     approach_range: tuple[float, float] = (16.0, 21.0)
     """m from swarm centre to target in training's random layouts (evaluation always uses the env's
     default, 16-21 m). A nearer lower end lets early training find the capture ring: (4, 21) needed
-    about 0.6 of the env steps to the same success (BENCHMARKS.md)."""
+    about 0.6 of the env steps to the same success with point-mass dynamics (BENCHMARKS.md)."""
     total_steps: int = 300_000  # env steps (each gives num_drones transitions); the paper ran 2000 x 600
     seed: int = 0
     device: Device = "auto"
