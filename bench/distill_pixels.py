@@ -14,7 +14,6 @@ import csv
 import os
 import sys
 import time
-from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # idle OpenMP threads must not spin on 2 cores
 
@@ -22,19 +21,10 @@ import tyro  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
-from time_to_success import EVAL_EPISODES, EVAL_SEED  # noqa: E402
+from time_to_success import EVAL_EPISODES, evaluate_run  # noqa: E402
 
-from swarm_mj import evaluate as ev  # noqa: E402
-from swarm_mj.metrics import aggregate  # noqa: E402
 from swarm_mj.rl.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from swarm_mj.rl.distill import DistillConfig, distill  # noqa: E402
-
-
-def evaluate(run_dir: Path, scenario: str) -> tuple[dict, float]:
-    start = time.time()
-    spec = ev.resolve_policy(str(run_dir))
-    result = ev.evaluate(spec, scenario, ev.episode_plan(EVAL_EPISODES, None, EVAL_SEED))
-    return aggregate(result.per_episode), time.time() - start
 
 
 def main() -> None:
@@ -43,8 +33,10 @@ def main() -> None:
     ckpt = load_checkpoint(out / "policy.pt")
     teacher = load_checkpoint(resolve_checkpoint(cfg.teacher))
     scenario = ckpt["env_kwargs"]["scenario"]
-    student, student_wall = evaluate(out, scenario)
-    teacher_eval, _ = evaluate(Path(cfg.teacher), scenario)
+    start = time.time()
+    student = evaluate_run(out, scenario)
+    student_wall = time.time() - start
+    teacher_eval = evaluate_run(cfg.teacher, scenario)
     with (out / "distill.csv").open() as f:
         rounds = list(csv.DictReader(f))
     counters = ckpt["counters"]

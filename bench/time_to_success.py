@@ -43,14 +43,19 @@ def first_crossing(rows: list[dict], threshold: float, window: int = 20) -> int 
     return None
 
 
+def evaluate_run(run_dir: str | Path, scenario: str) -> dict:
+    """Table-5 summary of a run's policy over the EVAL_EPISODES layouts from EVAL_SEED."""
+    spec = ev.resolve_policy(str(run_dir))
+    result = ev.evaluate(spec, scenario, ev.episode_plan(EVAL_EPISODES, None, EVAL_SEED))
+    return aggregate(result.per_episode)
+
+
 def main() -> None:
     cfg = tyro.cli(TrainConfig)
     out = train(cfg)  # with --resume DIR and --total-steps at or below its steps: just evaluates DIR
     # The run's own config: with --resume the command line holds only the runtime flags, not the scenario.
     cfg = TrainConfig.from_dict(json.loads((Path(out) / "config.json").read_text()))
-    spec = ev.resolve_policy(str(out))
-    result = ev.evaluate(spec, cfg.scenario, ev.episode_plan(EVAL_EPISODES, None, EVAL_SEED))
-    summary = aggregate(result.per_episode)
+    summary = evaluate_run(out, cfg.scenario)
     rows = read_metrics(Path(out) / "metrics.csv", 10**9)
     emit({
         "benchmark": "time_to_success", "run_dir": str(out), "algo": cfg.algo, "obs": cfg.obs,

@@ -23,7 +23,8 @@ def _choice(name: str, value, allowed) -> None:
         raise ValueError(f"{name}={value!r} is not allowed; choose one of {list(allowed)}")
 
 
-def _positive(name: str, value, integer: bool = False) -> None:
+def check_positive(name: str, value, integer: bool = False) -> None:
+    """One ValueError naming the field unless value is a positive finite number (or integer); bools are refused."""
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
     if integer:
         ok = ok and isinstance(value, int)
@@ -89,14 +90,14 @@ class EnvConfig:
         _choice("trajectory", self.trajectory, TRAJECTORIES)
         _choice("render_mode", self.render_mode, RENDER_MODES)
         for name in ("num_drones", "max_steps", "hold_steps"):
-            _positive(name, getattr(self, name), integer=True)
+            check_positive(name, getattr(self, name), integer=True)
         if self.num_drones > 16:
             raise ValueError(f"num_drones={self.num_drones!r} is not allowed; it must be in [1, 16]")
         if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:
             raise ValueError(f"num_obstacles={self.num_obstacles!r} is not allowed; it must be an integer in [0, 16]")
         for name in ("depth_max", "altitude", "drone_radius", "obstacle_radius", "obstacle_height", "dt",
                      "v_max", "a_max", "target_speed", "evasive_speed", "d_goal", "camera_fovy_deg"):
-            _positive(name, getattr(self, name))
+            check_positive(name, getattr(self, name))
         if not self.region_low < self.region_high:
             raise ValueError(f"region_low={self.region_low!r} must be below region_high={self.region_high!r}")
         if self.obstacle_height <= self.altitude:

@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from swarm_mj.config import check_positive
 from swarm_mj.rl.checkpoint import (CheckpointError, atomic_write_text, load_checkpoint, resolve_checkpoint,
                                     rng_state, save_checkpoint, spaces_from)
 from swarm_mj.rl.loop_parts import write_csv
@@ -61,11 +62,8 @@ class DistillConfig:
 
     def __post_init__(self) -> None:
         for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "torch_threads"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
-        if not (isinstance(self.lr, (int, float)) and np.isfinite(self.lr) and self.lr > 0):
-            raise ValueError(f"lr={self.lr!r} is not allowed; it must be a positive finite number")
+            check_positive(name, getattr(self, name), integer=True)
+        check_positive("lr", self.lr)
 
     def out_dir(self) -> Path:
         return Path(self.out) if self.out else Path(str(Path(self.teacher)).rstrip("/") + "_pixels")
@@ -136,9 +134,10 @@ class DecisionSet:
 
 
 @torch.no_grad()
-def _actor_out(agent: OffPolicyAgent, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    agent.actor.eval()
-    mean, log_std = agent.actor({k: torch.as_tensor(np.asarray(obs[k]), device=agent.device) for k in agent.actor.obs_keys})
+def teacher_label(teacher: OffPolicyAgent, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The teacher's pre-tanh mean and log-std for each drone's privileged state (what `act` hides)."""
+    teacher.actor.eval()
+    mean, log_std = teacher.actor(teacher._obs_tensors({"state": state}, ("state",)))
     return mean.cpu().numpy(), log_std.cpu().numpy()
 
 
@@ -153,9 +152,9 @@ def collect(env, teacher: OffPolicyAgent, student: OffPolicyAgent, data: Decisio
         age, action, over = 0, None, False
         while not over:
             if age % repeat == 0:
-                t_mean, t_log_std = _actor_out(teacher, {"state": obs["state"]})
+                t_mean, t_log_std = teacher_label(teacher, obs["state"])
                 data.add(obs, np.flatnonzero(~crashed), t_mean, t_log_std)
-                action = np.tanh(_actor_out(student, obs)[0] if fly_student else t_mean)
+                action = student.act(obs, eval_mode=True) if fly_student else np.tanh(t_mean)
             obs, _, terminated, truncated, info = env.step(action)
             crashed = info["crashed"]
             age, done_steps = age + 1, done_steps + 1
@@ -197,7 +196,7 @@ def save_student(path: Path, train_cfg: TrainConfig, env, student: OffPolicyAgen
 
 def distill(cfg: DistillConfig) -> Path:
     """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end."""
-    from swarm_mj.train import make_env  # swarm_mj.train imports the learners; import it only when run
+    from swarm_mj.train import make_env, seed_everything  # swarm_mj.train imports the learners: only when run
 
     teacher_ckpt = load_teacher(cfg.teacher)
     train_cfg = student_config(teacher_ckpt, cfg)
@@ -205,8 +204,7 @@ def distill(cfg: DistillConfig) -> Path:
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.json", json.dumps(train_cfg.to_dict(), indent=2))
     torch.set_num_threads(cfg.torch_threads)
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
+    rng = seed_everything(cfg.seed)
     env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
     teacher, student = build_student(teacher_ckpt, env.observation_space, env.action_space, train_cfg.torch_device())
     repeat, n = train_cfg.action_repeat, env.unwrapped.num_drones
