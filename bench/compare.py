@@ -41,7 +41,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from compare_report import write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
-from swarm_mj.config import LAYOUTS  # noqa: E402
+from swarm_mj.config import LAYOUTS, check_positive  # noqa: E402
 from swarm_mj.rl.checkpoint import load_checkpoint  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
@@ -73,8 +73,7 @@ class CompareConfig:
     batch_size: int | None = None  # SAC/DDPG batch, PPO minibatch
 
     def __post_init__(self) -> None:
-        if not isinstance(self.jobs, int) or self.jobs < 1:
-            raise ValueError(f"jobs={self.jobs!r} is not allowed; it must be a positive integer")
+        check_positive("jobs", self.jobs, integer=True)
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from swarm_mj.config import check_positive
 from swarm_mj.rl.networks import CRITIC_HIDDEN, LOG_STD_MAX, LOG_STD_MIN, Actor, mlp, tanh_log_abs_det
 from swarm_mj.rl.offpolicy import per_agent_shapes
 from swarm_mj.rl.rollout import Rollout
@@ -70,13 +71,9 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         for name in ("epochs", "minibatch_size", "rollout_steps", "feature_dim"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name}={v!r} is not allowed; it must be a positive integer")
+            check_positive(name, getattr(self, name), integer=True)
         for name in ("actor_lr", "critic_lr", "clip", "max_grad_norm", "reward_scale"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}={v!r} is not allowed; it must be a positive finite number")
+            check_positive(name, getattr(self, name))
         for name in ("gamma", "gae_lambda"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be in (0, 1]")

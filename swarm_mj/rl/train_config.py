@@ -14,7 +14,7 @@ from typing import Literal
 
 import torch
 
-from swarm_mj.config import DYNAMICS, OBSERVATIONS, SCENARIOS, EnvConfig
+from swarm_mj.config import DYNAMICS, OBSERVATIONS, SCENARIOS, EnvConfig, check_positive
 from swarm_mj.rl.offpolicy import OffPolicyConfig
 from swarm_mj.rl.ppo import PPOConfig
 
@@ -123,9 +123,7 @@ class TrainConfig:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; choose one of {list(allowed)}")
         for name in ("total_steps", "num_envs", "batch_size", "checkpoint_every", "eval_episodes", "log_every",
                      "torch_threads", "feature_dim", "action_repeat", "n_step"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
+            check_positive(name, getattr(self, name), integer=True)
         for name in ("action_repeat", "n_step"):
             value = getattr(self, name)
             if self.algo == "ppo" and value != 1:
@@ -137,9 +135,7 @@ class TrainConfig:
         if self.pool_size is not None and (not isinstance(self.pool_size, int) or self.pool_size < self.batch_size):
             raise ValueError(f"pool_size={self.pool_size!r} is not allowed; it must be an integer >= batch_size={self.batch_size}")
         for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "updates_per_step", "reward_scale"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive finite number")
+            check_positive(name, getattr(self, name))
         if not 0 < self.gamma < 1:
             raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
         if not 0 < self.tau <= 1:
