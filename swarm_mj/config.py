@@ -79,6 +79,8 @@ class EnvConfig:
     d_goal: float = 2.0
     hold_steps: int = 10
     camera_fovy_deg: float = 90.0
+    # Not in the paper: append the 3 nearest neighbours' relative velocities to `state` (18 -> 24).
+    neighbour_velocities: bool = False
 
     gray_hw: tuple[int, int] = field(init=False)
     depth_hw: tuple[int, int] = field(init=False)
@@ -91,6 +93,8 @@ class EnvConfig:
         _choice("render_mode", self.render_mode, RENDER_MODES)
         for name in ("num_drones", "max_steps", "hold_steps"):
             check_positive(name, getattr(self, name), integer=True)
+        if not isinstance(self.neighbour_velocities, bool):
+            raise ValueError(f"neighbour_velocities={self.neighbour_velocities!r} is not allowed; it must be true or false")
         if self.num_drones > 16:
             raise ValueError(f"num_drones={self.num_drones!r} is not allowed; it must be in [1, 16]")
         if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:

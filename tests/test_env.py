@@ -33,6 +33,14 @@ def test_pettingzoo_parallel_api():
     env.close()
 
 
+def test_neighbour_velocities_widen_the_state_and_pass_the_env_checker():
+    env = make(neighbour_velocities=True, max_steps=30)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space["state"].shape == obs["state"].shape == (5, 24)
+    env.close()
+
+
 def test_spaces_match_contract_in_pixel_mode():
     env = make(observation="pixels", camera_size=(32, 48))
     obs, info = env.reset(seed=0)
@@ -124,6 +132,7 @@ def test_truncated_at_max_steps():
     ({"dynamics": "jet"}, "dynamics='jet'"), ({"num_drones": 0}, "num_drones=0"),
     ({"camera_size": (64,)}, "camera_size"), ({"depth_max": -1.0}, "depth_max=-1.0"),
     ({"render_mode": "human"}, "render_mode='human'"), ({"max_steps": 2.5}, "max_steps=2.5"),
+    ({"neighbour_velocities": "yes"}, "neighbour_velocities='yes'"),
 ])
 def test_bad_constructor_keywords(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):

@@ -118,6 +118,21 @@ def test_state_observation_layout_and_scales():
     np.testing.assert_allclose(obs[0, 14:18], OBS_LIMIT)
 
 
+def test_neighbour_velocities_append_the_nearest_drones_relative_velocities():
+    drones = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 3.0]])
+    vel = np.array([[1.0, 0.0], [0.0, -2.0], [-1.0, 1.0]])
+    args = (drones, vel, np.array([5.0, 0.0]), np.zeros(2), np.zeros((0, 2)))
+    plain = state_observation(EnvConfig(num_drones=3, num_obstacles=0), *args)
+    obs = state_observation(EnvConfig(num_drones=3, num_obstacles=0, neighbour_velocities=True), *args)
+    assert plain.shape == (3, 18) and obs.shape == (3, 24)
+    np.testing.assert_array_equal(obs[:, :18], plain)  # the paper's 18 entries are unchanged
+    v_max = EnvConfig().v_max
+    # Drone 0: nearest is drone 1 (1 m), then drone 2 (3 m); no third neighbour reads as standing still.
+    np.testing.assert_allclose(obs[0, 18:], np.array([-1.0, -2.0, -2.0, 1.0, 0.0, 0.0]) / v_max)
+    # Drone 2: nearest is drone 0 (3 m), then drone 1 (3.16 m).
+    np.testing.assert_allclose(obs[2, 18:22], np.array([2.0, -1.0, 1.0, -3.0]) / v_max)
+
+
 def test_round_up_needs_hold_steps_and_no_crash():
     tr = RoundUpTracker(d_goal=2.0, hold_steps=3)
     inside, none = np.full(5, 1.5), np.zeros(5, bool)

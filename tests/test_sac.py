@@ -67,6 +67,22 @@ def test_twin_critic_is_one_batched_module_of_independent_q_functions():
     assert q.shape == (2, 5) and not torch.allclose(q[0], q[1])
 
 
+def test_layer_norm_critic_ignores_the_scale_of_a_hidden_layer_and_the_plain_one_does_not():
+    torch.manual_seed(0)
+    s, a = torch.randn(6, 18), torch.randn(6, 2)
+    for layer_norm in (True, False):
+        critic = Critic(18, 2, n_q=2, layer_norm=layer_norm)
+        q = critic(s, a)
+        with torch.no_grad():  # LeakyReLU is positively homogeneous, so only a normalisation undoes this
+            critic.layers[1].weight.mul_(7.0)
+            critic.layers[1].bias.mul_(7.0)
+        if layer_norm:
+            torch.testing.assert_close(critic(s, a), q, rtol=1e-4, atol=1e-5)
+        else:
+            assert not torch.allclose(critic(s, a), q, rtol=1e-2)
+    assert len(Critic(18, 2, layer_norm=True).norms) == 4 and Critic(18, 2).norms is None
+
+
 def test_ddpg_setting_has_one_critic_no_alpha_and_a_target_actor():
     agent = OffPolicyAgent(*spaces(False), OffPolicyConfig(algo="ddpg"))
     assert agent.critic.n_q == 1 and agent.log_alpha is None and agent.alpha == 0.0

@@ -15,7 +15,7 @@ from swarm_mj.config import EnvConfig
 from swarm_mj.sim.simulator import Simulator
 from swarm_mj.task import geometry, target_motion
 from swarm_mj.task.layouts import Layout, layout_from_options, random_layout
-from swarm_mj.task.observations import OBS_LIMIT, PROPRIO_DIM, STATE_DIM, proprio_from_state, state_observation
+from swarm_mj.task.observations import OBS_LIMIT, PROPRIO_DIM, proprio_from_state, state_dim, state_observation
 from swarm_mj.task.reward import TERM_NAMES, reward_terms, total_reward
 from swarm_mj.task.success import RoundUpTracker
 
@@ -41,7 +41,7 @@ class RoundUpEnv(gym.Env):
 
             self.cameras = DroneCameras(self.sim.model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max)
         self._overview = None
-        obs = {"state": spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, STATE_DIM), np.float32)}
+        obs = {"state": spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, state_dim(cfg)), np.float32)}
         if cfg.observation == "pixels":
             obs["proprio"] = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, PROPRIO_DIM), np.float32)
             obs["gray"] = spaces.Box(0, 255, (n, *cfg.gray_hw), np.uint8)

@@ -3,6 +3,8 @@
 Actor: features -> 128 -> 128 -> 64, then a mean head and (SAC only) a log-std head, LeakyReLU.
 Critic: state + action -> 128 -> 128 -> 64 -> 32 -> 1, LeakyReLU. The twin critic is ONE module whose
 layers hold stacked weights, so both Q-values come out of one batched matmul per layer (torch.baddbmm).
+Optionally (not in the paper) each hidden layer of the critic is layer-normalised before its LeakyReLU,
+as RLPD (Ball et al. 2023) does to keep Q bounded when many updates are made per env step.
 """
 
 from __future__ import annotations
@@ -42,20 +44,36 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+class EnsembleLayerNorm(nn.Module):
+    """LayerNorm over the features of each of `n` members, with per-member gain and bias: (n, B, d)."""
+
+    def __init__(self, n: int, dim: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(n, 1, dim))
+        self.bias = nn.Parameter(torch.zeros(n, 1, dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.addcmul(self.bias, F.layer_norm(x, x.shape[-1:]), self.weight)
+
+
 class Critic(nn.Module):
     """`n_q` Q-functions (2 for SAC's twin critic, 1 for DDPG) evaluated together; returns (n_q, B)."""
 
-    def __init__(self, state_dim: int, act_dim: int, n_q: int = 2, hidden: tuple[int, ...] = CRITIC_HIDDEN) -> None:
+    def __init__(self, state_dim: int, act_dim: int, n_q: int = 2, hidden: tuple[int, ...] = CRITIC_HIDDEN,
+                 layer_norm: bool = False) -> None:
         super().__init__()
         self.n_q = n_q
         dims = (state_dim + act_dim, *hidden, 1)
         self.layers = nn.ModuleList(EnsembleLinear(n_q, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.norms = nn.ModuleList(EnsembleLayerNorm(n_q, width) for width in hidden) if layer_norm else None
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         x = torch.cat([state, action], dim=-1).unsqueeze(0).expand(self.n_q, -1, -1)
         for i, layer in enumerate(self.layers):
             x = layer(x)
             if i < len(self.layers) - 1:
+                if self.norms is not None:
+                    x = self.norms[i](x)
                 x = F.leaky_relu(x)
         return x.squeeze(-1)
 

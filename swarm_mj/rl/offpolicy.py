@@ -39,6 +39,7 @@ class OffPolicyConfig:
     exploration_noise: float = 0.1  # DDPG only
     feature_dim: int = 64  # pixel encoder output
     augment: bool = True  # random-shift the actor's images in updates (pixel mode)
+    critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (not in the paper)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -71,7 +72,8 @@ class OffPolicyAgent:
 
         self.actor = Actor(self.obs_shapes, self.act_dim, stochastic=self.sac, feature_dim=cfg.feature_dim,
                            augment=cfg.augment).to(dev)
-        self.critic = Critic(self.obs_shapes["state"][-1], self.act_dim, n_q=2 if self.sac else 1).to(dev)
+        self.critic = Critic(self.obs_shapes["state"][-1], self.act_dim, n_q=2 if self.sac else 1,
+                             layer_norm=cfg.critic_layer_norm).to(dev)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_target = None if self.sac else copy.deepcopy(self.actor).requires_grad_(False)
         self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr)

@@ -55,6 +55,8 @@ class TrainConfig:
     """m from swarm centre to target in training's random layouts (evaluation always uses the env's
     default, 16-21 m). A nearer lower end lets early training find the capture ring: (4, 21) needed
     about 0.6 of the env steps to the same success with point-mass dynamics (BENCHMARKS.md)."""
+    neighbour_velocities: bool = False
+    """append the 3 nearest neighbours' relative velocities to the state (18 -> 24; not in the paper)."""
     total_steps: int = 300_000  # env steps (each gives num_drones transitions); the paper ran 2000 x 600
     seed: int = 0
     device: Device = "auto"
@@ -101,6 +103,9 @@ class TrainConfig:
     crash_penalty: float = -10000.0
     feature_dim: int = 64  # pixel encoder output width
     augment: bool = True  # random-shift augmentation of the actor's images
+    critic_layer_norm: bool = False
+    """LayerNorm before each hidden activation of the critic (not in the paper; RLPD's guard for many
+    updates per env step). Off by default: the paper's critic."""
 
     # Bookkeeping.
     checkpoint_every: int = 10_000  # env steps
@@ -154,7 +159,8 @@ class TrainConfig:
         return EnvConfig(scenario=self.scenario, observation=self.obs, dynamics=self.dynamics,
                          num_drones=self.num_drones, num_obstacles=self.num_obstacles,
                          camera_size=tuple(self.camera_size), max_steps=self.max_steps,
-                         approach_range=tuple(self.approach_range))
+                         approach_range=tuple(self.approach_range),
+                         neighbour_velocities=self.neighbour_velocities)
 
     def env_kwargs(self) -> dict:
         kwargs = self.env_config().to_kwargs()
@@ -164,7 +170,8 @@ class TrainConfig:
         return OffPolicyConfig(algo=self.algo, gamma=self.gamma, tau=self.tau, actor_lr=self.actor_lr,
                                critic_lr=self.critic_lr, alpha_lr=self.alpha_lr, init_alpha=self.init_alpha,
                                target_entropy=self.target_entropy, exploration_noise=self.exploration_noise,
-                               feature_dim=self.feature_dim, augment=self.augment)
+                               feature_dim=self.feature_dim, augment=self.augment,
+                               critic_layer_norm=self.critic_layer_norm)
 
     def ppo_config(self) -> PPOConfig:
         return PPOConfig(gamma=self.gamma, gae_lambda=self.gae_lambda, clip=self.clip_coef, epochs=self.ppo_epochs,

@@ -3,6 +3,9 @@
 `state` (18): own velocity (2), own position relative to the region centre (2), target relative
 position (2), target velocity (2), nearest 2 obstacles' relative positions (4), nearest 3 other drones'
 relative positions (6). `proprio` (8) is its first 8 entries: what GPS and the mission order give.
+With `EnvConfig.neighbour_velocities` (not in the paper) 6 more entries follow: the same 3 neighbours'
+velocities relative to the drone's own, by v_max, so that whether a neighbour closes in or draws away is
+in the state rather than left to be guessed from one frame (24 in all).
 
 Scales: velocities by v_max; the own position by the region half-width (15 m by default); every
 relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m): the capture ring (2 m) and the
@@ -26,23 +29,35 @@ LOCAL_SCALE = 5.0
 OBS_LIMIT = 5.0
 
 
-def _nearest_offsets(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, exclude_self: bool) -> np.ndarray:
-    """(N, k, 2) offsets from each origin to its k nearest points, nearest first, padded with far values."""
+NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
+
+
+def state_dim(cfg: EnvConfig) -> int:
+    return STATE_DIM + (NEIGHBOUR_VELOCITY_DIM if cfg.neighbour_velocities else 0)
+
+
+def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, exclude_self: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(N, k, 2) offsets from each origin to its k nearest points, nearest first, padded with far values,
+    and (N, k) indices of those points (-1 for padding)."""
     n = len(origin_xy)
     out = np.full((n, k, 2), OBS_LIMIT * LOCAL_SCALE)
-    if len(others_xy) == 0:
-        return out
+    index = np.full((n, k), -1)
+    take = min(k, len(others_xy) - (1 if exclude_self else 0))
+    if take <= 0:
+        return out, index
     offsets = others_xy[None, :, :] - origin_xy[:, None, :]
     dist = np.linalg.norm(offsets, axis=2)
     if exclude_self:
         np.fill_diagonal(dist, np.inf)
-    available = len(others_xy) - (1 if exclude_self else 0)
-    take = min(k, available)
-    if take <= 0:
-        return out
-    order = np.argsort(dist, axis=1)[:, :take]
-    out[:, :take] = np.take_along_axis(offsets, order[:, :, None], axis=1)
-    return out
+    index[:, :take] = np.argsort(dist, axis=1)[:, :take]
+    out[:, :take] = np.take_along_axis(offsets, index[:, :take, None], axis=1)
+    return out, index
+
+
+def _neighbour_velocities(drone_vel_xy: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """(N, k, 2) velocities of the listed neighbours minus each drone's own; 0 for padding."""
+    relative = drone_vel_xy[np.maximum(index, 0)] - drone_vel_xy[:, None, :]
+    return np.where(index[:, :, None] >= 0, relative, 0.0)
 
 
 def state_observation(
@@ -53,17 +68,20 @@ def state_observation(
     target_vel_xy: np.ndarray,
     obstacle_xy: np.ndarray,
 ) -> np.ndarray:
-    """(N, 18) float32 state observation for every drone."""
+    """(N, state_dim(cfg)) float32 state observation for every drone."""
     n = len(drone_xy)
     half = cfg.region_half
+    neighbours, index = _nearest(drone_xy, drone_xy, NEAREST_DRONES, True)
     parts = [
         drone_vel_xy / cfg.v_max,
         (drone_xy - cfg.region_center) / half,
         (target_xy[None, :] - drone_xy) / LOCAL_SCALE,
         np.broadcast_to(target_vel_xy / cfg.v_max, (n, 2)),
-        _nearest_offsets(drone_xy, obstacle_xy, NEAREST_OBSTACLES, False).reshape(n, -1) / LOCAL_SCALE,
-        _nearest_offsets(drone_xy, drone_xy, NEAREST_DRONES, True).reshape(n, -1) / LOCAL_SCALE,
+        _nearest(drone_xy, obstacle_xy, NEAREST_OBSTACLES, False)[0].reshape(n, -1) / LOCAL_SCALE,
+        neighbours.reshape(n, -1) / LOCAL_SCALE,
     ]
+    if cfg.neighbour_velocities:
+        parts.append(_neighbour_velocities(drone_vel_xy, index).reshape(n, -1) / cfg.v_max)
     obs = np.concatenate(parts, axis=1)
     return np.clip(obs, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
