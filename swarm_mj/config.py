@@ -81,6 +81,8 @@ class EnvConfig:
     camera_fovy_deg: float = 90.0
     # Not in the paper: append the 3 nearest neighbours' relative velocities to `state` (18 -> 24).
     neighbour_velocities: bool = False
+    # Not in the paper: pixel mode's `proprio` also carries the neighbour entries of `state` (shared GPS).
+    proprio_neighbours: bool = False
 
     gray_hw: tuple[int, int] = field(init=False)
     depth_hw: tuple[int, int] = field(init=False)
@@ -93,8 +95,9 @@ class EnvConfig:
         _choice("render_mode", self.render_mode, RENDER_MODES)
         for name in ("num_drones", "max_steps", "hold_steps"):
             check_positive(name, getattr(self, name), integer=True)
-        if not isinstance(self.neighbour_velocities, bool):
-            raise ValueError(f"neighbour_velocities={self.neighbour_velocities!r} is not allowed; it must be true or false")
+        for name in ("neighbour_velocities", "proprio_neighbours"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         if self.num_drones > 16:
             raise ValueError(f"num_drones={self.num_drones!r} is not allowed; it must be in [1, 16]")
         if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:

@@ -55,6 +55,16 @@ def test_student_is_a_pixel_sac_run_with_the_teachers_critic(teacher_dir, tmp_pa
     assert action.shape == (2, 2) and np.all(np.abs(action) <= 1.0)
 
 
+def test_student_may_be_given_the_neighbours_positions_beside_its_cameras(teacher_dir, tmp_path):
+    teacher = load_teacher(str(teacher_dir))
+    plain = student_config(teacher, small_distill(teacher_dir, tmp_path / "a"))
+    shared = student_config(teacher, small_distill(teacher_dir, tmp_path / "b", proprio_neighbours=True))
+    assert (plain.proprio_neighbours, shared.proprio_neighbours) == (False, True)
+    env = make_env(shared.env_id, shared.env_kwargs())
+    assert env.observation_space["proprio"].shape == (2, 14)
+    env.close()
+
+
 def test_imitation_lowers_the_students_error_to_the_teacher(teacher_dir, tmp_path):
     cfg = small_distill(teacher_dir, tmp_path / "s")
     teacher_ckpt = load_teacher(cfg.teacher)

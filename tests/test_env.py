@@ -41,6 +41,16 @@ def test_neighbour_velocities_widen_the_state_and_pass_the_env_checker():
     env.close()
 
 
+def test_proprio_neighbours_give_the_pixel_actor_the_neighbour_entries_of_the_state():
+    env = make(observation="pixels", camera_size=(16, 16), proprio_neighbours=True, neighbour_velocities=True)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample())
+    assert env.observation_space["proprio"].shape == obs["proprio"].shape == (5, 8 + 12)
+    np.testing.assert_array_equal(obs["proprio"][:, :8], obs["state"][:, :8])
+    np.testing.assert_array_equal(obs["proprio"][:, 8:], obs["state"][:, 12:])  # positions, then velocities
+    env.close()
+
+
 def test_spaces_match_contract_in_pixel_mode():
     env = make(observation="pixels", camera_size=(32, 48))
     obs, info = env.reset(seed=0)

@@ -15,7 +15,7 @@ from swarm_mj.config import EnvConfig
 from swarm_mj.sim.simulator import Simulator
 from swarm_mj.task import geometry, target_motion
 from swarm_mj.task.layouts import Layout, layout_from_options, random_layout
-from swarm_mj.task.observations import OBS_LIMIT, PROPRIO_DIM, proprio_from_state, state_dim, state_observation
+from swarm_mj.task.observations import OBS_LIMIT, proprio_dim, proprio_from_state, state_dim, state_observation
 from swarm_mj.task.reward import TERM_NAMES, reward_terms, total_reward
 from swarm_mj.task.success import RoundUpTracker
 
@@ -43,7 +43,7 @@ class RoundUpEnv(gym.Env):
         self._overview = None
         obs = {"state": spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, state_dim(cfg)), np.float32)}
         if cfg.observation == "pixels":
-            obs["proprio"] = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, PROPRIO_DIM), np.float32)
+            obs["proprio"] = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, proprio_dim(cfg)), np.float32)
             obs["gray"] = spaces.Box(0, 255, (n, *cfg.gray_hw), np.uint8)
             obs["depth"] = spaces.Box(0, 255, (n, *cfg.depth_hw), np.uint8)
         self.observation_space = spaces.Dict(obs)
@@ -172,7 +172,7 @@ class RoundUpEnv(gym.Env):
         state = state_observation(cfg, pos[:, :2], vel[:, :2], self.target_xy, self.target_velocity, self.obstacle_xy)
         obs = {"state": state}
         if self.cameras is not None:
-            obs["proprio"] = proprio_from_state(state)
+            obs["proprio"] = proprio_from_state(state, cfg)
             obs["gray"], obs["depth"] = self.cameras.render(self.sim.data)
         zeros = np.zeros(self.num_drones)
         info = {

@@ -5,7 +5,10 @@ position (2), target velocity (2), nearest 2 obstacles' relative positions (4), 
 relative positions (6). `proprio` (8) is its first 8 entries: what GPS and the mission order give.
 With `EnvConfig.neighbour_velocities` (not in the paper) 6 more entries follow: the same 3 neighbours'
 velocities relative to the drone's own, by v_max, so that whether a neighbour closes in or draws away is
-in the state rather than left to be guessed from one frame (24 in all).
+in the state rather than left to be guessed from one frame (24 in all). With `EnvConfig.proprio_neighbours`
+(not in the paper) the pixel actor's `proprio` also carries the neighbour entries of `state` (positions,
+and velocities when those are on), as if the drones shared their GPS fixes by radio: the cameras then
+have to find only the obstacles.
 
 Scales: velocities by v_max; the own position by the region half-width (15 m by default); every
 relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m): the capture ring (2 m) and the
@@ -32,8 +35,15 @@ OBS_LIMIT = 5.0
 NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
 
 
+NEIGHBOUR_SLICE = slice(12, 18)  # the 3 nearest drones' relative positions within `state`
+
+
 def state_dim(cfg: EnvConfig) -> int:
     return STATE_DIM + (NEIGHBOUR_VELOCITY_DIM if cfg.neighbour_velocities else 0)
+
+
+def proprio_dim(cfg: EnvConfig) -> int:
+    return PROPRIO_DIM + (state_dim(cfg) - NEIGHBOUR_SLICE.start if cfg.proprio_neighbours else 0)
 
 
 def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, exclude_self: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -86,5 +96,7 @@ def state_observation(
     return np.clip(obs, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
 
-def proprio_from_state(state: np.ndarray) -> np.ndarray:
+def proprio_from_state(state: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    if cfg.proprio_neighbours:  # own 8 entries, then every neighbour entry (state[12:])
+        return np.concatenate([state[:, :PROPRIO_DIM], state[:, NEIGHBOUR_SLICE.start:]], axis=1)
     return np.ascontiguousarray(state[:, :PROPRIO_DIM])
