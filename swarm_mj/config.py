@@ -81,6 +81,9 @@ class EnvConfig:
     camera_fovy_deg: float = 90.0
     # Not in the paper: append the 3 nearest neighbours' relative velocities to `state` (18 -> 24).
     neighbour_velocities: bool = False
+    # m per input unit of the neighbours' relative positions in `state` (the other offsets: 5 m). The
+    # paper does not say; 5 m keeps every offset on one scale, smaller ones resolve the 0.5-2.2 m bands.
+    neighbour_scale: float = 5.0
     # Not in the paper: pixel mode's `proprio` also carries the neighbour entries of `state` (shared GPS).
     proprio_neighbours: bool = False
 
@@ -103,7 +106,7 @@ class EnvConfig:
         if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:
             raise ValueError(f"num_obstacles={self.num_obstacles!r} is not allowed; it must be an integer in [0, 16]")
         for name in ("depth_max", "altitude", "drone_radius", "obstacle_radius", "obstacle_height", "dt",
-                     "v_max", "a_max", "target_speed", "evasive_speed", "d_goal", "camera_fovy_deg"):
+                     "v_max", "a_max", "target_speed", "evasive_speed", "d_goal", "camera_fovy_deg", "neighbour_scale"):
             check_positive(name, getattr(self, name))
         if not self.region_low < self.region_high:
             raise ValueError(f"region_low={self.region_low!r} must be below region_high={self.region_high!r}")

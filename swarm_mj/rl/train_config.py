@@ -57,6 +57,8 @@ class TrainConfig:
     about 0.6 of the env steps to the same success with point-mass dynamics (BENCHMARKS.md)."""
     neighbour_velocities: bool = False
     """append the 3 nearest neighbours' relative velocities to the state (18 -> 24; not in the paper)."""
+    neighbour_scale: float = 5.0
+    """m per input unit of the neighbours' relative positions in the state (the other offsets use 5 m)."""
     proprio_neighbours: bool = False
     """pixels: the actor's proprio also gets the neighbours' state entries, as shared GPS (not in the paper)."""
     total_steps: int = 300_000  # env steps (each gives num_drones transitions); the paper ran 2000 x 600
@@ -162,7 +164,7 @@ class TrainConfig:
                          num_drones=self.num_drones, num_obstacles=self.num_obstacles,
                          camera_size=tuple(self.camera_size), max_steps=self.max_steps,
                          approach_range=tuple(self.approach_range),
-                         neighbour_velocities=self.neighbour_velocities,
+                         neighbour_velocities=self.neighbour_velocities, neighbour_scale=self.neighbour_scale,
                          proprio_neighbours=self.proprio_neighbours)
 
     def env_kwargs(self) -> dict:

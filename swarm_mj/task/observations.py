@@ -30,6 +30,7 @@ NEAREST_OBSTACLES = 2
 NEAREST_DRONES = 3
 LOCAL_SCALE = 5.0
 OBS_LIMIT = 5.0
+FAR = 1e3  # m: where a missing obstacle or neighbour is put; clipped to the far corner on any scale
 
 
 NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
@@ -50,7 +51,7 @@ def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, exclude_self:
     """(N, k, 2) offsets from each origin to its k nearest points, nearest first, padded with far values,
     and (N, k) indices of those points (-1 for padding)."""
     n = len(origin_xy)
-    out = np.full((n, k, 2), OBS_LIMIT * LOCAL_SCALE)
+    out = np.full((n, k, 2), FAR)
     index = np.full((n, k), -1)
     take = min(k, len(others_xy) - (1 if exclude_self else 0))
     if take <= 0:
@@ -88,7 +89,7 @@ def state_observation(
         (target_xy[None, :] - drone_xy) / LOCAL_SCALE,
         np.broadcast_to(target_vel_xy / cfg.v_max, (n, 2)),
         _nearest(drone_xy, obstacle_xy, NEAREST_OBSTACLES, False)[0].reshape(n, -1) / LOCAL_SCALE,
-        neighbours.reshape(n, -1) / LOCAL_SCALE,
+        neighbours.reshape(n, -1) / cfg.neighbour_scale,
     ]
     if cfg.neighbour_velocities:
         parts.append(_neighbour_velocities(drone_vel_xy, index).reshape(n, -1) / cfg.v_max)
