@@ -142,7 +142,8 @@ def test_truncated_at_max_steps():
     ({"dynamics": "jet"}, "dynamics='jet'"), ({"num_drones": 0}, "num_drones=0"),
     ({"camera_size": (64,)}, "camera_size"), ({"depth_max": -1.0}, "depth_max=-1.0"),
     ({"render_mode": "human"}, "render_mode='human'"), ({"max_steps": 2.5}, "max_steps=2.5"),
-    ({"neighbour_velocities": "yes"}, "neighbour_velocities='yes'"),
+    ({"neighbour_velocities": "yes"}, "neighbour_velocities='yes'"), ({"neighbour_scale": 0.0}, "neighbour_scale=0.0"),
+    ({"proprio_neighbours": 1}, "proprio_neighbours=1"),
 ])
 def test_bad_constructor_keywords(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):

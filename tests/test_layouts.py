@@ -133,6 +133,16 @@ def test_neighbour_velocities_append_the_nearest_drones_relative_velocities():
     np.testing.assert_allclose(obs[2, 18:22], np.array([2.0, -1.0, 1.0, -3.0]) / v_max)
 
 
+def test_neighbour_scale_sets_the_units_of_the_neighbour_offsets_only():
+    drones = np.array([[0.0, 0.0], [3.0, 0.0]])
+    args = (drones, np.zeros((2, 2)), np.array([5.0, 0.0]), np.zeros(2), np.array([[0.0, 4.0]]))
+    five = state_observation(EnvConfig(num_drones=2, num_obstacles=1), *args)
+    two = state_observation(EnvConfig(num_drones=2, num_obstacles=1, neighbour_scale=2.0), *args)
+    np.testing.assert_allclose(two[0, 12:14], [1.5, 0.0])  # 3 m on the 2 m scale
+    np.testing.assert_array_equal(two[:, :12], five[:, :12])  # target and obstacles stay on 5 m
+    np.testing.assert_array_equal(two[:, 14:], OBS_LIMIT)  # missing neighbours: still the far corner
+
+
 def test_round_up_needs_hold_steps_and_no_crash():
     tr = RoundUpTracker(d_goal=2.0, hold_steps=3)
     inside, none = np.full(5, 1.5), np.zeros(5, bool)
