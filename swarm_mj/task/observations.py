@@ -11,7 +11,8 @@ and velocities when those are on), as if the drones shared their GPS fixes by ra
 have to find only the obstacles.
 
 Scales: velocities by v_max; the own position by the region half-width (15 m by default); every
-relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m): the capture ring (2 m) and the
+relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m; the neighbours' by
+`EnvConfig.neighbour_scale`, 5 m unless set): the capture ring (2 m) and the
 penalty bands (2.2 m) need metre resolution near the drone. With the target offset on the 15 m scale
 the 2 m ring was 0.13 wide in input units and a one-drone, obstacle-free SAC run reached 25% success
 in 100k steps; on the 5 m scale, 80% (BENCHMARKS.md, "Learning diagnostics"). Everything is clipped to [-OBS_LIMIT, OBS_LIMIT]. A missing obstacle or neighbour (fewer than 2
@@ -31,12 +32,8 @@ NEAREST_DRONES = 3
 LOCAL_SCALE = 5.0
 OBS_LIMIT = 5.0
 FAR = 1e3  # m: where a missing obstacle or neighbour is put; clipped to the far corner on any scale
-
-
-NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
-
-
 NEIGHBOUR_SLICE = slice(12, 18)  # the 3 nearest drones' relative positions within `state`
+NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
 
 
 def state_dim(cfg: EnvConfig) -> int:
