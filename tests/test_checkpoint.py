@@ -58,6 +58,16 @@ def test_round_trip_and_load_policy(tmp_path, algo):
     assert policy.env_kwargs["num_drones"] == N
 
 
+def test_a_layer_norm_critic_survives_train_and_resume(tmp_path):
+    cfg = small_config(tmp_path, critic_layer_norm=True, total_steps=100)
+    train(cfg)
+    ckpt = load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")
+    assert ckpt["agent"]["config"]["critic_layer_norm"] is True
+    assert any(key.startswith("norms.") for key in ckpt["agent"]["critic"])
+    train(small_config(tmp_path, resume=str(tmp_path / "run"), total_steps=160))
+    assert load_checkpoint(tmp_path / "run" / "policy.pt")["counters"]["env_steps"] == 160
+
+
 def test_missing_corrupt_wrong_version_and_mismatched_raise_clear_errors(tmp_path):
     with pytest.raises(CheckpointError, match="not found"):
         load_checkpoint(tmp_path / "nope.pt")
