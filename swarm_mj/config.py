@@ -84,7 +84,8 @@ class EnvConfig:
     # m per input unit of the neighbours' relative positions in `state` (the other offsets: 5 m). The
     # paper does not say; 5 m keeps every offset on one scale, smaller ones resolve the 0.5-2.2 m bands.
     neighbour_scale: float = 5.0
-    # Not in the paper: pixel mode's `proprio` also carries the neighbour entries of `state` (shared GPS).
+    # Not in the paper: pixel mode's `proprio` also carries the neighbour entries of `state` (shared GPS);
+    # state-only envs have no `proprio`, so there it changes nothing.
     proprio_neighbours: bool = False
 
     gray_hw: tuple[int, int] = field(init=False)
