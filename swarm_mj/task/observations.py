@@ -32,7 +32,8 @@ NEAREST_DRONES = 3
 LOCAL_SCALE = 5.0
 OBS_LIMIT = 5.0
 FAR = 1e3  # m: where a missing obstacle or neighbour is put; clipped to the far corner on any scale
-NEIGHBOUR_SLICE = slice(12, 18)  # the 3 nearest drones' relative positions within `state`
+# Where the neighbours' entries begin in `state` (12): after proprio and the nearest obstacles' offsets.
+NEIGHBOUR_START = PROPRIO_DIM + 2 * NEAREST_OBSTACLES
 NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
 
 
@@ -41,7 +42,7 @@ def state_dim(cfg: EnvConfig) -> int:
 
 
 def proprio_dim(cfg: EnvConfig) -> int:
-    return PROPRIO_DIM + (state_dim(cfg) - NEIGHBOUR_SLICE.start if cfg.proprio_neighbours else 0)
+    return PROPRIO_DIM + (state_dim(cfg) - NEIGHBOUR_START if cfg.proprio_neighbours else 0)
 
 
 def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, exclude_self: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -96,5 +97,5 @@ def state_observation(
 
 def proprio_from_state(state: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     if cfg.proprio_neighbours:  # own 8 entries, then every neighbour entry (state[12:])
-        return np.concatenate([state[:, :PROPRIO_DIM], state[:, NEIGHBOUR_SLICE.start:]], axis=1)
+        return np.concatenate([state[:, :PROPRIO_DIM], state[:, NEIGHBOUR_START:]], axis=1)
     return np.ascontiguousarray(state[:, :PROPRIO_DIM])
