@@ -129,8 +129,8 @@ def test_neighbour_velocities_append_the_nearest_drones_relative_velocities():
     v_max = EnvConfig().v_max
     # Drone 0: nearest is drone 1 (1 m), then drone 2 (3 m); no third neighbour reads as standing still.
     np.testing.assert_allclose(obs[0, 18:], np.array([-1.0, -2.0, -2.0, 1.0, 0.0, 0.0]) / v_max)
-    # Drone 2: nearest is drone 0 (3 m), then drone 1 (3.16 m).
-    np.testing.assert_allclose(obs[2, 18:22], np.array([2.0, -1.0, 1.0, -3.0]) / v_max)
+    # Drone 2: nearest is drone 0 (3 m), then drone 1 (3.16 m), then padding (drone 0 is not the padding).
+    np.testing.assert_allclose(obs[2, 18:], np.array([2.0, -1.0, 1.0, -3.0, 0.0, 0.0]) / v_max)
 
 
 def test_neighbour_scale_sets_the_units_of_the_neighbour_offsets_only():
