@@ -22,6 +22,7 @@ import torch.nn.functional as F
 
 from swarm_mj.rl.buffer import Batch
 from swarm_mj.rl.networks import Actor, Critic, squashed_sample
+from swarm_mj.rl.symmetry import mirror_batch
 
 ALGOS = ("sac", "ddpg")
 
@@ -40,6 +41,7 @@ class OffPolicyConfig:
     feature_dim: int = 64  # pixel encoder output
     augment: bool = True  # random-shift the actor's images in updates (pixel mode)
     critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (not in the paper)
+    mirror: bool = False  # train on random mirror images of each sampled transition (symmetry.py; state mode)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -72,6 +74,9 @@ class OffPolicyAgent:
 
         self.actor = Actor(self.obs_shapes, self.act_dim, stochastic=self.sac, feature_dim=cfg.feature_dim,
                            augment=cfg.augment).to(dev)
+        if cfg.mirror and self.actor.obs_keys != ("state",):
+            raise ValueError(f"mirror=True is not allowed with observations {sorted(self.obs_shapes)}; it needs "
+                             "the state observation alone (the images have no mirror image to pair with)")
         self.critic = Critic(self.obs_shapes["state"][-1], self.act_dim, n_q=2 if self.sac else 1,
                              layer_norm=cfg.critic_layer_norm).to(dev)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
@@ -129,6 +134,8 @@ class OffPolicyAgent:
 
     def update(self, batch: Batch) -> dict[str, float]:
         self.actor.train()
+        if self.cfg.mirror:
+            batch = mirror_batch(batch)
         alpha = self.log_alpha.detach().exp() if self.sac else torch.zeros((), device=self.device)
 
         critic_loss = self._critic_loss(batch, alpha)

@@ -110,6 +110,9 @@ class TrainConfig:
     critic_layer_norm: bool = False
     """LayerNorm before each hidden activation of the critic (not in the paper; RLPD's guard for many
     updates per env step). Off by default: the paper's critic."""
+    mirror: bool = False
+    """Train on a random one of the 8 mirror images (x, y, diagonal) of each sampled transition (not in
+    the paper; state observations only): the square region and the reward are symmetric under them."""
 
     # Bookkeeping.
     checkpoint_every: int = 10_000  # env steps
@@ -153,6 +156,9 @@ class TrainConfig:
             raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if self.exploration_noise < 0:
             raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
+        if self.mirror is not False and (self.mirror is not True or self.obs != "state" or self.algo == "ppo"):
+            raise ValueError(f"mirror={self.mirror!r} is not allowed with obs={self.obs!r}, algo={self.algo!r}; it is "
+                             "a bool, and True needs obs='state' with an off-policy algo (sac or ddpg)")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
         self.env_config()  # the env fields are validated by EnvConfig itself
@@ -176,7 +182,7 @@ class TrainConfig:
                                critic_lr=self.critic_lr, alpha_lr=self.alpha_lr, init_alpha=self.init_alpha,
                                target_entropy=self.target_entropy, exploration_noise=self.exploration_noise,
                                feature_dim=self.feature_dim, augment=self.augment,
-                               critic_layer_norm=self.critic_layer_norm)
+                               critic_layer_norm=self.critic_layer_norm, mirror=self.mirror)
 
     def ppo_config(self) -> PPOConfig:
         return PPOConfig(gamma=self.gamma, gae_lambda=self.gae_lambda, clip=self.clip_coef, epochs=self.ppo_epochs,

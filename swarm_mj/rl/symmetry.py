@@ -1,0 +1,49 @@
+"""Mirror augmentation of state-mode batches: the task's eight symmetries of the square (not in the paper).
+
+Every entry pair of `state` is a planar vector (velocities, offsets, the own position about the region
+centre) and so is the action (an acceleration). Reflecting the whole world in x, in y, or in the
+diagonal maps one transition of the task onto another that is just as real: the region is a square
+about its centre, the reward depends only on distances, the speed and the heading angle, and the
+point mass (and, up to its unobserved attitude, the quadrotor) responds to a mirrored command with a
+mirrored motion. So each sampled transition is replaced by one of its 8 images, chosen at random per
+row; the nearest-first order of obstacles and neighbours is unchanged because distances are.
+
+A missing obstacle or neighbour reads as the far corner (OBS_LIMIT, OBS_LIMIT) (observations.py): it is
+left there, not mirrored, so that padding keeps one reading. Relative velocities of padding are 0.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from swarm_mj.rl.buffer import Batch
+from swarm_mj.task.observations import OBS_LIMIT
+
+
+def random_symmetries(n: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
+    """(n, 3) rows of (sign_x, sign_y, swap) with signs in {-1, 1} and swap in {0, 1}: the 8 elements."""
+    bits = torch.randint(0, 2, (n, 3), device=device, generator=generator)
+    return torch.cat([1 - 2 * bits[:, :2], bits[:, 2:]], dim=1).float()
+
+
+def mirror_pairs(x: torch.Tensor, symmetry: torch.Tensor, keep_far: bool) -> torch.Tensor:
+    """Apply each row's symmetry to every (x, y) pair of that row of x (B, 2k): swap the two, then sign."""
+    pairs = x.view(x.shape[0], -1, 2)
+    swap = symmetry[:, None, 2:3].bool()
+    swapped = torch.where(swap, pairs.flip(-1), pairs)
+    out = swapped * symmetry[:, None, :2]
+    if keep_far:
+        far = (pairs == OBS_LIMIT).all(dim=-1, keepdim=True)
+        out = torch.where(far, pairs, out)
+    return out.reshape_as(x)
+
+
+def mirror_batch(batch: Batch, generator: torch.Generator | None = None) -> Batch:
+    """The batch with one random symmetry applied to each row's state, next state and action."""
+    state = batch.obs["state"]
+    if state.shape[-1] % 2:
+        raise ValueError(f"mirror augmentation needs a state of planar pairs; got {state.shape[-1]} entries")
+    g = random_symmetries(state.shape[0], state.device, generator)
+    return batch._replace(obs={"state": mirror_pairs(state, g, keep_far=True)},
+                          next_obs={"state": mirror_pairs(batch.next_obs["state"], g, keep_far=True)},
+                          action=mirror_pairs(batch.action, g, keep_far=False))
