@@ -23,7 +23,7 @@ def mirror_points(xy, g: torch.Tensor, centre: float = 0.0) -> np.ndarray:
 
 
 def rollout(layout: dict, actions: np.ndarray, **kw):
-    env = gym.make(swarm_mj.ENV_ID, dynamics="point_mass", **kw).unwrapped
+    env = gym.make(swarm_mj.ENV_ID, **kw).unwrapped
     obs, _ = env.reset(seed=0, options=layout)
     states, rewards = [obs["state"]], []
     for a in actions:
@@ -33,14 +33,15 @@ def rollout(layout: dict, actions: np.ndarray, **kw):
     return np.array(states), np.array(rewards)
 
 
+@pytest.mark.parametrize("dynamics", ["point_mass", "quadrotor"])
 @pytest.mark.parametrize("k", range(8))
-def test_the_mirrored_world_observes_the_mirrored_state_and_earns_the_same_reward(k):
+def test_the_mirrored_world_observes_the_mirrored_state_and_earns_the_same_reward(k, dynamics):
     g = ALL[k]
     # Three drones: each has two neighbours, so the third neighbour slot (state[16:18]) is padding.
     layout = {"drones": [[-6.0, -10.0], [-3.0, -11.0], [0.5, -9.0]], "obstacles": [[-4.0, -2.0], [3.0, 1.0]],
               "target": [1.0, 8.0]}
     actions = np.random.default_rng(1).uniform(-1, 1, (25, 3, 2))
-    kw = dict(num_drones=3, num_obstacles=2, neighbour_velocities=True)
+    kw = dict(num_drones=3, num_obstacles=2, neighbour_velocities=True, dynamics=dynamics)
     states, rewards = rollout(layout, actions, **kw)
     centre = swarm_mj.EnvConfig().region_center
     mirrored_layout = {name: mirror_points(v, g, centre).tolist() for name, v in layout.items()}

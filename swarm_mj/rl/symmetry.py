@@ -3,10 +3,11 @@
 Every entry pair of `state` is a planar vector (velocities, offsets, the own position about the region
 centre) and so is the action (an acceleration). Reflecting the whole world in x, in y, or in the
 diagonal maps one transition of the task onto another that is just as real: the region is a square
-about its centre, the reward depends only on distances, the speed and the heading angle, and the
-point mass (and, up to its unobserved attitude, the quadrotor) responds to a mirrored command with a
-mirrored motion. So each sampled transition is replaced by one of its 8 images, chosen at random per
-row; the nearest-first order of obstacles and neighbours is unchanged because distances are.
+about its centre, the reward depends only on distances, the speed and the heading angle, and both
+dynamics answer a mirrored command with the mirrored motion (tests/test_symmetry.py flies a world and
+its mirror image side by side and finds the same observations, mirrored, and the same rewards).
+So each sampled transition is replaced by one of its 8 images, chosen at random per row; the
+nearest-first order of obstacles and neighbours is unchanged because distances are.
 
 A missing obstacle or neighbour reads as the far corner (OBS_LIMIT, OBS_LIMIT) (observations.py): it is
 left there, not mirrored, so that padding keeps one reading. Relative velocities of padding are 0.
