@@ -7,6 +7,7 @@ import torch
 
 import swarm_mj
 from swarm_mj.rl.buffer import Batch
+from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
 from swarm_mj.rl.symmetry import mirror_batch, mirror_pairs, random_symmetries
 from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.task.observations import OBS_LIMIT
@@ -89,3 +90,33 @@ def test_mirror_batch_mirrors_state_next_state_and_action_of_a_row_alike_and_lea
 def test_mirror_is_refused_where_it_cannot_apply(kw, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**kw)
+
+
+@pytest.mark.parametrize("mirror", [True, False])
+def test_a_mirror_trained_critic_values_every_image_of_a_transition_alike(mirror):
+    torch.manual_seed(0)
+    n, dim = 3, 18
+    obs_space = gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (n, dim), np.float32)})
+    agent = OffPolicyAgent(obs_space, gym.spaces.Box(-1, 1, (n, 2), np.float32), OffPolicyConfig(mirror=mirror, critic_lr=1e-3))
+    state = torch.linspace(-2.0, 2.5, dim)[None].repeat(32, 1)
+    action = torch.tensor([[0.6, -0.3]]).repeat(32, 1)
+    # One transition, repeated, with no successor: its Q target is its reward, 5, in every image.
+    batch = Batch({"state": state}, action, torch.full((32,), 5.0), {"state": state}, torch.zeros(32))
+    for _ in range(150):
+        agent.update(batch)
+    images = [mirror_pairs(state[:1], g[None], keep_far=True) for g in ALL]
+    actions = [mirror_pairs(action[:1], g[None], keep_far=False) for g in ALL]
+    with torch.no_grad():
+        q = torch.stack([agent.critic(s, a).min(dim=0).values for s, a in zip(images, actions)]).flatten()
+    assert abs(q[0].item() - 5.0) < 0.3  # ALL[0] is the identity: the transition itself is learnt either way
+    spread = (q - 5.0).abs().max().item()
+    assert (spread < 0.3) if mirror else (spread > 1.0), q
+
+
+def test_the_agent_refuses_mirror_with_pixel_observations():
+    obs_space = gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (3, 18), np.float32),
+                                 "proprio": gym.spaces.Box(-5, 5, (3, 8), np.float32),
+                                 "gray": gym.spaces.Box(0, 255, (3, 36, 36), np.uint8),
+                                 "depth": gym.spaces.Box(0, 255, (3, 36, 36), np.uint8)})
+    with pytest.raises(ValueError, match="mirror=True is not allowed"):
+        OffPolicyAgent(obs_space, gym.spaces.Box(-1, 1, (3, 2), np.float32), OffPolicyConfig(mirror=True))
