@@ -8,7 +8,7 @@ import torch
 import swarm_mj
 from swarm_mj.rl.buffer import Batch
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
-from swarm_mj.rl.symmetry import mirror_batch, mirror_pairs, random_symmetries
+from swarm_mj.rl.symmetry import is_reflection, mirror_batch, mirror_obs, mirror_pairs, random_symmetries
 from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.task.observations import OBS_LIMIT
 
@@ -84,12 +84,38 @@ def test_mirror_batch_mirrors_state_next_state_and_action_of_a_row_alike_and_lea
     assert out.reward is batch.reward and out.discount is batch.discount
 
 
-@pytest.mark.parametrize("kw, match", [({"mirror": True, "obs": "pixels"}, "obs='pixels'"),
-                                       ({"mirror": True, "algo": "ppo"}, "algo='ppo'"),
+@pytest.mark.parametrize("kw, match", [({"mirror": True, "algo": "ppo"}, "algo='ppo'"),
                                        ({"mirror": "yes"}, "mirror='yes'")])
 def test_mirror_is_refused_where_it_cannot_apply(kw, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**kw)
+
+
+def pixel_obs(layout: dict) -> dict:
+    env = gym.make(swarm_mj.ENV_ID, observation="pixels", dynamics="point_mass", num_drones=3, num_obstacles=2,
+                   camera_size=(32, 32)).unwrapped
+    obs, _ = env.reset(seed=0, options=layout)
+    return obs
+
+
+def test_the_mirrored_world_seen_through_the_cameras_is_the_flipped_image_for_reflections_only():
+    # Obstacles and the target in front of the drones, so every camera sees something off-centre.
+    layout = {"drones": [[-6.0, -10.0], [-3.0, -11.0], [0.5, -9.0]], "obstacles": [[-4.0, -2.0], [-5.0, -6.0]],
+              "target": [-6.0, -4.0]}
+    obs = pixel_obs(layout)
+    centre = swarm_mj.EnvConfig().region_center
+    for g in ALL:
+        mirrored = {name: mirror_points(v, g, centre).tolist() for name, v in layout.items()}
+        mirrored["target"] = mirrored["target"][0]
+        seen = pixel_obs(mirrored)
+        images = mirror_obs({k: torch.as_tensor(obs[k]) for k in ("gray", "depth", "proprio")}, g.expand(3, 3))
+        reflection = bool(is_reflection(g[None])[0])
+        assert reflection == (g[0] * g[1] * (1 - 2 * g[2]) < 0)
+        np.testing.assert_array_equal(seen["depth"], images["depth"].numpy())  # geometry: exact
+        assert not np.array_equal(seen["depth"], obs["depth"]) or not reflection  # the flip mattered
+        # Gray only nearly: the sun and the floor's checker are not symmetric about the region centre.
+        assert np.abs(seen["gray"].astype(int) - images["gray"].numpy().astype(int)).mean() < 15
+        np.testing.assert_allclose(seen["proprio"], images["proprio"].numpy(), atol=1e-5)
 
 
 @pytest.mark.parametrize("mirror", [True, False])
@@ -113,10 +139,9 @@ def test_a_mirror_trained_critic_values_every_image_of_a_transition_alike(mirror
     assert (spread < 0.3) if mirror else (spread > 1.0), q
 
 
-def test_the_agent_refuses_mirror_with_pixel_observations():
-    obs_space = gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (3, 18), np.float32),
-                                 "proprio": gym.spaces.Box(-5, 5, (3, 8), np.float32),
-                                 "gray": gym.spaces.Box(0, 255, (3, 36, 36), np.uint8),
-                                 "depth": gym.spaces.Box(0, 255, (3, 36, 36), np.uint8)})
-    with pytest.raises(ValueError, match="mirror=True is not allowed"):
-        OffPolicyAgent(obs_space, gym.spaces.Box(-1, 1, (3, 2), np.float32), OffPolicyConfig(mirror=True))
+def test_a_pixel_agent_updates_on_mirrored_batches():
+    from test_sac import filled_pool, spaces
+    obs_space, act_space = spaces(pixels=True)
+    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(mirror=True))
+    metrics = agent.update(filled_pool(obs_space, act_space).sample(16))
+    assert all(np.isfinite(v) for v in metrics.values())

@@ -41,7 +41,7 @@ class OffPolicyConfig:
     feature_dim: int = 64  # pixel encoder output
     augment: bool = True  # random-shift the actor's images in updates (pixel mode)
     critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (not in the paper)
-    mirror: bool = False  # train on random mirror images of each sampled transition (symmetry.py; state mode)
+    mirror: bool = False  # train on random mirror images of each sampled transition (symmetry.py)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -74,9 +74,6 @@ class OffPolicyAgent:
 
         self.actor = Actor(self.obs_shapes, self.act_dim, stochastic=self.sac, feature_dim=cfg.feature_dim,
                            augment=cfg.augment).to(dev)
-        if cfg.mirror and self.actor.obs_keys != ("state",):
-            raise ValueError(f"mirror=True is not allowed with observations {sorted(self.obs_shapes)}; it needs "
-                             "the state observation alone (the images have no mirror image to pair with)")
         self.critic = Critic(self.obs_shapes["state"][-1], self.act_dim, n_q=2 if self.sac else 1,
                              layer_norm=cfg.critic_layer_norm).to(dev)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)

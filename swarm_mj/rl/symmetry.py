@@ -1,4 +1,4 @@
-"""Mirror augmentation of state-mode batches: the task's eight symmetries of the square (not in the paper).
+"""Mirror augmentation of sampled batches: the task's eight symmetries of the square (not in the paper).
 
 Every entry pair of `state` is a planar vector (velocities, offsets, the own position about the region
 centre) and so is the action (an acceleration). Reflecting the whole world in x, in y, or in the
@@ -11,6 +11,13 @@ nearest-first order of obstacles and neighbours is unchanged because distances a
 
 A missing obstacle or neighbour reads as the far corner (OBS_LIMIT, OBS_LIMIT) (observations.py): it is
 left there, not mirrored, so that padding keeps one reading. Relative velocities of padding are 0.
+
+Pixel mode: `proprio` is planar pairs too. Each drone's camera looks along its heading with the
+vertical up, so the world's mirror image seen through it is the original image flipped left-right
+for the 4 reflections (determinant -1) and the same image for the 4 rotations. Depth is exactly that
+(the test renders both worlds); gray only nearly, because the sun's direction and the floor's
+checker phase are not symmetric about the region centre (a mean error of up to 11 of 255 levels,
+like a mild lighting augmentation).
 """
 
 from __future__ import annotations
@@ -19,6 +26,9 @@ import torch
 
 from swarm_mj.rl.buffer import Batch
 from swarm_mj.task.observations import OBS_LIMIT
+
+IMAGE_KEYS = ("gray", "depth")  # (B, H, W) uint8: flipped along W for reflections
+PAIR_KEYS = ("state", "proprio")  # planar pairs: mirrored entry pair by entry pair
 
 
 def random_symmetries(n: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -39,12 +49,30 @@ def mirror_pairs(x: torch.Tensor, symmetry: torch.Tensor, keep_far: bool) -> tor
     return out.reshape_as(x)
 
 
+def is_reflection(symmetry: torch.Tensor) -> torch.Tensor:
+    """(n,) bool: the element reverses orientation (determinant -1 of diag(sx, sy) @ swap)."""
+    det = symmetry[:, 0] * symmetry[:, 1] * (1 - 2 * symmetry[:, 2])
+    return det < 0
+
+
+def mirror_obs(obs: dict[str, torch.Tensor], symmetry: torch.Tensor) -> dict[str, torch.Tensor]:
+    out = {}
+    for key, x in obs.items():
+        if key in PAIR_KEYS:
+            out[key] = mirror_pairs(x, symmetry, keep_far=True)
+        elif key in IMAGE_KEYS:
+            flip = is_reflection(symmetry).view(-1, *([1] * (x.dim() - 1)))
+            out[key] = torch.where(flip, x.flip(-1), x)
+        else:
+            raise ValueError(f"mirror augmentation does not know observation {key!r}; known: {PAIR_KEYS + IMAGE_KEYS}")
+    return out
+
+
 def mirror_batch(batch: Batch, generator: torch.Generator | None = None) -> Batch:
-    """The batch with one random symmetry applied to each row's state, next state and action."""
+    """The batch with one random symmetry applied to each row's observation, next observation and action."""
     state = batch.obs["state"]
     if state.shape[-1] % 2:
         raise ValueError(f"mirror augmentation needs a state of planar pairs; got {state.shape[-1]} entries")
     g = random_symmetries(state.shape[0], state.device, generator)
-    return batch._replace(obs={"state": mirror_pairs(state, g, keep_far=True)},
-                          next_obs={"state": mirror_pairs(batch.next_obs["state"], g, keep_far=True)},
+    return batch._replace(obs=mirror_obs(batch.obs, g), next_obs=mirror_obs(batch.next_obs, g),
                           action=mirror_pairs(batch.action, g, keep_far=False))

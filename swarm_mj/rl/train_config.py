@@ -112,7 +112,8 @@ class TrainConfig:
     updates per env step). Off by default: the paper's critic."""
     mirror: bool = False
     """Train on a random one of the 8 mirror images (x, y, diagonal) of each sampled transition (not in
-    the paper; state observations only): the square region and the reward are symmetric under them."""
+    the paper): the square region and the reward are symmetric under them; camera images are flipped
+    left-right for the reflections."""
 
     # Bookkeeping.
     checkpoint_every: int = 10_000  # env steps
@@ -156,9 +157,9 @@ class TrainConfig:
             raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if self.exploration_noise < 0:
             raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
-        if self.mirror is not False and (self.mirror is not True or self.obs != "state" or self.algo == "ppo"):
-            raise ValueError(f"mirror={self.mirror!r} is not allowed with obs={self.obs!r}, algo={self.algo!r}; it is "
-                             "a bool, and True needs obs='state' with an off-policy algo (sac or ddpg)")
+        if self.mirror is not False and (self.mirror is not True or self.algo == "ppo"):
+            raise ValueError(f"mirror={self.mirror!r} is not allowed with algo={self.algo!r}; it is a bool, and "
+                             "True needs an off-policy algo (sac or ddpg): PPO learns from its own rollouts only")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
         self.env_config()  # the env fields are validated by EnvConfig itself
