@@ -23,6 +23,13 @@ def mirror_points(xy, g: torch.Tensor, centre: float = 0.0) -> np.ndarray:
     return xy * g[:2].numpy() + centre
 
 
+def mirror_layout(layout: dict, g: torch.Tensor) -> dict:
+    centre = swarm_mj.EnvConfig().region_center
+    mirrored = {name: mirror_points(v, g, centre).tolist() for name, v in layout.items()}
+    mirrored["target"] = mirrored["target"][0]
+    return mirrored
+
+
 def rollout(layout: dict, actions: np.ndarray, **kw):
     env = gym.make(swarm_mj.ENV_ID, **kw).unwrapped
     obs, _ = env.reset(seed=0, options=layout)
@@ -44,11 +51,8 @@ def test_the_mirrored_world_observes_the_mirrored_state_and_earns_the_same_rewar
     actions = np.random.default_rng(1).uniform(-1, 1, (25, 3, 2))
     kw = dict(num_drones=3, num_obstacles=2, neighbour_velocities=True, dynamics=dynamics)
     states, rewards = rollout(layout, actions, **kw)
-    centre = swarm_mj.EnvConfig().region_center
-    mirrored_layout = {name: mirror_points(v, g, centre).tolist() for name, v in layout.items()}
-    mirrored_layout["target"] = mirrored_layout["target"][0]
     mirrored_actions = np.array([mirror_points(a, g) for a in actions])
-    m_states, m_rewards = rollout(mirrored_layout, mirrored_actions, **kw)
+    m_states, m_rewards = rollout(mirror_layout(layout, g), mirrored_actions, **kw)
 
     flat = torch.as_tensor(states.reshape(-1, states.shape[-1]))
     expected = mirror_pairs(flat, g.expand(len(flat), 3), keep_far=True).numpy().reshape(states.shape)
@@ -103,14 +107,12 @@ def test_the_mirrored_world_seen_through_the_cameras_is_the_flipped_image_for_re
     layout = {"drones": [[-6.0, -10.0], [-3.0, -11.0], [0.5, -9.0]], "obstacles": [[-4.0, -2.0], [-5.0, -6.0]],
               "target": [-6.0, -4.0]}
     obs = pixel_obs(layout)
-    centre = swarm_mj.EnvConfig().region_center
     for g in ALL:
-        mirrored = {name: mirror_points(v, g, centre).tolist() for name, v in layout.items()}
-        mirrored["target"] = mirrored["target"][0]
-        seen = pixel_obs(mirrored)
+        seen = pixel_obs(mirror_layout(layout, g))
         images = mirror_obs({k: torch.as_tensor(obs[k]) for k in ("gray", "depth", "proprio")}, g.expand(3, 3))
         reflection = bool(is_reflection(g[None])[0])
-        assert reflection == (g[0] * g[1] * (1 - 2 * g[2]) < 0)
+        # A reflection is what reverses orientation: the determinant of g's action on the unit vectors.
+        assert reflection == (np.linalg.det(mirror_points(np.eye(2), g)) < 0)
         np.testing.assert_array_equal(seen["depth"], images["depth"].numpy())  # geometry: exact
         assert not np.array_equal(seen["depth"], obs["depth"]) or not reflection  # the flip mattered
         # Gray only nearly: the sun and the floor's checker are not symmetric about the region centre.

@@ -157,9 +157,11 @@ class TrainConfig:
             raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if self.exploration_noise < 0:
             raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
-        if self.mirror is not False and (self.mirror is not True or self.algo == "ppo"):
-            raise ValueError(f"mirror={self.mirror!r} is not allowed with algo={self.algo!r}; it is a bool, and "
-                             "True needs an off-policy algo (sac or ddpg): PPO learns from its own rollouts only")
+        if not isinstance(self.mirror, bool):
+            raise ValueError(f"mirror={self.mirror!r} is not allowed; it must be true or false")
+        if self.mirror and self.algo == "ppo":
+            raise ValueError("mirror=True is not allowed with algo='ppo'; it needs an off-policy algo (sac or ddpg): "
+                             "PPO learns from its own rollouts only")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
         self.env_config()  # the env fields are validated by EnvConfig itself
