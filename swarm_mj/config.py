@@ -109,6 +109,8 @@ class EnvConfig:
         for name in ("depth_max", "altitude", "drone_radius", "obstacle_radius", "obstacle_height", "dt",
                      "v_max", "a_max", "target_speed", "evasive_speed", "d_goal", "camera_fovy_deg", "neighbour_scale"):
             check_positive(name, getattr(self, name))
+        if not self.camera_fovy_deg < 180:  # a pinhole camera sees less than a half-space
+            raise ValueError(f"camera_fovy_deg={self.camera_fovy_deg!r} is not allowed; it must be in (0, 180) degrees")
         if not self.region_low < self.region_high:
             raise ValueError(f"region_low={self.region_low!r} must be below region_high={self.region_high!r}")
         if self.obstacle_height <= self.altitude:

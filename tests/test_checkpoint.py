@@ -127,7 +127,9 @@ def test_bad_config_values_and_cli_flags_raise():
                        (dict(pool_size=10), "pool_size"), (dict(camera_size=(2, 2)), "camera_size"),
                        (dict(action_repeat=0), "action_repeat"), (dict(n_step=1.5), "n_step"),
                        (dict(algo="ppo", action_repeat=4), "action_repeat=4 is not allowed with algo='ppo'"),
-                       (dict(algo="ppo", n_step=3), "n_step")):
+                       (dict(algo="ppo", n_step=3), "n_step"), (dict(save_pool="no"), "save_pool='no'"),
+                       (dict(augment=1), "augment=1"), (dict(critic_layer_norm="yes"), "critic_layer_norm"),
+                       (dict(camera_fovy_deg=0.0), "camera_fovy_deg=0.0")):
         with pytest.raises(ValueError, match=field):
             TrainConfig(**bad)
     with pytest.raises(ValueError, match="unknown train config keys"):

@@ -190,6 +190,40 @@ def test_depth_pixel_at_known_distance(point):
     assert gray.shape == depth.shape == (5, 64, 64) and gray.dtype == depth.dtype == np.uint8
 
 
+@pytest.mark.parametrize("fovy", [90.0, 150.0])
+def test_field_of_view_places_an_obstacle_by_the_pinhole_model(fovy):
+    """An obstacle 60 degrees left of the heading: outside a 90 degree view, and with 150 degrees between
+    the columns the pinhole model gives its two silhouette edges, u = W/2 - f tan(60 +- asin(r / c)),
+    f = (W/2) / tan(fovy/2), c the camera-to-centre distance; and at its axial depth."""
+    sim = make("point_mass", camera_fovy_deg=fovy)
+    cam_x = sim.model.cam_pos[sim.model.camera("uav_0/eye").id][0]
+    bearing, gap = np.radians(60.0), 4.0  # m from the camera to the obstacle's surface
+    reach = gap + sim.cfg.obstacle_radius
+    obstacles = np.array([[cam_x + reach * np.cos(bearing), reach * np.sin(bearing)],
+                          [-18.0, 8.0], [-18.0, -18.0], [-18.0, -5.0]])
+    drones = SPREAD - [6.0, 0.0]
+    drones[0] = [0.0, 0.0]
+    sim.reset(drones, obstacles, [-10.0, 5.0], np.zeros(5))
+    cams = DroneCameras(sim.model, (64, 64), (64, 64), sim.cfg.depth_max)
+    try:
+        metres = cams.render_metric_depth(sim.data)[0]
+    finally:
+        cams.close()
+    row = metres[28]  # just above the horizon: sky except where the obstacle is
+    seen = np.flatnonzero(row < sim.cfg.depth_max)
+    if fovy < 120.0:  # tan(60) > tan(fovy / 2): out of view
+        assert seen.size == 0
+        return
+    focal = 32.0 / np.tan(np.radians(fovy) / 2)
+    half_width = np.arcsin(sim.cfg.obstacle_radius / reach)
+    # Image x is the drone's right, so what is further left has lower columns.
+    left_edge, right_edge = (32.0 - focal * np.tan(bearing + sign * half_width) for sign in (1, -1))
+    assert abs(seen.min() - left_edge) < 1.0 and abs(seen.max() + 1 - right_edge) < 1.0
+    # Depth is along the optical axis: the surface's nearest point in x, visible from the camera, is r short
+    # of the centre's (24-gon faces: within 1 cm).
+    assert abs(row[seen].min() - (reach * np.cos(bearing) - sim.cfg.obstacle_radius)) < 0.02
+
+
 def test_depth_conversion_matches_mujoco_renderer(point):
     """Our one-pass colour+depth read and reversed-Z decoding agree with mujoco.Renderer's depth mode."""
     import mujoco

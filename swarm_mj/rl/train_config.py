@@ -50,6 +50,8 @@ class TrainConfig:
     num_drones: int = 5
     num_obstacles: int = 4
     camera_size: tuple[int, int] = (64, 64)  # (height, width)
+    camera_fovy_deg: float = 90.0
+    """field of view of each drone's forward camera, degrees (the paper does not say), in (0, 180)."""
     max_steps: int = 600  # episode limit (Table 2)
     approach_range: tuple[float, float] = (16.0, 21.0)
     """m from swarm centre to target in training's random layouts (evaluation always uses the env's
@@ -157,8 +159,9 @@ class TrainConfig:
             raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if self.exploration_noise < 0:
             raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
-        if not isinstance(self.mirror, bool):
-            raise ValueError(f"mirror={self.mirror!r} is not allowed; it must be true or false")
+        for name in ("save_pool", "augment", "critic_layer_norm", "mirror"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         if self.mirror and self.algo == "ppo":
             raise ValueError("mirror=True is not allowed with algo='ppo'; it needs an off-policy algo (sac or ddpg): "
                              "PPO learns from its own rollouts only")
@@ -171,7 +174,8 @@ class TrainConfig:
     def env_config(self) -> EnvConfig:
         return EnvConfig(scenario=self.scenario, observation=self.obs, dynamics=self.dynamics,
                          num_drones=self.num_drones, num_obstacles=self.num_obstacles,
-                         camera_size=tuple(self.camera_size), max_steps=self.max_steps,
+                         camera_size=tuple(self.camera_size), camera_fovy_deg=self.camera_fovy_deg,
+                         max_steps=self.max_steps,
                          approach_range=tuple(self.approach_range),
                          neighbour_velocities=self.neighbour_velocities, neighbour_scale=self.neighbour_scale,
                          proprio_neighbours=self.proprio_neighbours)
