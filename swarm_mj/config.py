@@ -87,6 +87,10 @@ class EnvConfig:
     # Not in the paper: pixel mode's `proprio` also carries the neighbour entries of `state` (shared GPS);
     # state-only envs have no `proprio`, so there it changes nothing.
     proprio_neighbours: bool = False
+    # Not in the paper: `state` lists only the neighbours the drone's depth camera could see (inside its
+    # horizontal field of view about the heading, nearer than depth_max); the rest read as missing. A
+    # state teacher trained so knows no more of its neighbours than a camera-only student can.
+    visible_neighbours: bool = False
 
     gray_hw: tuple[int, int] = field(init=False)
     depth_hw: tuple[int, int] = field(init=False)
@@ -99,7 +103,7 @@ class EnvConfig:
         _choice("render_mode", self.render_mode, RENDER_MODES)
         for name in ("num_drones", "max_steps", "hold_steps"):
             check_positive(name, getattr(self, name), integer=True)
-        for name in ("neighbour_velocities", "proprio_neighbours"):
+        for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         if self.num_drones > 16:
@@ -135,6 +139,12 @@ class EnvConfig:
     @property
     def region_half(self) -> float:
         return 0.5 * (self.region_high - self.region_low)
+
+    @property
+    def camera_half_width(self) -> float:
+        """Half the depth camera's horizontal field of view, radians (fovy is vertical; pixels are square)."""
+        h, w = self.depth_hw
+        return math.atan(math.tan(math.radians(self.camera_fovy_deg) / 2) * w / h)
 
     def replace(self, **changes) -> "EnvConfig":
         return dataclasses.replace(self, **changes)

@@ -144,6 +144,7 @@ def test_truncated_at_max_steps():
     ({"render_mode": "human"}, "render_mode='human'"), ({"max_steps": 2.5}, "max_steps=2.5"),
     ({"neighbour_velocities": "yes"}, "neighbour_velocities='yes'"), ({"neighbour_scale": 0.0}, "neighbour_scale=0.0"),
     ({"proprio_neighbours": 1}, "proprio_neighbours=1"), ({"camera_fovy_deg": 180.0}, "camera_fovy_deg=180.0"),
+    ({"visible_neighbours": "yes"}, "visible_neighbours='yes'"),
 ])
 def test_bad_constructor_keywords(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):

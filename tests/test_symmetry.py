@@ -41,15 +41,15 @@ def rollout(layout: dict, actions: np.ndarray, **kw):
     return np.array(states), np.array(rewards)
 
 
-@pytest.mark.parametrize("dynamics", ["point_mass", "quadrotor"])
+@pytest.mark.parametrize("dynamics, visible", [("point_mass", False), ("quadrotor", False), ("point_mass", True)])
 @pytest.mark.parametrize("k", range(8))
-def test_the_mirrored_world_observes_the_mirrored_state_and_earns_the_same_reward(k, dynamics):
+def test_the_mirrored_world_observes_the_mirrored_state_and_earns_the_same_reward(k, dynamics, visible):
     g = ALL[k]
     # Three drones: each has two neighbours, so the third neighbour slot (state[16:18]) is padding.
     layout = {"drones": [[-6.0, -10.0], [-3.0, -11.0], [0.5, -9.0]], "obstacles": [[-4.0, -2.0], [3.0, 1.0]],
               "target": [1.0, 8.0]}
     actions = np.random.default_rng(1).uniform(-1, 1, (25, 3, 2))
-    kw = dict(num_drones=3, num_obstacles=2, neighbour_velocities=True, dynamics=dynamics)
+    kw = dict(num_drones=3, num_obstacles=2, neighbour_velocities=True, dynamics=dynamics, visible_neighbours=visible)
     states, rewards = rollout(layout, actions, **kw)
     mirrored_actions = np.array([mirror_points(a, g) for a in actions])
     m_states, m_rewards = rollout(mirror_layout(layout, g), mirrored_actions, **kw)
@@ -60,6 +60,8 @@ def test_the_mirrored_world_observes_the_mirrored_state_and_earns_the_same_rewar
     np.testing.assert_allclose(m_rewards, rewards, atol=1e-9)
     assert np.abs(states[-1, :, :2]).max() > 0.05  # the drones are moving, so velocities are compared
     assert np.all(m_states[:, :, 16:18] == OBS_LIMIT)  # padding stays at the far corner when mirrored
+    # Behind the cameras' 90 degrees some neighbours are out of sight at some steps (and mirror alike).
+    assert np.any(states[:, :, 12:14] == OBS_LIMIT) == visible
 
 
 def test_random_symmetries_draw_all_eight_elements_and_nothing_else():

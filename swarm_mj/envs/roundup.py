@@ -169,7 +169,8 @@ class RoundUpEnv(gym.Env):
     def _observe(self, m: dict, rewards: np.ndarray, terms: dict, rounded_up: bool):
         cfg = self.config
         pos, vel = self.sim.positions, self.sim.velocities
-        state = state_observation(cfg, pos[:, :2], vel[:, :2], self.target_xy, self.target_velocity, self.obstacle_xy)
+        state = state_observation(cfg, pos[:, :2], vel[:, :2], self.target_xy, self.target_velocity, self.obstacle_xy,
+                                  self.sim.yaw)
         obs = {"state": state}
         if self.cameras is not None:
             obs["proprio"] = proprio_from_state(state, cfg)

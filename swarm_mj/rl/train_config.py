@@ -63,6 +63,8 @@ class TrainConfig:
     """m per input unit of the neighbours' relative positions in the state (the other offsets use 5 m)."""
     proprio_neighbours: bool = False
     """pixels: the actor's proprio also gets the neighbours' state entries, as shared GPS (not in the paper)."""
+    visible_neighbours: bool = False
+    """the state lists only neighbours the depth camera could see, for a teacher of camera-only students (not in the paper)."""
     total_steps: int = 300_000  # env steps (each gives num_drones transitions); the paper ran 2000 x 600
     seed: int = 0
     device: Device = "auto"
@@ -178,7 +180,7 @@ class TrainConfig:
                          max_steps=self.max_steps,
                          approach_range=tuple(self.approach_range),
                          neighbour_velocities=self.neighbour_velocities, neighbour_scale=self.neighbour_scale,
-                         proprio_neighbours=self.proprio_neighbours)
+                         proprio_neighbours=self.proprio_neighbours, visible_neighbours=self.visible_neighbours)
 
     def env_kwargs(self) -> dict:
         kwargs = self.env_config().to_kwargs()

@@ -8,7 +8,8 @@ velocities relative to the drone's own, by v_max, so that whether a neighbour cl
 in the state rather than left to be guessed from one frame (24 in all). With `EnvConfig.proprio_neighbours`
 (not in the paper) the pixel actor's `proprio` also carries the neighbour entries of `state` (positions,
 and velocities when those are on), as if the drones shared their GPS fixes by radio: the cameras then
-have to find only the obstacles.
+have to find only the obstacles. With `EnvConfig.visible_neighbours` (not in the paper) the neighbour
+entries list only drones the depth camera could see (`hidden_neighbours`), the others read as missing.
 
 Scales: velocities by v_max; the own position by the region half-width (15 m by default); every
 relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m; the neighbours' by
@@ -45,22 +46,38 @@ def proprio_dim(cfg: EnvConfig) -> int:
     return PROPRIO_DIM + (state_dim(cfg) - NEIGHBOUR_START if cfg.proprio_neighbours else 0)
 
 
-def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, exclude_self: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(N, k, 2) offsets from each origin to its k nearest points, nearest first, padded with far values,
-    and (N, k) indices of those points (-1 for padding)."""
+def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(N, k) offsets from each origin to its k nearest points not `hidden` ((N, M) bool), nearest first,
+    padded with far values, and (N, k) indices of those points (-1 for padding)."""
     n = len(origin_xy)
     out = np.full((n, k, 2), FAR)
     index = np.full((n, k), -1)
-    take = min(k, len(others_xy) - (1 if exclude_self else 0))
-    if take <= 0:
+    take = min(k, len(others_xy))
+    if take == 0:
         return out, index
     offsets = others_xy[None, :, :] - origin_xy[:, None, :]
     dist = np.linalg.norm(offsets, axis=2)
-    if exclude_self:
-        np.fill_diagonal(dist, np.inf)
-    index[:, :take] = np.argsort(dist, axis=1)[:, :take]
-    out[:, :take] = np.take_along_axis(offsets, index[:, :take, None], axis=1)
+    if hidden is not None:
+        dist = np.where(hidden, np.inf, dist)
+    order = np.argsort(dist, axis=1)[:, :take]
+    found = np.isfinite(np.take_along_axis(dist, order, axis=1))
+    index[:, :take] = np.where(found, order, -1)
+    out[:, :take] = np.where(found[:, :, None], np.take_along_axis(offsets, order[:, :, None], axis=1), FAR)
     return out, index
+
+
+def hidden_neighbours(cfg: EnvConfig, drone_xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray:
+    """(N, N) True where drone j is not a neighbour drone i may list: itself always, and with
+    `cfg.visible_neighbours` every drone outside i's depth camera (bearing off the heading beyond half
+    the horizontal field of view, or distance at or beyond depth_max)."""
+    hidden = np.eye(len(drone_xy), dtype=bool)
+    if not cfg.visible_neighbours:
+        return hidden
+    offsets = drone_xy[None, :, :] - drone_xy[:, None, :]
+    bearing = np.arctan2(offsets[..., 1], offsets[..., 0]) - np.asarray(yaw)[:, None]
+    off_axis = np.abs(np.angle(np.exp(1j * bearing)))  # wrapped to [0, pi]
+    return hidden | (off_axis > cfg.camera_half_width) | (np.linalg.norm(offsets, axis=2) >= cfg.depth_max)
 
 
 def _neighbour_velocities(drone_vel_xy: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -76,17 +93,19 @@ def state_observation(
     target_xy: np.ndarray,
     target_vel_xy: np.ndarray,
     obstacle_xy: np.ndarray,
+    yaw: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(N, state_dim(cfg)) float32 state observation for every drone."""
+    """(N, state_dim(cfg)) float32 state observation for every drone; `yaw` (N,) headings are needed only
+    with cfg.visible_neighbours."""
     n = len(drone_xy)
     half = cfg.region_half
-    neighbours, index = _nearest(drone_xy, drone_xy, NEAREST_DRONES, True)
+    neighbours, index = _nearest(drone_xy, drone_xy, NEAREST_DRONES, hidden_neighbours(cfg, drone_xy, yaw))
     parts = [
         drone_vel_xy / cfg.v_max,
         (drone_xy - cfg.region_center) / half,
         (target_xy[None, :] - drone_xy) / LOCAL_SCALE,
         np.broadcast_to(target_vel_xy / cfg.v_max, (n, 2)),
-        _nearest(drone_xy, obstacle_xy, NEAREST_OBSTACLES, False)[0].reshape(n, -1) / LOCAL_SCALE,
+        _nearest(drone_xy, obstacle_xy, NEAREST_OBSTACLES)[0].reshape(n, -1) / LOCAL_SCALE,
         neighbours.reshape(n, -1) / cfg.neighbour_scale,
     ]
     if cfg.neighbour_velocities:
