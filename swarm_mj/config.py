@@ -79,6 +79,9 @@ class EnvConfig:
     d_goal: float = 2.0
     hold_steps: int = 10
     camera_fovy_deg: float = 90.0
+    # Cameras per drone (not in the paper, which has one looking ahead): an odd number K in [1, 7], yawed
+    # 360/K apart about the heading, their images side by side (K = 3 with 120 degrees: all around).
+    num_cameras: int = 1
     # Not in the paper: append the 3 nearest neighbours' relative velocities to `state` (18 -> 24).
     neighbour_velocities: bool = False
     # m per input unit of the neighbours' relative positions in `state` (the other offsets: 5 m). The
@@ -106,6 +109,9 @@ class EnvConfig:
         for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
+        if not isinstance(self.num_cameras, int) or isinstance(self.num_cameras, bool) or self.num_cameras not in (1, 3, 5, 7):
+            raise ValueError(f"num_cameras={self.num_cameras!r} is not allowed; choose one of [1, 3, 5, 7] "
+                             "(odd, so the ring is symmetric about the heading)")
         if self.num_drones > 16:
             raise ValueError(f"num_drones={self.num_drones!r} is not allowed; it must be in [1, 16]")
         if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:
@@ -142,9 +148,21 @@ class EnvConfig:
 
     @property
     def camera_half_width(self) -> float:
-        """Half the depth camera's horizontal field of view, radians (fovy is vertical; pixels are square)."""
+        """Half of one depth camera's horizontal field of view, radians (fovy is vertical; pixels are square)."""
         h, w = self.depth_hw
         return math.atan(math.tan(math.radians(self.camera_fovy_deg) / 2) * w / h)
+
+    @property
+    def camera_yaws_deg(self) -> list[float]:
+        """Each camera's yaw off the heading in image-strip order (left to right), e.g. +120, 0, -120 for 3.
+        Symmetric about the heading, so a mirrored world sees each drone's strip flipped left-right."""
+        centre = (self.num_cameras - 1) // 2
+        return [360.0 * (centre - k) / self.num_cameras for k in range(self.num_cameras)]
+
+    @property
+    def image_widths(self) -> tuple[int, int]:
+        """Widths of the gray and depth observations: each camera's width times num_cameras."""
+        return self.gray_hw[1] * self.num_cameras, self.depth_hw[1] * self.num_cameras
 
     def replace(self, **changes) -> "EnvConfig":
         return dataclasses.replace(self, **changes)

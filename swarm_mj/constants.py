@@ -11,4 +11,5 @@ DRONE_PREFIX = "uav_"  # attached copies are named uav_0/, uav_1/, ... by dm_con
 OBSTACLE_PREFIX = "obstacle_"
 TARGET_BODY = "target"
 OVERVIEW_CAMERA = "overview"
+EYE_CAMERA = "eye"  # each drone's forward camera (quadrotor.xml); a ring adds eye_<k> beside it
 AGENT_NAME = "uav_{}"  # PettingZoo agent names

@@ -26,6 +26,14 @@ def test_gymnasium_check_env(observation, dynamics):
     env.close()
 
 
+def test_a_camera_ring_gives_strip_images_and_passes_the_env_checker():
+    env = make(observation="pixels", num_cameras=3, camera_fovy_deg=120.0, camera_size=(16, 16), max_steps=30)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space["gray"].shape == obs["gray"].shape == obs["depth"].shape == (5, 16, 48)
+    env.close()
+
+
 @pytest.mark.filterwarnings("ignore:reset options .* are ignored")  # the API test passes arbitrary options
 def test_pettingzoo_parallel_api():
     env = swarm_mj.parallel_env(dynamics="point_mass", max_steps=40)
@@ -144,7 +152,7 @@ def test_truncated_at_max_steps():
     ({"render_mode": "human"}, "render_mode='human'"), ({"max_steps": 2.5}, "max_steps=2.5"),
     ({"neighbour_velocities": "yes"}, "neighbour_velocities='yes'"), ({"neighbour_scale": 0.0}, "neighbour_scale=0.0"),
     ({"proprio_neighbours": 1}, "proprio_neighbours=1"), ({"camera_fovy_deg": 180.0}, "camera_fovy_deg=180.0"),
-    ({"visible_neighbours": "yes"}, "visible_neighbours='yes'"),
+    ({"visible_neighbours": "yes"}, "visible_neighbours='yes'"), ({"num_cameras": 2}, "num_cameras=2"),
 ])
 def test_bad_constructor_keywords(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):

@@ -143,8 +143,8 @@ def test_neighbour_scale_sets_the_units_of_the_neighbour_offsets_only():
     np.testing.assert_array_equal(two[:, 14:], OBS_LIMIT)  # missing neighbours: still the far corner
 
 
-@pytest.mark.parametrize("fovy", [90.0, 150.0])
-def test_visible_neighbours_lists_only_drones_the_depth_camera_sees(fovy):
+@pytest.mark.parametrize("fovy, cameras", [(90.0, 1), (150.0, 1), (120.0, 3)])
+def test_visible_neighbours_lists_only_drones_the_depth_camera_sees(fovy, cameras):
     """Drone 0 at the origin heading 30 degrees: its neighbours 44 and 46 degrees off the heading, abreast
     (90), behind, and ahead beyond depth_max (10 m). Yaws of the others point at drone 0 where it matters."""
     heading = np.radians(30.0)
@@ -154,12 +154,14 @@ def test_visible_neighbours_lists_only_drones_the_depth_camera_sees(fovy):
     drones = np.array([[0.0, 0.0], at(3.0, 44), at(2.0, -46), at(1.5, 90), at(1.0, 180), at(11.0, 0)])
     yaw = np.full(6, heading)
     args = (drones, np.zeros((6, 2)), np.array([5.0, 0.0]), np.zeros(2), np.zeros((0, 2)))
-    cfg = EnvConfig(num_drones=6, num_obstacles=0, camera_fovy_deg=fovy)
+    cfg = EnvConfig(num_drones=6, num_obstacles=0, camera_fovy_deg=fovy, num_cameras=cameras)
     everyone = state_observation(cfg, *args, yaw)
     seen = state_observation(cfg.replace(visible_neighbours=True), *args, yaw)
     # Without the flag: the 3 nearest, the one behind first.
     np.testing.assert_allclose(everyone[0, 12:18].reshape(3, 2), np.array([at(1.0, 180), at(1.5, 90), at(2.0, -46)]) / LOCAL_SCALE, atol=1e-6)
-    if fovy == 90.0:  # half-width 45: only the 44 degree one, then padding
+    if cameras == 3:  # all around: only range hides, so the 3 nearest as without the flag
+        expected = [at(1.0, 180) / LOCAL_SCALE, at(1.5, 90) / LOCAL_SCALE, at(2.0, -46) / LOCAL_SCALE]
+    elif fovy == 90.0:  # half-width 45: only the 44 degree one, then padding
         expected = [at(3.0, 44) / LOCAL_SCALE, [OBS_LIMIT] * 2, [OBS_LIMIT] * 2]
     else:  # half-width 75: both 44 and 46, nearest first; abreast, behind and beyond 10 m stay hidden
         expected = [at(2.0, -46) / LOCAL_SCALE, at(3.0, 44) / LOCAL_SCALE, [OBS_LIMIT] * 2]

@@ -92,10 +92,10 @@ def test_ddpg_setting_has_one_critic_no_alpha_and_a_target_actor():
     assert sac.target_entropy == -2.0
 
 
-@pytest.mark.parametrize("algo", ["sac", "ddpg"])
-@pytest.mark.parametrize("pixels", [False, True])
-def test_update_returns_finite_metrics_and_moves_parameters(algo, pixels):
-    obs_space, act_space = spaces(pixels)
+@pytest.mark.parametrize("algo, pixels, hw", [("sac", False, None), ("ddpg", False, None), ("sac", True, (36, 36)),
+                                               ("ddpg", True, (36, 36)), ("sac", True, (36, 108))])  # 108: a ring of 3
+def test_update_returns_finite_metrics_and_moves_parameters(algo, pixels, hw):
+    obs_space, act_space = spaces(pixels, hw)
     agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=algo))
     pool = filled_pool(obs_space, act_space)
     actor0 = [p.clone() for p in agent.actor.parameters()]

@@ -224,6 +224,31 @@ def test_field_of_view_places_an_obstacle_by_the_pinhole_model(fovy):
     assert abs(row[seen].min() - (reach * np.cos(bearing) - sim.cfg.obstacle_radius)) < 0.02
 
 
+@pytest.mark.parametrize("bearing_deg, camera", [(120.0, 0), (0.0, 1), (-120.0, 2)])
+def test_a_ring_of_three_cameras_sees_all_around_in_strip_order(bearing_deg, camera):
+    """Three 120 degree cameras, images side by side left to right (+120, 0, -120 off the heading): an
+    obstacle on a camera's axis is centred in that camera's third of the strip, at its axial depth."""
+    sim = make("point_mass", num_cameras=3, camera_fovy_deg=120.0)
+    assert DroneCameras(sim.model, (64, 64), (64, 64), sim.cfg.depth_max).cam_ids.shape == (5, 3)
+    bearing, reach = np.radians(bearing_deg), 5.0  # m from the drone's centre to the obstacle's
+    obstacles = np.array([[reach * np.cos(bearing), reach * np.sin(bearing)], [-18.0, 8.0], [-18.0, -18.0],
+                          [8.0, -18.0]])
+    drones = np.array([[0.0, 0.0], [-18.0, 0.0], [-18.0, 3.0], [-15.0, -8.0], [-10.0, 8.0]])
+    sim.reset(drones, obstacles, [-10.0, -5.0], np.zeros(5))
+    cams = DroneCameras(sim.model, (64, 64), (64, 64), sim.cfg.depth_max)
+    try:
+        metres = cams.render_metric_depth(sim.data)[0]
+    finally:
+        cams.close()
+    assert metres.shape == (64, 192)
+    row = metres[28]  # above the horizon: sky except where the obstacle is
+    seen = np.flatnonzero(row < sim.cfg.depth_max)
+    focal = 32.0 / np.tan(np.radians(60.0))
+    half = focal * np.tan(np.arcsin(sim.cfg.obstacle_radius / (reach - 0.26)))  # seen from the camera, 0.26 m out
+    assert abs(seen.min() - (64 * camera + 32 - half)) < 1.0 and abs(seen.max() + 1 - (64 * camera + 32 + half)) < 1.0
+    assert abs(row[seen].min() - (reach - 0.26 - sim.cfg.obstacle_radius)) < 0.02
+
+
 def test_depth_conversion_matches_mujoco_renderer(point):
     """Our one-pass colour+depth read and reversed-Z decoding agree with mujoco.Renderer's depth mode."""
     import mujoco

@@ -97,20 +97,22 @@ def test_mirror_is_refused_where_it_cannot_apply(kw, match):
         TrainConfig(**kw)
 
 
-def pixel_obs(layout: dict) -> dict:
+def pixel_obs(layout: dict, **kw) -> dict:
     env = gym.make(swarm_mj.ENV_ID, observation="pixels", dynamics="point_mass", num_drones=3, num_obstacles=2,
-                   camera_size=(32, 32)).unwrapped
+                   camera_size=(32, 32), **kw).unwrapped
     obs, _ = env.reset(seed=0, options=layout)
     return obs
 
 
-def test_the_mirrored_world_seen_through_the_cameras_is_the_flipped_image_for_reflections_only():
-    # Obstacles and the target in front of the drones, so every camera sees something off-centre.
+@pytest.mark.parametrize("ring", [{}, {"num_cameras": 3, "camera_fovy_deg": 120.0}])
+def test_the_mirrored_world_seen_through_the_cameras_is_the_flipped_image_for_reflections_only(ring):
+    # Obstacles and the target in front of the drones, so every camera sees something off-centre. With a
+    # ring of 3 the whole strip flips: the cameras at +120 and -120 trade places, each image flipped.
     layout = {"drones": [[-6.0, -10.0], [-3.0, -11.0], [0.5, -9.0]], "obstacles": [[-4.0, -2.0], [-5.0, -6.0]],
               "target": [-6.0, -4.0]}
-    obs = pixel_obs(layout)
+    obs = pixel_obs(layout, **ring)
     for g in ALL:
-        seen = pixel_obs(mirror_layout(layout, g))
+        seen = pixel_obs(mirror_layout(layout, g), **ring)
         images = mirror_obs({k: torch.as_tensor(obs[k]) for k in ("gray", "depth", "proprio")}, g.expand(3, 3))
         reflection = bool(is_reflection(g[None])[0])
         # A reflection is what reverses orientation: the determinant of g's action on the unit vectors.

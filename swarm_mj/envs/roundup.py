@@ -44,8 +44,9 @@ class RoundUpEnv(gym.Env):
         obs = {"state": spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, state_dim(cfg)), np.float32)}
         if cfg.observation == "pixels":
             obs["proprio"] = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, proprio_dim(cfg)), np.float32)
-            obs["gray"] = spaces.Box(0, 255, (n, *cfg.gray_hw), np.uint8)
-            obs["depth"] = spaces.Box(0, 255, (n, *cfg.depth_hw), np.uint8)
+            gray_w, depth_w = cfg.image_widths
+            obs["gray"] = spaces.Box(0, 255, (n, cfg.gray_hw[0], gray_w), np.uint8)
+            obs["depth"] = spaces.Box(0, 255, (n, cfg.depth_hw[0], depth_w), np.uint8)
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Box(-1.0, 1.0, (n, 2), np.float32)
         self.tracker = RoundUpTracker(cfg.d_goal, cfg.hold_steps)

@@ -57,6 +57,7 @@ class DistillConfig:
     lr: float = 3e-4
     camera_size: tuple[int, int] = (64, 64)  # (height, width) of the student's cameras
     camera_fovy_deg: float = 90.0  # field of view of the student's cameras, degrees
+    num_cameras: int = 1  # the student's cameras per drone (3 with 120 degrees: all around)
     proprio_neighbours: bool = False
     """give the student the neighbours' relative positions (shared GPS) beside its cameras (not in the paper)"""
     seed: int = 0
@@ -89,7 +90,7 @@ def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
     """The teacher's train config in pixel mode, pointing at the student's run directory."""
     saved = dict(teacher["train_config"])
     saved.update(obs="pixels", camera_size=list(cfg.camera_size), camera_fovy_deg=cfg.camera_fovy_deg,
-                 out=str(cfg.out_dir()), resume=None,
+                 num_cameras=cfg.num_cameras, out=str(cfg.out_dir()), resume=None,
                  save_pool=False, device=cfg.device, torch_threads=cfg.torch_threads,
                  proprio_neighbours=cfg.proprio_neighbours)
     return TrainConfig.from_dict(saved)

@@ -52,6 +52,8 @@ class TrainConfig:
     camera_size: tuple[int, int] = (64, 64)  # (height, width)
     camera_fovy_deg: float = 90.0
     """field of view of each drone's forward camera, degrees (the paper does not say), in (0, 180)."""
+    num_cameras: int = 1
+    """cameras per drone, yawed 360/K apart, images side by side: 1 (the paper's forward camera), 3, 5 or 7."""
     max_steps: int = 600  # episode limit (Table 2)
     approach_range: tuple[float, float] = (16.0, 21.0)
     """m from swarm centre to target in training's random layouts (evaluation always uses the env's
@@ -177,7 +179,7 @@ class TrainConfig:
         return EnvConfig(scenario=self.scenario, observation=self.obs, dynamics=self.dynamics,
                          num_drones=self.num_drones, num_obstacles=self.num_obstacles,
                          camera_size=tuple(self.camera_size), camera_fovy_deg=self.camera_fovy_deg,
-                         max_steps=self.max_steps,
+                         num_cameras=self.num_cameras, max_steps=self.max_steps,
                          approach_range=tuple(self.approach_range),
                          neighbour_velocities=self.neighbour_velocities, neighbour_scale=self.neighbour_scale,
                          proprio_neighbours=self.proprio_neighbours, visible_neighbours=self.visible_neighbours)

@@ -6,6 +6,8 @@ so element names in the compiled model are e.g. "uav_0/core", "obstacle_2", "tar
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 from dm_control import mjcf
 
@@ -45,11 +47,30 @@ def _add_target(root: mjcf.RootElement, cfg: EnvConfig) -> None:
              pos=[0.0, 0.0, -0.5 * cfg.altitude], rgba=TARGET_RGBA, contype=0, conaffinity=0, group=2)
 
 
+def camera_names(num_cameras: int) -> list[str]:
+    """`eye` (straight ahead, as in quadrotor.xml) and `eye_<strip index>` for the others."""
+    centre = (num_cameras - 1) // 2
+    return [constants.EYE_CAMERA if k == centre else f"{constants.EYE_CAMERA}_{k}" for k in range(num_cameras)]
+
+
+def _add_camera_ring(drone: mjcf.RootElement, cfg: EnvConfig) -> None:
+    eye = drone.find("camera", constants.EYE_CAMERA)
+    eye.fovy = cfg.camera_fovy_deg
+    reach = float(eye.pos[0])  # the forward camera's offset ahead of the centre, kept by every camera
+    for name, yaw in zip(camera_names(cfg.num_cameras), cfg.camera_yaws_deg):
+        if name == constants.EYE_CAMERA:
+            continue
+        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+        # The forward camera's axes turned by yaw about body z: image x is the body's right, (s, -c, 0).
+        eye.parent.add("camera", name=name, pos=[reach * c, reach * s, float(eye.pos[2])],
+                       xyaxes=[s, -c, 0.0, 0.0, 0.0, 1.0], fovy=cfg.camera_fovy_deg)
+
+
 def _attach_drones(root: mjcf.RootElement, cfg: EnvConfig) -> None:
     for i in range(cfg.num_drones):
         drone = mjcf.from_path(str(constants.QUADROTOR_XML))
         drone.model = drone_name(i)  # the attachment prefix: "uav_0/..."
-        drone.find("camera", "eye").fovy = cfg.camera_fovy_deg
+        _add_camera_ring(drone, cfg)
         # MuJoCo allows a free joint only on a top-level body, and attach() nests the drone's root
         # body under an attachment frame; so the joint moves from the airframe onto that frame.
         drone.find("joint", "root").remove()

@@ -15,20 +15,25 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from swarm_mj.constants import DRONE_PREFIX, OVERVIEW_CAMERA  # noqa: E402
+from swarm_mj.constants import DRONE_PREFIX, EYE_CAMERA, OVERVIEW_CAMERA  # noqa: E402
+from swarm_mj.sim.arena import camera_names  # noqa: E402
 
-EYE = "eye"
 LUMA = np.array([77, 150, 29], dtype=np.uint16)  # ITU-R BT.601 luma weights, x256 for integer math
 
 
 def drone_camera_ids(model: mujoco.MjModel) -> np.ndarray:
-    """Ids of uav_0/eye, uav_1/eye, ... in drone order."""
+    """(N, K) ids of each drone's K cameras in image-strip order: uav_i/eye alone, or its ring
+    uav_i/eye_0 ... uav_i/eye ... uav_i/eye_{K-1} (swarm_mj.sim.arena.camera_names)."""
+    def cid(name: str) -> int:
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+
+    first = f"{DRONE_PREFIX}0/{EYE_CAMERA}"
+    ring = sum(1 for c in range(model.ncam) if model.camera(c).name == first or model.camera(c).name.startswith(first + "_"))
+    names = camera_names(max(ring, 1))
     ids = []
-    while True:
-        cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, f"{DRONE_PREFIX}{len(ids)}/{EYE}")
-        if cid < 0:
-            return np.array(ids, dtype=int)
-        ids.append(cid)
+    while cid(f"{DRONE_PREFIX}{len(ids)}/{EYE_CAMERA}") >= 0:
+        ids.append([cid(f"{DRONE_PREFIX}{len(ids)}/{name}") for name in names])
+    return np.array(ids, dtype=int).reshape(len(ids), ring)
 
 
 def depth_to_metres(buffer: np.ndarray, model: mujoco.MjModel) -> np.ndarray:
@@ -44,7 +49,8 @@ def depth_to_metres(buffer: np.ndarray, model: mujoco.MjModel) -> np.ndarray:
 
 
 class DroneCameras:
-    """Gray (N,H,W) and depth (N,Hd,Wd) uint8 images from every drone's `eye` camera.
+    """Gray (N,H,K*W) and depth (N,Hd,K*Wd) uint8 images from every drone's K cameras (K = 1: `eye`
+    alone), each camera's image beside the next in strip order (left to right).
 
     Depth byte = round(255 * min(d, depth_max) / depth_max), d metric along the optical axis.
     Images are top row first.
@@ -55,7 +61,7 @@ class DroneCameras:
         self.gray_hw, self.depth_hw = tuple(gray_hw), tuple(depth_hw)
         self.depth_max = float(depth_max)
         self.cam_ids = drone_camera_ids(model)
-        self.n = len(self.cam_ids)
+        self.n, self.ring = self.cam_ids.shape
         width = max(self.gray_hw[1], self.depth_hw[1])
         height = max(self.gray_hw[0], self.depth_hw[0])
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
@@ -69,14 +75,14 @@ class DroneCameras:
         self._option = mujoco.MjvOption()
         self._option.geomgroup[:] = (1, 1, 0, 0, 0, 0)  # group 2: overview-only (borders, pole)
         self._cams = []
-        for cid in self.cam_ids:
+        for cid in self.cam_ids.ravel():  # drone-major, strip order within a drone
             cam = mujoco.MjvCamera()
             cam.type, cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, int(cid)
             self._cams.append(cam)
         gh, gw = self.gray_hw
         dh, dw = self.depth_hw
-        self._rgb = np.empty((self.n, gh, gw, 3), dtype=np.uint8)
-        self._zbuf = np.empty((self.n, dh, dw), dtype=np.float32)
+        self._rgb = np.empty((self.n * self.ring, gh, gw, 3), dtype=np.uint8)
+        self._zbuf = np.empty((self.n * self.ring, dh, dw), dtype=np.float32)
         self._gray_rect = mujoco.MjrRect(0, 0, gw, gh)
         self._depth_rect = mujoco.MjrRect(0, 0, dw, dh)
         self._one_pass = self.gray_hw == self.depth_hw
@@ -119,13 +125,20 @@ class DroneCameras:
         gray = ((rgb.astype(np.uint16) @ LUMA + 128) >> 8).astype(np.uint8)
         metres = depth_to_metres(self._zbuf[:, ::-1], self.model)
         depth = (np.minimum(metres, self.depth_max) * (255.0 / self.depth_max) + 0.5).astype(np.uint8)
-        return gray, depth
+        return self._strip(gray), self._strip(depth)
+
+    def _strip(self, images: np.ndarray) -> np.ndarray:
+        """(N*K, H, W) per-camera images -> (N, H, K*W), each drone's cameras side by side."""
+        if self.ring == 1:
+            return images
+        _, h, w = images.shape
+        return images.reshape(self.n, self.ring, h, w).transpose(0, 2, 1, 3).reshape(self.n, h, self.ring * w)
 
     def render_metric_depth(self, data: mujoco.MjData) -> np.ndarray:
-        """(N,Hd,Wd) float depth in metres, unclipped (diagnostics and tests)."""
+        """(N,Hd,K*Wd) float depth in metres, unclipped (diagnostics and tests)."""
         self._gl.make_current()
         self._draw(data)
-        return depth_to_metres(self._zbuf[:, ::-1], self.model)
+        return self._strip(depth_to_metres(self._zbuf[:, ::-1], self.model))
 
     def close(self) -> None:
         if self._gl is not None:

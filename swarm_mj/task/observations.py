@@ -69,14 +69,15 @@ def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.nd
 
 def hidden_neighbours(cfg: EnvConfig, drone_xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray:
     """(N, N) True where drone j is not a neighbour drone i may list: itself always, and with
-    `cfg.visible_neighbours` every drone outside i's depth camera (bearing off the heading beyond half
-    the horizontal field of view, or distance at or beyond depth_max)."""
+    `cfg.visible_neighbours` every drone outside i's depth cameras (bearing off every camera's axis by
+    more than half its horizontal field of view, or distance at or beyond depth_max)."""
     hidden = np.eye(len(drone_xy), dtype=bool)
     if not cfg.visible_neighbours:
         return hidden
     offsets = drone_xy[None, :, :] - drone_xy[:, None, :]
     bearing = np.arctan2(offsets[..., 1], offsets[..., 0]) - np.asarray(yaw)[:, None]
-    off_axis = np.abs(np.angle(np.exp(1j * bearing)))  # wrapped to [0, pi]
+    axes = np.radians(cfg.camera_yaws_deg)
+    off_axis = np.abs(np.angle(np.exp(1j * (bearing[..., None] - axes)))).min(axis=-1)  # wrapped to [0, pi]
     return hidden | (off_axis > cfg.camera_half_width) | (np.linalg.norm(offsets, axis=2) >= cfg.depth_max)
 
 
