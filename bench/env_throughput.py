@@ -26,6 +26,9 @@ CASES = [
     ("pixels", "quadrotor", {"camera_size": (64, 64)}),
     ("pixels", "point_mass", {"gray_size": (540, 720), "depth_size": (224, 224)}),
     ("pixels", "quadrotor", {"gray_size": (540, 720), "depth_size": (224, 224)}),
+    # A ring of 3 cameras all around (--num-cameras 3 --camera-fovy-deg 120), at 64 x 64 and 40 x 40 each.
+    ("pixels", "point_mass", {"camera_size": (64, 64), "num_cameras": 3, "camera_fovy_deg": 120.0}),
+    ("pixels", "point_mass", {"camera_size": (40, 40), "num_cameras": 3, "camera_fovy_deg": 120.0}),
 ]
 
 
@@ -48,8 +51,9 @@ def steps_per_second(observation: str, dynamics: str, extra: dict | None, steps:
     out = {"observation": observation, "dynamics": dynamics, "steps": done_steps, "env_steps_per_s": round(rate, 1),
            "real_time_factor": round(rate * 0.05, 1)}
     if observation == "pixels":
-        out.update({k: list(v) for k, v in (extra or {}).items()})
-        out["camera_frames_per_s"] = round(rate * 5, 1)  # 5 drones, one gray+depth frame each per step
+        out.update({k: list(v) if isinstance(v, tuple) else v for k, v in (extra or {}).items()})
+        cameras = (extra or {}).get("num_cameras", 1)
+        out["camera_frames_per_s"] = round(rate * 5 * cameras, 1)  # 5 drones, one gray+depth frame a camera per step
     return out
 
 

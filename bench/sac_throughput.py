@@ -24,7 +24,8 @@ from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig  # noqa: E402
 @dataclass
 class Args:
     drones: int = 5
-    image: int = 64
+    image: int = 64  # each camera's height and width
+    cameras: int = 1  # cameras per drone, images side by side (a ring of 3: --cameras 3)
     state_batch: int = 500
     pixel_batch: int = 256
     seconds: float = 10.0  # per measurement, after warm-up
@@ -32,16 +33,17 @@ class Args:
     algo: str = "sac"
 
 
-def spaces(n: int, pixels: bool, hw: int):
+def spaces(n: int, pixels: bool, hw: int, cameras: int = 1):
     d = {"state": gym.spaces.Box(-5, 5, (n, 18), np.float32)}
     if pixels:
+        image = (n, hw, hw * cameras)
         d |= {"proprio": gym.spaces.Box(-5, 5, (n, 8), np.float32),
-              "gray": gym.spaces.Box(0, 255, (n, hw, hw), np.uint8), "depth": gym.spaces.Box(0, 255, (n, hw, hw), np.uint8)}
+              "gray": gym.spaces.Box(0, 255, image, np.uint8), "depth": gym.spaces.Box(0, 255, image, np.uint8)}
     return gym.spaces.Dict(d), gym.spaces.Box(-1, 1, (n, 2), np.float32)
 
 
 def measure(args: Args, pixels: bool, device: str) -> dict:
-    obs_space, act_space = spaces(args.drones, pixels, args.image)
+    obs_space, act_space = spaces(args.drones, pixels, args.image, args.cameras)
     agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=args.algo), device)
     pool = make_pool(obs_space, act_space, capacity=20_000, device=device, seed=0)
     for t in range(1000):
@@ -57,6 +59,7 @@ def measure(args: Args, pixels: bool, device: str) -> dict:
     if device == "cuda":
         torch.cuda.synchronize()
     return {"mode": "pixels" if pixels else "state", "device": device, "batch": batch,
+            **({"image": [args.image, args.image * args.cameras]} if pixels else {}),
             "updates_per_second": round(n / (time.time() - start), 1), "updates": n}
 
 
