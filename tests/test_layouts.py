@@ -146,7 +146,7 @@ def test_neighbour_scale_sets_the_units_of_the_neighbour_offsets_only():
 @pytest.mark.parametrize("fovy, cameras", [(90.0, 1), (150.0, 1), (120.0, 3)])
 def test_visible_neighbours_lists_only_drones_the_depth_camera_sees(fovy, cameras):
     """Drone 0 at the origin heading 30 degrees: its neighbours 44 and 46 degrees off the heading, abreast
-    (90), behind, and ahead beyond depth_max (10 m). Yaws of the others point at drone 0 where it matters."""
+    (90), behind, and ahead beyond depth_max (10 m); every drone heads the same way."""
     heading = np.radians(30.0)
     def at(distance, off_deg):
         angle = heading + np.radians(off_deg)

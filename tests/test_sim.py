@@ -229,7 +229,7 @@ def test_a_ring_of_three_cameras_sees_all_around_in_strip_order(bearing_deg, cam
     """Three 120 degree cameras, images side by side left to right (+120, 0, -120 off the heading): an
     obstacle on a camera's axis is centred in that camera's third of the strip, at its axial depth."""
     sim = make("point_mass", num_cameras=3, camera_fovy_deg=120.0)
-    assert DroneCameras(sim.model, (64, 64), (64, 64), sim.cfg.depth_max).cam_ids.shape == (5, 3)
+    cam_x = sim.model.cam_pos[sim.model.camera("uav_0/eye").id][0]  # every camera of the ring this far out
     bearing, reach = np.radians(bearing_deg), 5.0  # m from the drone's centre to the obstacle's
     obstacles = np.array([[reach * np.cos(bearing), reach * np.sin(bearing)], [-18.0, 8.0], [-18.0, -18.0],
                           [8.0, -18.0]])
@@ -237,6 +237,7 @@ def test_a_ring_of_three_cameras_sees_all_around_in_strip_order(bearing_deg, cam
     sim.reset(drones, obstacles, [-10.0, -5.0], np.zeros(5))
     cams = DroneCameras(sim.model, (64, 64), (64, 64), sim.cfg.depth_max)
     try:
+        assert cams.cam_ids.shape == (5, 3)
         metres = cams.render_metric_depth(sim.data)[0]
     finally:
         cams.close()
@@ -244,9 +245,9 @@ def test_a_ring_of_three_cameras_sees_all_around_in_strip_order(bearing_deg, cam
     row = metres[28]  # above the horizon: sky except where the obstacle is
     seen = np.flatnonzero(row < sim.cfg.depth_max)
     focal = 32.0 / np.tan(np.radians(60.0))
-    half = focal * np.tan(np.arcsin(sim.cfg.obstacle_radius / (reach - 0.26)))  # seen from the camera, 0.26 m out
+    half = focal * np.tan(np.arcsin(sim.cfg.obstacle_radius / (reach - cam_x)))  # seen from the camera
     assert abs(seen.min() - (64 * camera + 32 - half)) < 1.0 and abs(seen.max() + 1 - (64 * camera + 32 + half)) < 1.0
-    assert abs(row[seen].min() - (reach - 0.26 - sim.cfg.obstacle_radius)) < 0.02
+    assert abs(row[seen].min() - (reach - cam_x - sim.cfg.obstacle_radius)) < 0.02
 
 
 def test_depth_conversion_matches_mujoco_renderer(point):

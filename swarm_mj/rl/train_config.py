@@ -51,7 +51,7 @@ class TrainConfig:
     num_obstacles: int = 4
     camera_size: tuple[int, int] = (64, 64)  # (height, width)
     camera_fovy_deg: float = 90.0
-    """field of view of each drone's forward camera, degrees (the paper does not say), in (0, 180)."""
+    """vertical field of view of each of a drone's cameras, degrees (the paper does not say), in (0, 180)."""
     num_cameras: int = 1
     """cameras per drone, yawed 360/K apart, images side by side: 1 (the paper's forward camera), 3, 5 or 7."""
     max_steps: int = 600  # episode limit (Table 2)

@@ -48,7 +48,7 @@ def proprio_dim(cfg: EnvConfig) -> int:
 
 def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
-    """(N, k) offsets from each origin to its k nearest points not `hidden` ((N, M) bool), nearest first,
+    """(N, k, 2) offsets from each origin to its k nearest points not `hidden` ((N, M) bool), nearest first,
     padded with far values, and (N, k) indices of those points (-1 for padding)."""
     n = len(origin_xy)
     out = np.full((n, k, 2), FAR)
