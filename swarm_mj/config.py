@@ -94,6 +94,11 @@ class EnvConfig:
     # horizontal field of view about the heading, nearer than depth_max); the rest read as missing. A
     # state teacher trained so knows no more of its neighbours than a camera-only student can.
     visible_neighbours: bool = False
+    # Not in the paper: pixel mode renders the cameras only on episode steps that are multiples of this
+    # (and on the last step); in between `gray` and `depth` repeat the last frame. A learner that holds
+    # each action for k steps reads only those frames, so k = its action repeat saves (k-1)/k of the
+    # rendering, most of a pixel env step. 1: every step (the Gymnasium contract of a current frame).
+    render_every: int = 1
 
     gray_hw: tuple[int, int] = field(init=False)
     depth_hw: tuple[int, int] = field(init=False)
@@ -104,7 +109,7 @@ class EnvConfig:
         _choice("dynamics", self.dynamics, DYNAMICS)
         _choice("trajectory", self.trajectory, TRAJECTORIES)
         _choice("render_mode", self.render_mode, RENDER_MODES)
-        for name in ("num_drones", "max_steps", "hold_steps"):
+        for name in ("num_drones", "max_steps", "hold_steps", "render_every"):
             check_positive(name, getattr(self, name), integer=True)
         for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours"):
             if not isinstance(getattr(self, name), bool):

@@ -35,6 +35,7 @@ class RoundUpEnv(gym.Env):
         self.num_drones = n = cfg.num_drones
         self.sim = Simulator(cfg)
         self.cameras = None
+        self.frames: tuple[np.ndarray, np.ndarray] | None = None  # the last rendered (gray, depth)
         if cfg.observation == "pixels":
             # Imported here so that state-only envs never create a GL context.
             from swarm_mj.sim.cameras import DroneCameras
@@ -89,7 +90,7 @@ class RoundUpEnv(gym.Env):
         self.crash_kind[:] = CRASH_NONE
         self.tracker.reset()
         self.steps = 0
-        obs, info = self._observe(self._measure(), np.zeros(self.num_drones), {}, rounded_up=False)
+        obs, info = self._observe(self._measure(), np.zeros(self.num_drones), {}, rounded_up=False, render=True)
         return obs, info
 
     def _pick_trajectory(self) -> str | None:
@@ -122,9 +123,11 @@ class RoundUpEnv(gym.Env):
         terms = {name: np.where(was_active, value, 0.0) for name, value in terms.items()}
         rewards = total_reward(terms)
         rounded_up = self.tracker.update(m["distance_to_target"][was_active], self.crashed)
-        obs, info = self._observe(m, rewards, terms, rounded_up)
         terminated = bool(rounded_up or self.crashed.all())
         truncated = bool(self.steps >= self.config.max_steps and not terminated)
+        # The last frame is always fresh: a round-up or truncation bootstraps from it.
+        render = terminated or truncated or self.steps % self.config.render_every == 0
+        obs, info = self._observe(m, rewards, terms, rounded_up, render)
         return obs, float(rewards.sum()), terminated, truncated, info
 
     def _check_action(self, action) -> np.ndarray:
@@ -167,7 +170,7 @@ class RoundUpEnv(gym.Env):
             "speed": np.linalg.norm(vel, axis=1),
         }
 
-    def _observe(self, m: dict, rewards: np.ndarray, terms: dict, rounded_up: bool):
+    def _observe(self, m: dict, rewards: np.ndarray, terms: dict, rounded_up: bool, render: bool):
         cfg = self.config
         pos, vel = self.sim.positions, self.sim.velocities
         state = state_observation(cfg, pos[:, :2], vel[:, :2], self.target_xy, self.target_velocity, self.obstacle_xy,
@@ -175,7 +178,9 @@ class RoundUpEnv(gym.Env):
         obs = {"state": state}
         if self.cameras is not None:
             obs["proprio"] = proprio_from_state(state, cfg)
-            obs["gray"], obs["depth"] = self.cameras.render(self.sim.data)
+            if render:
+                self.frames = self.cameras.render(self.sim.data)
+            obs["gray"], obs["depth"] = (frame.copy() for frame in self.frames)
         zeros = np.zeros(self.num_drones)
         info = {
             "agent_rewards": np.asarray(rewards, dtype=np.float64),

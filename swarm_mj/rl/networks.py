@@ -154,10 +154,22 @@ class Actor(nn.Module):
     def obs_keys(self) -> tuple[str, ...]:
         return (*PIXEL_KEYS, "proprio") if self.pixels else ("state",)
 
-    def forward(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:
+    @property
+    def feature_width(self) -> int:
+        """Width of `features`: the encoder output plus proprio (pixels), or the state."""
+        return self.trunk[0].in_features
+
+    def features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """What the trunk reads: encoded images joined with proprio (pixels), or the state itself."""
         x = obs[self.vector_key]
         if self.encoder is not None:
             x = torch.cat([self.encoder(obs), x], dim=-1)
+        return x
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:
+        return self.head(self.features(obs))
+
+    def head(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         h = self.trunk(x)
         if self.log_std is None:
             return self.mean(h), None

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -42,10 +43,16 @@ class OffPolicyConfig:
     augment: bool = True  # random-shift the actor's images in updates (pixel mode)
     critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (not in the paper)
     mirror: bool = False  # train on random mirror images of each sampled transition (symmetry.py)
+    # Pixel mode, not in the paper: a linear head on the actor's features regresses the privileged
+    # state (the critic's input), weighted by this in the actor's loss. 0: off (the paper's actor).
+    aux_state_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo={self.algo!r} is not allowed by the off-policy core; choose one of {list(ALGOS)}")
+        w = self.aux_state_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"aux_state_weight={w!r} is not allowed; it must be a finite number >= 0 (0: off)")
 
 
 def per_agent_shapes(obs_space: gym.spaces.Dict) -> dict[str, tuple[int, ...]]:
@@ -78,7 +85,9 @@ class OffPolicyAgent:
                              layer_norm=cfg.critic_layer_norm).to(dev)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_target = None if self.sac else copy.deepcopy(self.actor).requires_grad_(False)
-        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr)
+        self.state_head = self._state_head(cfg.aux_state_weight)
+        head_params = [] if self.state_head is None else list(self.state_head.parameters())
+        self.actor_opt = _adam([*self.actor.parameters(), *head_params], cfg.actor_lr)
         self.critic_opt = _adam(self.critic.parameters(), cfg.critic_lr)
         if self.sac:
             self.log_alpha = torch.tensor(float(np.log(cfg.init_alpha)), device=dev, requires_grad=True)
@@ -87,6 +96,14 @@ class OffPolicyAgent:
         else:
             self.log_alpha, self.alpha_opt = None, None
         self.num_updates = 0
+
+    def _state_head(self, weight: float) -> torch.nn.Linear | None:
+        if weight == 0:
+            return None
+        if not self.actor.pixels:
+            raise ValueError(f"aux_state_weight={weight!r} is not allowed with state observations: the actor "
+                             "already reads the state (use 0, or obs='pixels')")
+        return torch.nn.Linear(self.actor.feature_width, self.obs_shapes["state"][-1]).to(self.device)
 
     # ---- acting ---------------------------------------------------------------------------------
     def _obs_tensors(self, obs: dict[str, np.ndarray], keys) -> dict[str, torch.Tensor]:
@@ -112,7 +129,9 @@ class OffPolicyAgent:
 
     def _policy(self, actor: Actor, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Action and log-prob (None for the deterministic setting)."""
-        mean, log_std = actor(obs)
+        return self._squash(*actor(obs))
+
+    def _squash(self, mean: torch.Tensor, log_std: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
         if self.sac:
             return squashed_sample(mean, log_std)
         return torch.tanh(mean), None
@@ -142,15 +161,20 @@ class OffPolicyAgent:
 
         # The actor's gradient flows through the critic's input, not into its weights.
         self.critic.requires_grad_(False)
-        action, logp = self._policy(self.actor, batch.obs)
+        features = self.actor.features(batch.obs)
+        action, logp = self._squash(*self.actor.head(features))
         q = self.critic(batch.obs["state"], action).min(dim=0).values
         actor_loss = (alpha * logp - q).mean() if self.sac else -q.mean()
+        metrics = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "q": q.mean().item()}
+        if self.state_head is not None:
+            state_loss = self._state_loss(features, batch.obs["state"])
+            actor_loss = actor_loss + self.cfg.aux_state_weight * state_loss
+            metrics["state_loss"] = state_loss.item()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()
         self.critic.requires_grad_(True)
 
-        metrics = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "q": q.mean().item()}
         if self.sac:
             alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
             self.alpha_opt.zero_grad(set_to_none=True)
@@ -164,6 +188,12 @@ class OffPolicyAgent:
         self.num_updates += 1
         return metrics
 
+    def _state_loss(self, features: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """Squared error of the predicted state, summed over its entries and averaged over the batch: the
+        images must carry what the critic knows (obstacles, neighbours in view), so the encoder learns
+        it from a dense supervised signal instead of the actor's gradient alone."""
+        return (self.state_head(features) - state).pow(2).sum(-1).mean()
+
     # ---- persistence (tensors, numbers and dicts only: loadable with weights_only=True) -----------
     def state_dict(self) -> dict:
         out = {"config": dataclasses.asdict(self.cfg), "num_updates": self.num_updates,
@@ -174,6 +204,8 @@ class OffPolicyAgent:
             out.update(log_alpha=self.log_alpha.detach().cpu(), alpha_opt=self.alpha_opt.state_dict())
         if self.actor_target is not None:
             out["actor_target"] = self.actor_target.state_dict()
+        if self.state_head is not None:
+            out["state_head"] = self.state_head.state_dict()
         return out
 
     def load_state_dict(self, state: dict) -> None:
@@ -189,6 +221,8 @@ class OffPolicyAgent:
             self.alpha_opt.load_state_dict(state["alpha_opt"])
         if self.actor_target is not None:
             self.actor_target.load_state_dict(state["actor_target"])
+        if self.state_head is not None:
+            self.state_head.load_state_dict(state["state_head"])
 
 
 @torch.no_grad()

@@ -54,6 +54,10 @@ class TrainConfig:
     """vertical field of view of each of a drone's cameras, degrees (the paper does not say), in (0, 180)."""
     num_cameras: int = 1
     """cameras per drone, yawed 360/K apart, images side by side: 1 (the paper's forward camera), 3, 5 or 7."""
+    render_every: int = 1
+    """pixels: render the cameras every k env steps only, repeating the last frame in between (not in the
+    paper); a divisor of action_repeat, so every frame a decision reads is fresh. 4 with the default
+    action repeat renders a quarter as often."""
     max_steps: int = 600  # episode limit (Table 2)
     approach_range: tuple[float, float] = (16.0, 21.0)
     """m from swarm centre to target in training's random layouts (evaluation always uses the env's
@@ -121,6 +125,10 @@ class TrainConfig:
     the paper): the square region and the reward are symmetric under them; camera images are flipped
     left-right for the reflections."""
 
+    aux_state_weight: float = 0.0
+    """Pixels, SAC or DDPG (not in the paper): weight of an auxiliary loss in which a linear head on the
+    actor's features predicts the privileged state (squared error summed over its entries). 0: off."""
+
     # Bookkeeping.
     checkpoint_every: int = 10_000  # env steps
     eval_every: int = 0  # env steps between deterministic evaluations; 0: none
@@ -171,6 +179,14 @@ class TrainConfig:
                              "PPO learns from its own rollouts only")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
+        if isinstance(self.render_every, int) and self.render_every > 0 and self.action_repeat % self.render_every:
+            raise ValueError(f"render_every={self.render_every!r} is not allowed with action_repeat={self.action_repeat}; "
+                             "it must divide the action repeat, or decisions would read stale frames")
+        if self.algo != "ppo":
+            self.agent_config()  # aux_state_weight is validated by OffPolicyConfig
+        if self.aux_state_weight != 0 and (self.algo == "ppo" or self.obs != "pixels"):
+            raise ValueError(f"aux_state_weight={self.aux_state_weight!r} is not allowed with algo={self.algo!r}, "
+                             f"obs={self.obs!r}; it needs obs='pixels' and sac or ddpg (use 0)")
         self.env_config()  # the env fields are validated by EnvConfig itself
         self.ppo_config()  # and the PPO ones by PPOConfig
 
@@ -182,7 +198,8 @@ class TrainConfig:
                          num_cameras=self.num_cameras, max_steps=self.max_steps,
                          approach_range=tuple(self.approach_range),
                          neighbour_velocities=self.neighbour_velocities, neighbour_scale=self.neighbour_scale,
-                         proprio_neighbours=self.proprio_neighbours, visible_neighbours=self.visible_neighbours)
+                         proprio_neighbours=self.proprio_neighbours, visible_neighbours=self.visible_neighbours,
+                         render_every=self.render_every)
 
     def env_kwargs(self) -> dict:
         kwargs = self.env_config().to_kwargs()
@@ -193,7 +210,8 @@ class TrainConfig:
                                critic_lr=self.critic_lr, alpha_lr=self.alpha_lr, init_alpha=self.init_alpha,
                                target_entropy=self.target_entropy, exploration_noise=self.exploration_noise,
                                feature_dim=self.feature_dim, augment=self.augment,
-                               critic_layer_norm=self.critic_layer_norm, mirror=self.mirror)
+                               critic_layer_norm=self.critic_layer_norm, mirror=self.mirror,
+                               aux_state_weight=self.aux_state_weight)
 
     def ppo_config(self) -> PPOConfig:
         return PPOConfig(gamma=self.gamma, gae_lambda=self.gae_lambda, clip=self.clip_coef, epochs=self.ppo_epochs,
