@@ -1,5 +1,5 @@
 """Env steps/s for the whole 5-drone swarm: {state, pixels} x {point_mass, quadrotor}, at 64 x 64 and
-at the paper's camera sizes, plus camera frames/s. One process, random actions. Prints JSON.
+at the paper's camera sizes, a ring of 3 cameras, rendering every 4th step, plus camera frames/s. One process, random actions. Prints JSON.
 
     MUJOCO_GL=egl python bench/env_throughput.py [--steps 2000]
 """
@@ -29,6 +29,9 @@ CASES = [
     # A ring of 3 cameras all around (--num-cameras 3 --camera-fovy-deg 120), at 64 x 64 and 40 x 40 each.
     ("pixels", "point_mass", {"camera_size": (64, 64), "num_cameras": 3, "camera_fovy_deg": 120.0}),
     ("pixels", "point_mass", {"camera_size": (40, 40), "num_cameras": 3, "camera_fovy_deg": 120.0}),
+    # Rendered every 4th step only (--render-every 4, the frames an action repeat of 4 reads).
+    ("pixels", "quadrotor", {"camera_size": (64, 64), "render_every": 4}),
+    ("pixels", "point_mass", {"camera_size": (40, 40), "num_cameras": 3, "camera_fovy_deg": 120.0, "render_every": 4}),
 ]
 
 
@@ -53,7 +56,8 @@ def steps_per_second(observation: str, dynamics: str, extra: dict | None, steps:
     if observation == "pixels":
         out.update({k: list(v) if isinstance(v, tuple) else v for k, v in (extra or {}).items()})
         cameras = (extra or {}).get("num_cameras", 1)
-        out["camera_frames_per_s"] = round(rate * 5 * cameras, 1)  # 5 drones, one gray+depth frame a camera per step
+        rendered = rate / (extra or {}).get("render_every", 1)  # steps that render
+        out["camera_frames_per_s"] = round(rendered * 5 * cameras, 1)  # 5 drones, one gray+depth frame a camera
     return out
 
 
