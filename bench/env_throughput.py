@@ -1,5 +1,6 @@
-"""Env steps/s for the whole 5-drone swarm: {state, pixels} x {point_mass, quadrotor}, at 64 x 64 and
-at the paper's camera sizes, a ring of 3 cameras, rendering every 4th step, plus camera frames/s. One process, random actions. Prints JSON.
+"""Env steps/s for the whole 5-drone swarm: {state, pixels} x {point_mass, quadrotor}, at 64 x 64, at
+the paper's camera sizes, with a ring of 3 cameras and rendering every 4th step, plus camera frames/s.
+One process, random actions. Prints JSON.
 
     MUJOCO_GL=egl python bench/env_throughput.py [--steps 2000]
 """

@@ -179,15 +179,15 @@ class TrainConfig:
                              "PPO learns from its own rollouts only")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
-        if isinstance(self.render_every, int) and self.render_every > 0 and self.action_repeat % self.render_every:
-            raise ValueError(f"render_every={self.render_every!r} is not allowed with action_repeat={self.action_repeat}; "
-                             "it must divide the action repeat, or decisions would read stale frames")
         if self.algo != "ppo":
             self.agent_config()  # aux_state_weight is validated by OffPolicyConfig
         if self.aux_state_weight != 0 and (self.algo == "ppo" or self.obs != "pixels"):
             raise ValueError(f"aux_state_weight={self.aux_state_weight!r} is not allowed with algo={self.algo!r}, "
                              f"obs={self.obs!r}; it needs obs='pixels' and sac or ddpg (use 0)")
-        self.env_config()  # the env fields are validated by EnvConfig itself
+        self.env_config()  # the env fields are validated by EnvConfig itself (render_every >= 1 among them)
+        if self.action_repeat % self.render_every:
+            raise ValueError(f"render_every={self.render_every!r} is not allowed with action_repeat={self.action_repeat}; "
+                             "it must divide the action repeat, or decisions would read stale frames")
         self.ppo_config()  # and the PPO ones by PPOConfig
 
     # ---- derived ---------------------------------------------------------------------------------
