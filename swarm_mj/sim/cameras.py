@@ -8,15 +8,12 @@ mjr_render is followed by one mjr_readPixels that fills colour and depth togethe
 
 from __future__ import annotations
 
-import os
+import mujoco
+import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from swarm_mj.constants import DRONE_PREFIX, EYE_CAMERA, OVERVIEW_CAMERA  # noqa: E402
-from swarm_mj.sim.arena import camera_names  # noqa: E402
+from swarm_mj.constants import DRONE_PREFIX, EYE_CAMERA, OVERVIEW_CAMERA
+from swarm_mj.sim.arena import camera_names
+from swarm_mj.sim.gl import gl_context, renderer
 
 LUMA = np.array([77, 150, 29], dtype=np.uint16)  # ITU-R BT.601 luma weights, x256 for integer math
 
@@ -67,8 +64,7 @@ class DroneCameras:
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
             raise ValueError(f"camera size {height}x{width} exceeds the model's off-screen buffer "
                              f"{model.vis.global_.offheight}x{model.vis.global_.offwidth} (arena.xml <global>)")
-        self._gl = mujoco.GLContext(width, height)
-        self._gl.make_current()
+        self._gl = gl_context(width, height)
         self._con = self._context(model, width, height)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reversed Z: precise far away
         self._scene = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom))
@@ -158,7 +154,7 @@ class OverviewRenderer:
     """RGB frames (H,W,3) of the arena's overview camera, for render_mode="rgb_array" and videos."""
 
     def __init__(self, model: mujoco.MjModel, height: int = 480, width: int = 640):
-        self._renderer = mujoco.Renderer(model, height, width)
+        self._renderer = renderer(model, height, width)
         self._camera = OVERVIEW_CAMERA
 
     def render(self, data: mujoco.MjData) -> np.ndarray:

@@ -18,6 +18,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from swarm_mj.constants import OVERVIEW_CAMERA
+from swarm_mj.sim.gl import renderer
 
 TRAIL_COLORS = np.array([[0.12, 0.47, 0.71, 1], [1.0, 0.5, 0.05, 1], [0.17, 0.63, 0.17, 1],
                          [0.58, 0.4, 0.74, 1], [0.55, 0.34, 0.29, 1], [0.89, 0.47, 0.76, 1],
@@ -31,7 +32,7 @@ class OverviewWithTrails:
     def __init__(self, model, height: int, width: int, max_points: int = 400):
         height = min(height, model.vis.global_.offheight)
         width = min(width, model.vis.global_.offwidth)
-        self.renderer = mujoco.Renderer(model, height, width, max_geom=10000)
+        self.renderer = renderer(model, height, width, max_geom=10000)
         self.model = model
         cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, OVERVIEW_CAMERA)
         self.camera = cam if cam >= 0 else self._free_camera()
