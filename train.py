@@ -1,16 +1,18 @@
-"""Train a swarm round-up policy. `python train.py` = SAC, pixel observations, static scenario, paper
-hyperparameters, 300,000 env steps, output in runs/<timestamp>. `python train.py --help` lists flags."""
+"""Train a swarm round-up policy: `python train.py [PRESET] [flags]`.
+
+Presets (swarm_mj.rl.presets): `pixels` (the default: a camera-only quadrotor policy), `state`, `paper`.
+`python train.py --help` lists them; `python train.py PRESET --help` lists every flag with its default.
+Flags given without a preset apply to the default one; `--resume RUN` continues a run with its own config.
+"""
 
 import sys
 
-import tyro
-
 from swarm_mj.rl.checkpoint import CheckpointError
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.rl.presets import parse_cli
 from swarm_mj.train import train
 
 if __name__ == "__main__":
-    config = tyro.cli(TrainConfig)  # bad flags and values: tyro's one error box, exit code 2
+    config = parse_cli(sys.argv[1:])  # bad flags and values: tyro's one error box, exit code 2
     try:
         print(f"run directory: {train(config)}")
     except (CheckpointError, ValueError) as err:  # a bad --resume directory or checkpoint: one line

@@ -43,6 +43,7 @@ from compare_report import write_results  # noqa: E402
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS, check_positive  # noqa: E402
 from swarm_mj.rl.checkpoint import load_checkpoint  # noqa: E402
+from swarm_mj.rl.legacy import nest_flat_config  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
@@ -117,9 +118,11 @@ def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
         extra.update(actor_lr=cfg.lr, critic_lr=cfg.lr, alpha_lr=cfg.lr)
     if cfg.batch_size is not None:
         extra["batch_size"] = cfg.batch_size
-    return TrainConfig(algo=m.algo, pool=m.pool, scenario=m.scenario, obs=m.obs, dynamics=cfg.dynamics,
-                       total_steps=cfg.total_steps, seed=seed, max_steps=cfg.max_steps, num_envs=cfg.num_envs,
-                       checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
+    # Each flag goes to the sections that declare it: --gamma, --lr and --batch-size to SAC/DDPG and PPO alike.
+    flat = dict(algo=m.algo, pool=m.pool, scenario=m.scenario, obs=m.obs, dynamics=cfg.dynamics,
+                total_steps=cfg.total_steps, seed=seed, max_steps=cfg.max_steps, num_envs=cfg.num_envs,
+                checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
+    return TrainConfig.from_dict(nest_flat_config(flat, defaults={}))
 
 
 def trained_steps(policy: Path) -> int:

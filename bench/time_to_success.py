@@ -2,9 +2,9 @@
 
 Prints JSON: the train budget in env steps, wall seconds, the evaluated success rate and Table-5
 metrics, and where the success rate first crossed each threshold during training (from metrics.csv,
-a running mean of 20 training episodes). Any TrainConfig flag may follow, e.g.
+a running mean of 20 training episodes). The arguments are train.py's: a preset, then any flag, e.g.
 
-    MUJOCO_GL=egl python bench/time_to_success.py --obs state --dynamics point_mass --total-steps 150000
+    MUJOCO_GL=egl python bench/time_to_success.py state --env.dynamics point_mass --seed 1
 
 An interrupted run is evaluated as it stands with `--resume RUN_DIR --total-steps N` (N at or below the
 steps it reached); a larger N continues its training first.
@@ -20,13 +20,13 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # idle OpenMP threads must not spin on 2 cores
 
 import numpy as np  # noqa: E402
-import tyro  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
 
 from swarm_mj import evaluate as ev  # noqa: E402
 from swarm_mj.metrics import aggregate  # noqa: E402
+from swarm_mj.rl.presets import parse_cli  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import read_metrics, train  # noqa: E402
 
@@ -51,15 +51,15 @@ def evaluate_run(run_dir: str | Path, scenario: str) -> dict:
 
 
 def main() -> None:
-    cfg = tyro.cli(TrainConfig)
+    cfg = parse_cli(sys.argv[1:], prog="time_to_success.py")
     out = train(cfg)  # with --resume DIR and --total-steps at or below its steps: just evaluates DIR
     # The run's own config: with --resume the command line holds only the runtime flags, not the scenario.
     cfg = TrainConfig.from_dict(json.loads((Path(out) / "config.json").read_text()))
-    summary = evaluate_run(out, cfg.scenario)
+    summary = evaluate_run(out, cfg.env.scenario)
     rows = read_metrics(Path(out) / "metrics.csv", 10**9)
     emit({
         "benchmark": "time_to_success", "run_dir": str(out), "algo": cfg.algo, "obs": cfg.obs,
-        "dynamics": cfg.dynamics, "scenario": cfg.scenario, "pool": getattr(cfg, "pool", "shared"),
+        "dynamics": cfg.env.dynamics, "scenario": cfg.env.scenario, "pool": getattr(cfg, "pool", "shared"),
         "env_steps": rows[-1]["env_step"] if rows else 0,
         "train_wall_seconds": rows[-1]["wall_seconds"] if rows else 0.0,  # the run's own clock, across resumes
         "train_episodes": len(rows),

@@ -9,11 +9,17 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
-SCENARIOS = ("static", "dynamic", "evasive")
-OBSERVATIONS = ("state", "pixels")
-DYNAMICS = ("quadrotor", "point_mass")
-TRAJECTORIES = ("random", "line", "circle", "figure8")
+# Each allowed-value list is declared once, as the type the CLI shows; the tuples are read from it.
+Scenario = Literal["static", "dynamic", "evasive"]
+Observation = Literal["state", "pixels"]
+Dynamics = Literal["quadrotor", "point_mass"]
+Trajectory = Literal["random", "line", "circle", "figure8"]
+SCENARIOS: tuple[str, ...] = get_args(Scenario)
+OBSERVATIONS: tuple[str, ...] = get_args(Observation)
+DYNAMICS: tuple[str, ...] = get_args(Dynamics)
+TRAJECTORIES: tuple[str, ...] = get_args(Trajectory)
 LAYOUTS = ("up", "down", "left", "right")
 RENDER_MODES = (None, "rgb_array")
 
@@ -48,9 +54,13 @@ def _image_size(name: str, value) -> tuple[int, int]:
 class EnvConfig:
     """What the simulator and the task are. Units: metres, seconds, radians unless named otherwise."""
 
-    scenario: str = "static"
-    observation: str = "state"
-    dynamics: str = "quadrotor"
+    scenario: Scenario = "static"
+    """static (the paper), dynamic (known trajectory, velocity observed; the paper), evasive (flees; not in the paper)"""
+    observation: Observation = "state"
+    """state: 18 entries per drone (24 with neighbour_velocities); pixels: gray + depth cameras + proprio
+    for a CNN actor, with the state kept for the critic (asymmetric actor-critic)"""
+    dynamics: Dynamics = "quadrotor"
+    """quadrotor: a free-body airframe flown by a cascaded controller; point_mass: the paper's eq. (1)"""
     num_drones: int = 5
     num_obstacles: int = 4
     camera_size: tuple[int, int] = (64, 64)
@@ -59,7 +69,7 @@ class EnvConfig:
     depth_max: float = 10.0
     max_steps: int = 600
     render_mode: str | None = None
-    trajectory: str = "random"  # dynamic scenario: random picks line, circle or figure8 per episode
+    trajectory: Trajectory = "random"  # dynamic scenario: random picks line, circle or figure8 per episode
 
     # Geometry (DESIGN.md section 1).
     region_low: float = -20.0

@@ -68,9 +68,19 @@ def checkpoint(path: Path, cfg: TrainConfig, envs, learner, counters: Counters, 
 
 
 def resumed_config(cfg: TrainConfig) -> TrainConfig:
-    """The saved config of the run in cfg.resume, with this invocation's runtime knobs on top."""
-    ckpt = load_checkpoint(Path(cfg.resume) / "checkpoints" / "latest.pt")
-    saved = ckpt["train_config"] | {k: getattr(cfg, k) for k in RUNTIME_FIELDS}
+    """The saved config of the run in cfg.resume, with this invocation's runtime knobs on top. A run
+    with a teacher stage that has no checkpoint of its own yet is read from its config.json."""
+    run = Path(cfg.resume)
+    latest = run / "checkpoints" / "latest.pt"
+    if latest.is_file() or not (run / "config.json").is_file():
+        saved = load_checkpoint(latest)["train_config"]
+    else:
+        saved = json.loads((run / "config.json").read_text())
+    if not isinstance(saved.get("env"), dict):  # a run from before the nested config
+        from swarm_mj.rl.legacy import nest_flat_config
+
+        saved = nest_flat_config(saved)
+    saved = saved | {k: getattr(cfg, k) for k in RUNTIME_FIELDS}
     saved["out"] = cfg.resume
     return TrainConfig.from_dict(saved)
 
@@ -94,7 +104,7 @@ def save_all(out: Path, cfg: TrainConfig, envs, learner, counters: Counters, np_
     if pool is not None:
         save_arrays(out / "checkpoints" / "pool.npz", pool)
     write_metrics(out / "metrics.csv", rows)
-    title = f"{cfg.algo.upper()}{' independent' if cfg.pool == 'independent' else ''} {cfg.obs} {cfg.scenario}"
+    title = f"{cfg.algo.upper()}{' independent' if cfg.pool == 'independent' else ''} {cfg.obs} {cfg.env.scenario}"
     plot_learning_curve(out / "learning_curve.png", rows, title)
 
 
@@ -152,6 +162,15 @@ def train(cfg: TrainConfig) -> Path:
 def _train(cfg: TrainConfig) -> Path:
     if cfg.resume:
         cfg = resumed_config(cfg)
+    if cfg.dagger.teacher_steps:
+        from swarm_mj.rl.staged import train_staged  # teacher -> DAgger -> SAC, each stage resumable
+
+        return train_staged(cfg, run_loop)
+    return run_loop(cfg)
+
+
+def run_loop(cfg: TrainConfig) -> Path:
+    """The loop itself; with cfg.resume set it continues the run in that directory."""
     out = Path(cfg.default_out())
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2))

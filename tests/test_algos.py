@@ -4,12 +4,13 @@ test_sac.py and test_ppo.py.)"""
 
 import csv
 
-import fake_swarm  # noqa: F401  (registers FakeSwarm-v0)
+import fake_swarm
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 import tyro
+from configs import flat_config
 
 from swarm_mj.rl.checkpoint import load_checkpoint, load_policy
 from swarm_mj.rl.independent import IndependentLearners
@@ -41,7 +42,7 @@ def config(tmp_path, **kw) -> TrainConfig:
                 max_steps=20, total_steps=200, learning_starts=60, batch_size=32, rollout_steps=50,
                 updates_per_step=1.0,  # the counts below assume one update per env step
                 checkpoint_every=100, out=str(tmp_path / "run"), torch_threads=1)
-    return TrainConfig(**(base | kw))
+    return flat_config(**(base | kw))
 
 
 def episodes(out) -> list[int]:
@@ -73,9 +74,9 @@ def test_algo_trains_writes_outputs_resumes_and_evaluates(tmp_path, algo):
 
 def test_ppo_stores_the_shaped_reward_of_the_one_knob(tmp_path):
     cfg = config(tmp_path, algo="ppo", reward_scale=0.5, crash_penalty=-10.0)
-    ppo = cfg.ppo_config()
+    ppo = cfg.ppo
     assert (ppo.reward_scale, ppo.crash_penalty, ppo.minibatch_size) == (0.5, -10.0, 32)
-    defaults = TrainConfig(algo="ppo").ppo_config()  # paper Table 4
+    defaults = TrainConfig(algo="ppo").ppo  # paper Table 4
     assert (defaults.epochs, defaults.clip, defaults.gae_lambda, defaults.gamma, defaults.minibatch_size,
             defaults.actor_lr, defaults.critic_lr) == (10, 0.2, 0.99, 0.98, 500, 1e-4, 2e-4)
 
@@ -123,10 +124,10 @@ def test_independent_resume_restores_every_member(tmp_path):
 def test_bad_flag_values_raise_naming_the_value(capsys):
     for bad, value in ((dict(pool="mixed"), "mixed"), (dict(algo="a2c"), "a2c"), (dict(ppo_epochs=0), "epochs")):
         with pytest.raises(ValueError, match=value):
-            TrainConfig(**bad)
+            flat_config(**bad)
     for argv, value in ((["--pool", "mixed"], "mixed"), (["--algo", "a2c"], "a2c")):
         with pytest.raises(SystemExit):
             tyro.cli(TrainConfig, args=argv)
         assert value in capsys.readouterr().err
-    cfg = tyro.cli(TrainConfig, args=["--algo", "ppo", "--pool", "independent", "--ppo-epochs", "3"])
-    assert (cfg.algo, cfg.pool, cfg.ppo_epochs) == ("ppo", "independent", 3)
+    cfg = tyro.cli(TrainConfig, args=["--algo", "ppo", "--pool", "independent", "--ppo.epochs", "3"])
+    assert (cfg.algo, cfg.pool, cfg.ppo.epochs) == ("ppo", "independent", 3)

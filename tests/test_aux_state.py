@@ -6,11 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from configs import flat_config
 
 from swarm_mj.rl.buffer import make_pool
 from swarm_mj.rl.checkpoint import load_checkpoint
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
-from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.train import train
 
 N, HW = 3, (36, 36)
@@ -83,10 +83,10 @@ def test_the_head_is_checkpointed_and_resumed(tmp_path):
     base = dict(env_id="FakeSwarm-v0", obs="pixels", dynamics="point_mass", num_drones=N, num_obstacles=0,
                 camera_size=(36, 36), max_steps=20, learning_starts=60, batch_size=16, checkpoint_every=100,
                 updates_per_step=1.0, out=str(tmp_path / "run"), torch_threads=1, aux_state_weight=0.5)
-    train(TrainConfig(**base, total_steps=100))
+    train(flat_config(**base, total_steps=100))
     saved = load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["agent"]
     assert saved["config"]["aux_state_weight"] == 0.5 and "state_head" in saved
-    train(TrainConfig(**base | {"total_steps": 200, "resume": str(tmp_path / "run")}))
+    train(flat_config(**base | {"total_steps": 200, "resume": str(tmp_path / "run")}))
     resumed = load_checkpoint(tmp_path / "run" / "policy.pt")
     assert resumed["counters"]["env_steps"] == 200
     assert not torch.equal(resumed["agent"]["state_head"]["weight"], saved["state_head"]["weight"])
@@ -95,11 +95,11 @@ def test_the_head_is_checkpointed_and_resumed(tmp_path):
 @pytest.mark.parametrize("kw, match", [({"aux_state_weight": -1.0}, "aux_state_weight=-1.0"),
                                        ({"aux_state_weight": float("nan")}, "aux_state_weight=nan"),
                                        ({"aux_state_weight": True}, "aux_state_weight=True"),
-                                       ({"aux_state_weight": 0.5, "obs": "state"}, "obs='state'"),
+                                       ({"aux_state_weight": 0.5, "obs": "state"}, "observation='state'"),
                                        ({"aux_state_weight": 0.5, "algo": "ppo"}, "algo='ppo'")])
 def test_bad_aux_state_weight_is_refused(kw, match):
     with pytest.raises(ValueError, match=match):
-        TrainConfig(**{"obs": "pixels"} | kw)
+        flat_config(**{"obs": "pixels"} | kw)
 
 
 def test_a_state_actor_refuses_the_head():

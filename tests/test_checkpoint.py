@@ -9,9 +9,16 @@ import numpy as np
 import pytest
 import torch
 import tyro
+from configs import flat_config
 
-from swarm_mj.rl.checkpoint import (FORMAT_VERSION, CheckpointError, check_compatible, load_checkpoint,
-                                    load_policy, save_checkpoint)
+from swarm_mj.rl.checkpoint import (
+    FORMAT_VERSION,
+    CheckpointError,
+    check_compatible,
+    load_checkpoint,
+    load_policy,
+    save_checkpoint,
+)
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
 from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.train import train
@@ -24,7 +31,7 @@ def small_config(tmp_path, **kw) -> TrainConfig:
                 max_steps=20, total_steps=200, learning_starts=60, batch_size=32, checkpoint_every=100,
                 updates_per_step=1.0,  # the counts below assume one update per env step
                 out=str(tmp_path / "run"), torch_threads=1)
-    return TrainConfig(**(base | kw))
+    return flat_config(**(base | kw))
 
 
 def spaces():
@@ -122,35 +129,38 @@ def test_resume_without_pool_refills_before_updating(tmp_path):
 
 
 def test_bad_config_values_and_cli_flags_raise():
-    for bad, field in ((dict(algo="ppo2"), "algo"), (dict(obs="rgb"), "obs"), (dict(total_steps=0), "total_steps"),
+    for bad, field in ((dict(algo="ppo2"), "algo"), (dict(obs="rgb"), "observation"), (dict(total_steps=0), "total_steps"),
                        (dict(gamma=1.0), "gamma"), (dict(num_envs=0), "num_envs"),
                        (dict(pool_size=10), "pool_size"), (dict(camera_size=(2, 2)), "camera_size"),
                        (dict(action_repeat=0), "action_repeat"), (dict(n_step=1.5), "n_step"),
-                       (dict(algo="ppo", action_repeat=4), "action_repeat=4 is not allowed with algo='ppo'"),
-                       (dict(algo="ppo", n_step=3), "n_step"), (dict(save_pool="no"), "save_pool='no'"),
+                       (dict(render_every=3), "render_every=3"), (dict(save_pool="no"), "save_pool='no'"),
                        (dict(augment=1), "augment=1"), (dict(critic_layer_norm="yes"), "critic_layer_norm"),
                        (dict(camera_fovy_deg=0.0), "camera_fovy_deg=0.0")):
         with pytest.raises(ValueError, match=field):
-            TrainConfig(**bad)
+            flat_config(**bad)
     with pytest.raises(ValueError, match="unknown train config keys"):
         TrainConfig.from_dict({"algo": "sac", "lr": 1})
-    for argv in (["--algo", "ppo2"], ["--total-steps", "x"], ["--no-such-flag"], ["--obs", "rgb"]):
+    for argv in (["--algo", "ppo2"], ["--total-steps", "x"], ["--no-such-flag"], ["--env.observation", "rgb"],
+                 ["--agent.algo", "ddpg"]):  # the algorithm is chosen by --algo alone
         with pytest.raises(SystemExit):
             tyro.cli(TrainConfig, args=argv)
-    assert tyro.cli(TrainConfig, args=["--algo", "ddpg", "--num-envs", "2"]).num_envs == 2
+    cfg = tyro.cli(TrainConfig, args=["--algo", "ddpg", "--num-envs", "2", "--env.num-cameras", "3"])
+    assert (cfg.num_envs, cfg.env.num_cameras, cfg.agent_config().algo) == (2, 3, "ddpg")
 
 
 def test_decision_defaults_per_algorithm_and_for_older_saved_configs():
     assert (TrainConfig().action_repeat, TrainConfig().n_step) == (4, 3)
-    assert (TrainConfig(algo="ppo").action_repeat, TrainConfig(algo="ppo").n_step) == (1, 1)
-    # A config saved before these fields existed is an every-step, one-step-target run: keep it so.
-    old = {k: v for k, v in TrainConfig().to_dict().items() if k not in ("action_repeat", "n_step")}
+    ppo = TrainConfig(algo="ppo", agent=OffPolicyConfig(action_repeat=8, n_step=5))  # the agent section is SAC/DDPG's
+    assert (ppo.action_repeat, ppo.n_step) == (1, 1)
+    # A flat config saved before these fields existed is an every-step, one-step-target run: keep it so.
+    old = {"algo": "sac", "obs": "state", "actor_lr": 1e-3, "total_steps": 100}
     assert (TrainConfig.from_dict(old).action_repeat, TrainConfig.from_dict(old).n_step) == (1, 1)
+    assert TrainConfig.from_dict(old | {"action_repeat": 4}).action_repeat == 4
 
 
 @pytest.mark.parametrize("repeat", [1, 3])
 def test_loaded_policy_holds_its_action_for_action_repeat_calls(tmp_path, repeat):
-    saved_agent(tmp_path / "a.pt", "sac", train_config=TrainConfig(action_repeat=repeat).to_dict())
+    saved_agent(tmp_path / "a.pt", "sac", train_config=flat_config(action_repeat=repeat).to_dict())
     policy = load_policy(tmp_path / "a.pt")
     obs_space = spaces()[0]
     obs_space.seed(1)

@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-import compare  # noqa: E402
+import compare
 
-from swarm_mj.train import train  # noqa: E402
+from swarm_mj.train import train
 
 
 def test_jobs_must_be_a_positive_integer():

@@ -6,12 +6,22 @@ import csv
 import numpy as np
 import pytest
 import torch
+from configs import flat_config
 
 from swarm_mj.rl.checkpoint import CheckpointError, load_checkpoint, load_policy
-from swarm_mj.rl.distill import (DecisionSet, DistillConfig, build_student, collect, distill, fit,
-                                 imitation_loss, load_teacher, student_config)
+from swarm_mj.rl.distill import (
+    DecisionSet,
+    DistillConfig,
+    build_student,
+    collect,
+    distill,
+    fit,
+    imitation_loss,
+    load_teacher,
+    student_config,
+)
 from swarm_mj.rl.offpolicy import per_agent_shapes
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
 from swarm_mj.train import make_env, train
 
 SMALL_ENV = dict(dynamics="point_mass", num_drones=2, num_obstacles=1, max_steps=30)
@@ -20,15 +30,15 @@ SMALL_ENV = dict(dynamics="point_mass", num_drones=2, num_obstacles=1, max_steps
 @pytest.fixture(scope="module")
 def teacher_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("teacher") / "run"
-    train(TrainConfig(obs="state", total_steps=120, learning_starts=40, batch_size=16, checkpoint_every=60,
-                      out=str(out), torch_threads=1, **SMALL_ENV))
+    # The student flies the teacher's env in pixel mode: its cameras are the teacher's env's.
+    train(flat_config(obs="state", total_steps=120, learning_starts=40, batch_size=16, checkpoint_every=60,
+                      camera_size=(36, 36), out=str(out), torch_threads=1, **SMALL_ENV))
     return out
 
 
 def small_distill(teacher, out, **kw) -> DistillConfig:
-    base = dict(teacher=str(teacher), out=str(out), rounds=2, steps_per_round=40, updates_per_round=4,
-                batch_size=16, camera_size=(36, 36), torch_threads=1)
-    return DistillConfig(**(base | kw))
+    dagger = dict(rounds=2, steps_per_round=40, updates_per_round=4, batch_size=16) | kw
+    return DistillConfig(teacher=str(teacher), out=str(out), dagger=DaggerConfig(**dagger), torch_threads=1)
 
 
 def test_student_is_a_pixel_sac_run_with_the_teachers_critic(teacher_dir, tmp_path):
@@ -55,11 +65,16 @@ def test_student_is_a_pixel_sac_run_with_the_teachers_critic(teacher_dir, tmp_pa
     assert action.shape == (2, 2) and np.all(np.abs(action) <= 1.0)
 
 
-def test_student_may_be_given_the_neighbours_positions_beside_its_cameras(teacher_dir, tmp_path):
-    teacher = load_teacher(str(teacher_dir))
-    plain = student_config(teacher, small_distill(teacher_dir, tmp_path / "a"))
-    shared = student_config(teacher, small_distill(teacher_dir, tmp_path / "b", proprio_neighbours=True))
-    assert (plain.proprio_neighbours, shared.proprio_neighbours) == (False, True)
+def test_the_student_flies_the_teachers_env_in_pixel_mode(teacher_dir, tmp_path):
+    """Cameras and proprio come from the teacher's env section: a teacher trained with
+    proprio_neighbours (no effect on its own state) gives a student that reads its neighbours."""
+    plain = student_config(load_teacher(str(teacher_dir)), small_distill(teacher_dir, tmp_path / "a"))
+    assert (plain.obs, plain.env.camera_size, plain.env.proprio_neighbours) == ("pixels", (36, 36), False)
+    ckpt = load_teacher(str(teacher_dir))
+    cfg = TrainConfig.from_dict(ckpt["train_config"])
+    ckpt["train_config"] = cfg.replace(env=cfg.env.replace(proprio_neighbours=True)).to_dict()
+    shared = student_config(ckpt, small_distill(teacher_dir, tmp_path / "b"))
+    assert shared.env.proprio_neighbours and shared.out == str(tmp_path / "b")
     env = make_env(shared.env_id, shared.env_kwargs())
     assert env.observation_space["proprio"].shape == (2, 14)
     env.close()
@@ -91,7 +106,7 @@ def test_imitation_lowers_the_students_error_to_the_teacher(teacher_dir, tmp_pat
 def test_train_resumes_a_distilled_student(teacher_dir, tmp_path):
     out = distill(small_distill(teacher_dir, tmp_path / "student", rounds=1))
     start = load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"]
-    train(TrainConfig(resume=str(out), total_steps=start + 20, torch_threads=1))
+    train(TrainConfig(resume=str(out), total_steps=start + 20, torch_threads=1))  # the saved config rules
     resumed = load_checkpoint(out / "policy.pt")
     assert resumed["counters"]["env_steps"] == start + 20
     assert resumed["observation"] == "pixels"
@@ -108,4 +123,4 @@ def test_a_pixel_or_missing_teacher_is_refused(teacher_dir, tmp_path):
 @pytest.mark.parametrize("field, value", [("rounds", 0), ("steps_per_round", -5), ("batch_size", 1.5), ("lr", float("nan"))])
 def test_bad_distill_settings_name_the_field(field, value, teacher_dir):
     with pytest.raises(ValueError, match=field):
-        DistillConfig(teacher=str(teacher_dir), **{field: value})
+        DaggerConfig(**{field: value})

@@ -6,8 +6,8 @@ import csv
 import fake_swarm  # noqa: F401  (registers FakeSwarm-v0)
 import gymnasium as gym
 import numpy as np
+from configs import flat_config
 
-from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.train import train
 
 
@@ -26,7 +26,7 @@ def random_team_return(episodes: int = 30) -> float:
 
 
 def test_sac_beats_random_on_the_fake_swarm(tmp_path):
-    cfg = TrainConfig(env_id="FakeSwarm-v0", obs="state", dynamics="point_mass", num_drones=3, num_obstacles=0,
+    cfg = flat_config(env_id="FakeSwarm-v0", obs="state", dynamics="point_mass", num_drones=3, num_obstacles=0,
                       max_steps=20, total_steps=2500, learning_starts=600, batch_size=128, actor_lr=1e-3,
                       critic_lr=1e-3, alpha_lr=1e-3, checkpoint_every=10_000, out=str(tmp_path / "run"),
                       torch_threads=1, reward_scale=0.01, crash_penalty=-5000.0,  # the knobs it was calibrated on

@@ -4,10 +4,10 @@ identical to the every-step frames wherever they are rendered."""
 import gymnasium as gym
 import numpy as np
 import pytest
+from configs import flat_config
 
 import swarm_mj
 from swarm_mj.config import EnvConfig
-from swarm_mj.rl.train_config import TrainConfig
 
 
 def rollout(render_every: int, steps: int, max_steps: int = 600) -> list[dict]:
@@ -46,5 +46,5 @@ def test_bad_render_every_is_refused(value):
 
 def test_render_every_must_divide_the_action_repeat():
     with pytest.raises(ValueError, match="render_every=3 is not allowed with action_repeat=4"):
-        TrainConfig(render_every=3)
-    assert TrainConfig(render_every=2).env_config().render_every == 2
+        flat_config(render_every=3)
+    assert flat_config(render_every=2).env.render_every == 2

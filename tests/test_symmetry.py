@@ -4,12 +4,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from configs import flat_config
 
 import swarm_mj
 from swarm_mj.rl.buffer import Batch
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
 from swarm_mj.rl.symmetry import is_reflection, mirror_batch, mirror_obs, mirror_pairs, random_symmetries
-from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.task.observations import OBS_LIMIT
 
 # The eight symmetries of the square about the region centre, as (sign_x, sign_y, swap).
@@ -94,7 +94,7 @@ def test_mirror_batch_mirrors_state_next_state_and_action_of_a_row_alike_and_lea
                                        ({"mirror": "yes"}, "mirror='yes'")])
 def test_mirror_is_refused_where_it_cannot_apply(kw, match):
     with pytest.raises(ValueError, match=match):
-        TrainConfig(**kw)
+        flat_config(**kw)
 
 
 def pixel_obs(layout: dict, **kw) -> dict:

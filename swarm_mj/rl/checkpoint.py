@@ -156,8 +156,9 @@ class Policy:
         self.observation: str = ckpt["observation"]
         self.dynamics: str = ckpt.get("dynamics") or self.env_kwargs.get("dynamics", "")
         self.counters: dict = dict(ckpt["counters"])
-        # Checkpoints from before action_repeat existed acted every step.
-        self.action_repeat: int = int(ckpt["train_config"].get("action_repeat", 1))
+        from swarm_mj.rl.train_config import saved_action_repeat  # the config imports the learners
+
+        self.action_repeat: int = saved_action_repeat(ckpt["train_config"])
         self._hold = ActionHold(build_policy(ckpt, torch.device(device)).act, self.action_repeat)
 
     def reset(self) -> None:

@@ -17,6 +17,7 @@ set -> student actor -> checkpoint (+ distill.csv, TensorBoard).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -30,12 +31,19 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from swarm_mj.config import check_positive
-from swarm_mj.rl.checkpoint import (CheckpointError, atomic_write_text, load_checkpoint, resolve_checkpoint,
-                                    rng_state, save_checkpoint, spaces_from)
+from swarm_mj.rl.checkpoint import (
+    CheckpointError,
+    atomic_write_text,
+    load_checkpoint,
+    resolve_checkpoint,
+    rng_state,
+    save_checkpoint,
+    spaces_from,
+)
 from swarm_mj.rl.loop_parts import write_csv
 from swarm_mj.rl.networks import PIXEL_KEYS
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, per_agent_shapes
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
 
 STUDENT_KEYS = (*PIXEL_KEYS, "proprio")
 ROUND_FIELDS = ("round", "flown_by", "env_steps", "decisions", "episodes", "success", "crashes", "bc_loss",
@@ -45,29 +53,20 @@ LOG_STD_WEIGHT = 0.1  # the mean decides where the swarm flies; log-std only see
 
 @dataclass
 class DistillConfig:
-    """Distil a state-observation SAC run into a pixel (gray+depth+proprio) actor by DAgger."""
+    """Distil a state-observation SAC run into a pixel (gray+depth+proprio) actor by DAgger. The student
+    flies the teacher's env in pixel mode, so its cameras are the teacher's env section's (train the
+    teacher with `--env.num-cameras 3 --env.camera-fovy-deg 120` for a ring, for instance)."""
 
     teacher: str
     """run directory or .pt of an `--obs state` SAC policy"""
     out: str | None = None  # student run directory; default <teacher>_pixels
-    rounds: int = 5  # round 0 flies the teacher, rounds 1.. fly the student
-    steps_per_round: int = 20_000  # env steps of data per round
-    updates_per_round: int = 3_000  # actor gradient steps on all data so far, after each round
-    batch_size: int = 256
-    lr: float = 3e-4
-    camera_size: tuple[int, int] = (64, 64)  # (height, width) of the student's cameras
-    camera_fovy_deg: float = 90.0  # field of view of the student's cameras, degrees
-    num_cameras: int = 1  # the student's cameras per drone (3 with 120 degrees: all around)
-    proprio_neighbours: bool = False
-    """give the student the neighbours' relative positions (shared GPS) beside its cameras (not in the paper)"""
+    dagger: DaggerConfig = dataclasses.field(default_factory=DaggerConfig)  # its teacher_steps is unused here
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     torch_threads: int = 2
 
     def __post_init__(self) -> None:
-        for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "torch_threads"):
-            check_positive(name, getattr(self, name), integer=True)
-        check_positive("lr", self.lr)
+        check_positive("torch_threads", self.torch_threads, integer=True)
 
     def out_dir(self) -> Path:
         return Path(self.out) if self.out else Path(str(Path(self.teacher)).rstrip("/") + "_pixels")
@@ -88,12 +87,9 @@ def load_teacher(path: str) -> dict:
 
 def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
     """The teacher's train config in pixel mode, pointing at the student's run directory."""
-    saved = dict(teacher["train_config"])
-    saved.update(obs="pixels", camera_size=list(cfg.camera_size), camera_fovy_deg=cfg.camera_fovy_deg,
-                 num_cameras=cfg.num_cameras, out=str(cfg.out_dir()), resume=None,
-                 save_pool=False, device=cfg.device, torch_threads=cfg.torch_threads,
-                 proprio_neighbours=cfg.proprio_neighbours)
-    return TrainConfig.from_dict(saved)
+    saved = TrainConfig.from_dict(teacher["train_config"])
+    return saved.replace(env=saved.env.replace(observation="pixels"), out=str(cfg.out_dir()), resume=None,
+                         save_pool=False, device=cfg.device, torch_threads=cfg.torch_threads)
 
 
 def build_student(teacher: dict, obs_space, act_space, device: torch.device) -> tuple[OffPolicyAgent, OffPolicyAgent]:
@@ -200,12 +196,14 @@ def save_student(path: Path, train_cfg: TrainConfig, env, student: OffPolicyAgen
                     agent=student.state_dict() | {"update_debt": 0.0}, counters=counters, rng=rng_state(rng))
 
 
-def distill(cfg: DistillConfig) -> Path:
-    """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end."""
+def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
+    """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end.
+    `train_cfg`: the student run's own config (a staged train.py run passes its own), else the teacher's
+    in pixel mode."""
     from swarm_mj.train import make_env, seed_everything  # swarm_mj.train imports the learners: only when run
 
     teacher_ckpt = load_teacher(cfg.teacher)
-    train_cfg = student_config(teacher_ckpt, cfg)
+    train_cfg = train_cfg or student_config(teacher_ckpt, cfg)
     out = cfg.out_dir()
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.json", json.dumps(train_cfg.to_dict(), indent=2))
@@ -217,17 +215,17 @@ def distill(cfg: DistillConfig) -> Path:
     # At most one decision per drone and env step, and a round runs its last episode to the end. The
     # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
     # space, not memory (a round of 20,000 steps fills about 200 MB at 64 x 64).
-    bound = cfg.rounds * (cfg.steps_per_round + train_cfg.max_steps) * n
+    bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + train_cfg.env.max_steps) * n
     data = DecisionSet(bound, per_agent_shapes(env.observation_space), student.act_dim)
-    optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.lr)
+    optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.dagger.lr)
     writer = SummaryWriter(str(out / "tb"))
     taught = teacher_ckpt["counters"]
     rows, steps, start = [], 0, time.time()
-    bar = tqdm(total=cfg.rounds * cfg.steps_per_round, unit="step", dynamic_ncols=True)
+    bar = tqdm(total=cfg.dagger.rounds * cfg.dagger.steps_per_round, unit="step", dynamic_ncols=True)
     try:
-        for r in range(cfg.rounds):
-            stats = collect(env, teacher, student, data, cfg.steps_per_round, repeat, r > 0, rng, bar)
-            loss = fit(student, optimiser, data, cfg.updates_per_round, cfg.batch_size, rng)
+        for r in range(cfg.dagger.rounds):
+            stats = collect(env, teacher, student, data, cfg.dagger.steps_per_round, repeat, r > 0, rng, bar)
+            loss = fit(student, optimiser, data, cfg.dagger.updates_per_round, cfg.dagger.batch_size, rng)
             steps += stats["env_steps"]
             rows.append({"round": r, "flown_by": "student" if r else "teacher", **stats, "decisions": data.size,
                          "bc_loss": loss, "wall_seconds": round(time.time() - start, 2)})

@@ -15,12 +15,15 @@ import copy
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn.functional as F
+import tyro
 
+from swarm_mj.config import check_positive
 from swarm_mj.rl.buffer import Batch
 from swarm_mj.rl.networks import Actor, Critic, squashed_sample
 from swarm_mj.rl.symmetry import mirror_batch
@@ -30,26 +33,76 @@ ALGOS = ("sac", "ddpg")
 
 @dataclass(frozen=True)
 class OffPolicyConfig:
-    algo: str = "sac"
-    gamma: float = 0.98
-    tau: float = 0.005
+    """SAC or DDPG: the networks' learning rates and targets, and the schedule that feeds them (paper
+    Tables 2 and 3 by default). Fields marked "not in the paper" were chosen from measured runs
+    (BENCHMARKS.md); each says why."""
+
+    # Chosen by TrainConfig.algo (sac or ddpg); not a flag of its own.
+    algo: Annotated[str, tyro.conf.Suppress] = "sac"
+    gamma: float = 0.98  # discount per env step
+    tau: float = 0.005  # Polyak rate of the target networks
     actor_lr: float = 1e-4
     critic_lr: float = 2e-4
-    alpha_lr: float = 1e-4
+    alpha_lr: float = 1e-4  # SAC's temperature
     init_alpha: float = 1.0
     target_entropy: float | None = None  # None: -act_dim (= -2, the paper's value)
-    exploration_noise: float = 0.1  # DDPG only
-    feature_dim: int = 64  # pixel encoder output
-    augment: bool = True  # random-shift the actor's images in updates (pixel mode)
-    critic_layer_norm: bool = False  # LayerNorm in the critic's hidden layers (not in the paper)
-    mirror: bool = False  # train on random mirror images of each sampled transition (symmetry.py)
-    # Pixel mode, not in the paper: a linear head on the actor's features regresses the privileged
-    # state (the critic's input), weighted by this in the actor's loss. 0: off (the paper's actor).
+    exploration_noise: float = 0.1  # DDPG only: Gaussian noise on the deterministic action
+    batch_size: int = 500
+    pool_size: int | None = None
+    """transitions the shared experience pool holds; None: 800,000 (state, the paper's) or 200,000
+    (pixels: 200k x 8.3 KB = 1.7 GB at 64 x 64, where the paper's 800k would need 6.7 GB)."""
+    learning_starts: int = 10_000  # transitions in the pool before the first update (uniform random actions until then)
+    updates_per_step: float = 0.25
+    """gradient updates per env step (fractions accumulate); 0.25 with action_repeat 4 is one update per
+    decision. Measured: 1.0 (four per decision) learned no faster per env step, at 4x the time."""
+    reward_scale: float = 0.1
+    """scales what the learner stores, never the env's reward (not in the paper): Q near 500 instead of
+    5,000 at the paper's +100 a step; 0.01 drowned the shaping terms (crashes stayed at 4.4 an episode)."""
+    crash_penalty: float = -10_000.0
+    """added on a drone's crash step, which is terminal for it (not in the paper). It must outweigh what
+    rushing in earns: inside the ring a drone earns +100 a step, 5,000-10,000 ahead; at -1,000 the swarm
+    reached the ring and crashed 3.6 times an episode, at -10,000 0.5-1 times and began to round up."""
+    action_repeat: int = 4
+    """env steps each decision is held for (not in the paper): 5 Hz decisions over 20 Hz physics, cameras
+    and rewards; one transition per decision with the discounted sum of its rewards. One 50 ms step of
+    a 2 m/s^2 command moves the velocity by 0.1 m/s, and the critic could not tell actions apart."""
+    n_step: int = 3  # decisions summed into each critic target before bootstrapping (not in the paper)
+    feature_dim: int = 64  # pixel encoder output width
+    augment: bool = True  # random-shift the actor's images in updates (pixel mode; DrQ)
+    critic_layer_norm: bool = False
+    """LayerNorm in the critic's hidden layers (not in the paper; RLPD's guard for many updates per env
+    step). Measured: the ring's reward came sooner but crashes rose (3.3 against 1.4 an episode)."""
+    mirror: bool = False
+    """train on a random one of the 8 mirror images (x, y, diagonals) of each sampled transition (not in
+    the paper): the square region, the reward and both dynamics are symmetric under them; camera images
+    are flipped left-right for the reflections. With lr 1e-3 it took the state recipe to 100% at 150k."""
     aux_state_weight: float = 0.0
+    """pixels (not in the paper): weight of an auxiliary loss in which a linear head on the actor's
+    features predicts the privileged state (squared error summed over its entries); 0: off. At 1 the
+    ring's camera-only SAC first rounded up at 55k env steps instead of 162k."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo={self.algo!r} is not allowed by the off-policy core; choose one of {list(ALGOS)}")
+        for name in ("batch_size", "action_repeat", "n_step", "feature_dim"):
+            check_positive(name, getattr(self, name), integer=True)
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "updates_per_step", "reward_scale"):
+            check_positive(name, getattr(self, name))
+        if not isinstance(self.learning_starts, int) or isinstance(self.learning_starts, bool) or self.learning_starts < 0:
+            raise ValueError(f"learning_starts={self.learning_starts!r} is not allowed; it must be a non-negative integer")
+        if self.pool_size is not None and (not isinstance(self.pool_size, int) or self.pool_size < self.batch_size):
+            raise ValueError(f"pool_size={self.pool_size!r} is not allowed; it must be an integer >= batch_size={self.batch_size}")
+        if not 0 < self.gamma < 1:
+            raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
+        if not 0 < self.tau <= 1:
+            raise ValueError(f"tau={self.tau!r} is not allowed; it must be in (0, 1]")
+        if not (math.isfinite(self.crash_penalty) and self.crash_penalty <= 0):
+            raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
+        if not self.exploration_noise >= 0:
+            raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
+        for name in ("augment", "critic_layer_norm", "mirror"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         w = self.aux_state_weight
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
             raise ValueError(f"aux_state_weight={w!r} is not allowed; it must be a finite number >= 0 (0: off)")

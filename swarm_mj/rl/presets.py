@@ -1,0 +1,85 @@
+"""Named training presets: `python train.py [PRESET] [--any.flag value ...]`.
+
+Each preset is a whole TrainConfig; any flag on the command line still overrides it. The figures in
+each description were measured on the project's 2-core x86_64 CPU (BENCHMARKS.md has the runs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Annotated, Union
+
+from swarm_mj.config import EnvConfig
+from swarm_mj.rl.offpolicy import OffPolicyConfig
+from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+
+# The state recipe's learner (not the paper's Table 2): lr 1e-3 everywhere, discount 0.99, batch 256,
+# updates from 5,000 transitions, mirror augmentation. With it and the env below, state SAC rounds up
+# 100% at 150,000 env steps on three seeds, both dynamics (BENCHMARKS.md, "Mirror augmentation").
+RECIPE_AGENT = OffPolicyConfig(gamma=0.99, actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, batch_size=256,
+                               learning_starts=5_000, mirror=True)
+# Nearer training starts (evaluation stays at 16-21 m) and the neighbours' relative velocities.
+RECIPE_ENV = EnvConfig(approach_range=(4.0, 21.0), neighbour_velocities=True)
+# A ring of three 120-degree 40 x 40 cameras sees all around; a forward camera cannot see the drone
+# closing in from the side on the capture ring. Rendered every 4th step: the frames decisions read.
+RING = dict(num_cameras=3, camera_fovy_deg=120.0, camera_size=(40, 40), render_every=4)
+
+
+# Measured rates on the reference machine (2-core x86_64 CPU, no GPU; BENCHMARKS.md), for the ETA a
+# staged run prints before it starts: env steps per second of each stage, learning included.
+REFERENCE_RATES = {"state_teacher": 300.0, "dagger": 45.0, "pixel_sac": 35.0}
+
+
+def reference_minutes(cfg: TrainConfig) -> str | None:
+    """'about N minutes' for a staged pixel run on the reference machine, from REFERENCE_RATES."""
+    d = cfg.dagger
+    if not d.teacher_steps:
+        return None
+    seconds = (d.teacher_steps / REFERENCE_RATES["state_teacher"] + (d.env_steps - d.teacher_steps)
+               / REFERENCE_RATES["dagger"] + max(0, cfg.total_steps - d.env_steps) / REFERENCE_RATES["pixel_sac"])
+    return f"about {seconds / 60:.0f} minutes"
+
+
+def state() -> TrainConfig:
+    return TrainConfig(env=RECIPE_ENV, agent=RECIPE_AGENT, total_steps=150_000, torch_threads=1)
+
+
+def pixels() -> TrainConfig:
+    # The teacher reads only the neighbours the ring could see (visible_neighbours), so its actions
+    # depend on nothing the camera-only student cannot know.
+    env = dataclasses.replace(RECIPE_ENV, observation="pixels", visible_neighbours=True, **RING)
+    dagger = DaggerConfig(teacher_steps=150_000, rounds=8, updates_per_round=4_000)
+    return TrainConfig(env=env, agent=RECIPE_AGENT, dagger=dagger, total_steps=dagger.env_steps)
+
+
+def paper() -> TrainConfig:
+    return TrainConfig()  # the defaults are the paper's: Table 2, one forward camera, 16-21 m starts
+
+
+PRESETS = {
+    "pixels": (pixels, "camera-only CNN actor on the quadrotor: a state teacher (150k env steps), then 8 "
+                       "DAgger rounds into a ring of three 120-degree cameras; no privileged input when acting"),
+    "state": (state, "state SAC on the quadrotor, the 150,000-step recipe (lr 1e-3, mirror augmentation, "
+                     "near starts, neighbour velocities): 100% on three seeds, about 10 minutes here"),
+    "paper": (paper, "the paper's setup: Table 2 SAC, one forward 90-degree camera, 16-21 m starts, 300k env "
+                     "steps; it does not round up in this budget (0% at 544k with the forward camera)"),
+}
+DEFAULT_PRESET = "pixels"
+
+
+def preset(name: str) -> TrainConfig:
+    if name not in PRESETS:
+        raise ValueError(f"preset={name!r} is not allowed; choose one of {list(PRESETS)}")
+    return PRESETS[name][0]()
+
+
+def parse_cli(args: list[str], prog: str = "train.py") -> TrainConfig:
+    """tyro over the presets as subcommands. Flags before any preset name apply to the default preset,
+    so `train.py --resume RUN` and `train.py --total-steps N` work as they read."""
+    import tyro
+
+    if not args or (args[0] not in PRESETS and args[0] not in ("-h", "--help")):
+        args = [DEFAULT_PRESET, *args]
+    choices = tuple(Annotated[TrainConfig, tyro.conf.subcommand(name, default=make(), description=text)]
+                    for name, (make, text) in PRESETS.items())
+    return tyro.cli(Union[choices], default=preset(DEFAULT_PRESET), args=args, prog=prog)  # noqa: UP007

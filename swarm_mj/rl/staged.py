@@ -1,0 +1,76 @@
+"""A pixel run with a state-teacher stage (TrainConfig.dagger.teacher_steps > 0), as one command:
+
+1. teacher: state SAC on the same env (observation="state") for teacher_steps env steps, in <out>/teacher;
+2. DAgger: the camera actor learns the teacher's actions on the frames it flies into (swarm_mj.rl.distill),
+   in <out> itself, which then is an ordinary pixel-mode SAC run;
+3. SAC: asymmetric SAC from that student until total_steps (skipped when the budget is spent).
+
+Each stage is skipped when its output is complete, so an interrupted run resumes where it stopped (the
+teacher from its checkpoint; an unfinished DAgger stage starts over, its labelled frames not being saved).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+from swarm_mj.rl.checkpoint import atomic_write_text, load_checkpoint
+from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+
+
+def teacher_config(cfg: TrainConfig, teacher_dir: Path) -> TrainConfig:
+    """The same run on the privileged state: same env otherwise, same learner, the teacher's budget."""
+    resume = str(teacher_dir) if (teacher_dir / "checkpoints" / "latest.pt").is_file() else None
+    return cfg.replace(env=cfg.env.replace(observation="state"), dagger=DaggerConfig(),
+                       total_steps=cfg.dagger.teacher_steps, out=str(teacher_dir), resume=resume,
+                       torch_threads=cfg.dagger.teacher_threads, eval_every=0)
+
+
+def rounds_done(out: Path) -> int:
+    table = out / "distill.csv"
+    if not table.is_file() or not (out / "checkpoints" / "latest.pt").is_file():
+        return 0
+    with table.open() as f:
+        return sum(1 for _ in csv.DictReader(f))
+
+
+def print_plan(cfg: TrainConfig, out: Path) -> None:
+    from swarm_mj.rl.presets import reference_minutes
+
+    d = cfg.dagger
+    sac = max(0, cfg.total_steps - d.env_steps)
+    print(f"plan ({out}): 1. state teacher {d.teacher_steps:,} env steps -> 2. DAgger {d.rounds} rounds x "
+          f"{d.steps_per_round:,} env steps, {d.updates_per_round:,} actor updates each -> 3. asymmetric SAC "
+          f"{sac:,} env steps")
+    minutes = reference_minutes(cfg)
+    if minutes:
+        print(f"ETA: {minutes} on the reference machine (2-core x86_64 CPU, no GPU); each stage's bar shows "
+              "its own ETA on this one")
+
+
+def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> Path:
+    from swarm_mj.rl.distill import DistillConfig, distill
+
+    out = Path(cfg.default_out())
+    cfg = cfg.replace(out=str(out))
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "config.json").is_file():
+        atomic_write_text(out / "config.json", json.dumps(cfg.replace(resume=None).to_dict(), indent=2))
+    print_plan(cfg, out)
+    teacher_dir = out / "teacher"
+    if not (teacher_dir / "policy.pt").is_file():
+        print("stage 1/3: state teacher")
+        run_loop(teacher_config(cfg, teacher_dir))
+        if not (teacher_dir / "policy.pt").is_file():  # interrupted: its checkpoint is saved
+            return out
+    if rounds_done(out) < cfg.dagger.rounds:
+        print("stage 2/3: DAgger into the camera actor")
+        distill(DistillConfig(teacher=str(teacher_dir), out=str(out), dagger=cfg.dagger, seed=cfg.seed,
+                              device=cfg.device, torch_threads=cfg.torch_threads), train_cfg=cfg.replace(resume=None))
+    reached = int(load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"])
+    if reached < cfg.total_steps:
+        print("stage 3/3: asymmetric SAC from the student")
+        run_loop(cfg.replace(resume=str(out), dagger=cfg.dagger))
+    return out

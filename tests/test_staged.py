@@ -1,0 +1,47 @@
+"""A pixel run with a teacher stage: state teacher -> DAgger -> asymmetric SAC, as one train() call."""
+
+import pytest
+from configs import flat_config
+
+from swarm_mj.rl.checkpoint import load_checkpoint
+from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+from swarm_mj.train import train
+
+DAGGER = DaggerConfig(teacher_steps=100, rounds=2, steps_per_round=40, updates_per_round=4, batch_size=16)
+
+
+def staged(tmp_path, total_steps: int) -> TrainConfig:
+    cfg = flat_config(obs="pixels", camera_size=(36, 36), dynamics="point_mass", num_drones=2, num_obstacles=1,
+                      max_steps=30,
+                      learning_starts=40, batch_size=16, checkpoint_every=40, torch_threads=1,
+                      total_steps=total_steps, out=str(tmp_path / "run"))
+    return cfg.replace(dagger=DAGGER)
+
+
+def test_one_call_trains_a_teacher_distils_it_and_goes_on_with_sac(tmp_path):
+    out = train(staged(tmp_path, DAGGER.env_steps + 100))  # rounds end their episodes: > env_steps
+    teacher = load_checkpoint(out / "teacher" / "policy.pt")
+    assert teacher["observation"] == "state" and teacher["counters"]["env_steps"] == 100
+    with (out / "distill.csv").open() as f:
+        assert len(f.readlines()) == 1 + DAGGER.rounds
+    final = load_checkpoint(out / "policy.pt")
+    assert final["observation"] == "pixels" and final["counters"]["env_steps"] == DAGGER.env_steps + 100
+    assert TrainConfig.from_dict(final["train_config"]).dagger == DAGGER
+
+
+def test_an_interrupted_staged_run_resumes_without_retraining_the_teacher(tmp_path):
+    out = train(staged(tmp_path, DAGGER.env_steps))
+    teacher_file = out / "teacher" / "policy.pt"
+    stamp = teacher_file.stat().st_mtime_ns
+    (out / "distill.csv").unlink()  # as if stopped during the DAgger stage
+    (out / "policy.pt").unlink()
+    train(TrainConfig(resume=str(out), total_steps=DAGGER.env_steps))
+    assert teacher_file.stat().st_mtime_ns == stamp
+    assert load_checkpoint(out / "policy.pt")["observation"] == "pixels"
+
+
+def test_a_teacher_stage_needs_pixels_and_sac():
+    with pytest.raises(ValueError, match="dagger.teacher_steps=100 is not allowed"):
+        flat_config(obs="state").replace(dagger=DAGGER)
+    with pytest.raises(ValueError, match="algo='ddpg'"):
+        flat_config(algo="ddpg").replace(dagger=DAGGER)
