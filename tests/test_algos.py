@@ -4,7 +4,7 @@ test_sac.py and test_ppo.py.)"""
 
 import csv
 
-import fake_swarm
+import fake_swarm  # noqa: F401  (registers FakeSwarm-v0)
 import gymnasium as gym
 import numpy as np
 import pytest

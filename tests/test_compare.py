@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-import compare
+import compare  # noqa: E402
 
-from swarm_mj.train import train
+from swarm_mj.train import train  # noqa: E402
 
 
 def test_jobs_must_be_a_positive_integer():

@@ -5,16 +5,16 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium as gym
-import imageio.v2 as imageio
-import numpy as np
-import pytest
+import gymnasium as gym  # noqa: E402
+import imageio.v2 as imageio  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
-import swarm_mj  # noqa: F401
-from swarm_mj import eval_cli
-from swarm_mj.evaluate import EvalError, resolve_policy
-from swarm_mj.rl.apf import APFController
-from swarm_mj.viz.plots import plot_learning_curve, read_metrics_csv
+import swarm_mj  # noqa: E402,F401
+from swarm_mj import eval_cli  # noqa: E402
+from swarm_mj.evaluate import EvalError, resolve_policy  # noqa: E402
+from swarm_mj.rl.apf import APFController  # noqa: E402
+from swarm_mj.viz.plots import plot_learning_curve, read_metrics_csv  # noqa: E402
 
 STAT_KEYS = ("efficiency_steps", "min_obstacle_clearance", "min_inter_uav_distance", "mean_specific_thrust",
              "max_bearing_gap_deg")

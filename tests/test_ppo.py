@@ -179,7 +179,7 @@ def test_learner_flags_crash_truncation_and_bootstrap():
     obs_space, act_space = spaces_for(n=2)
     agent = PPOAgent(obs_space, act_space, PPOConfig(rollout_steps=4, minibatch_size=4, epochs=1))
     learner = PPOLearner(agent)
-    obs = lambda v: {"state": np.full((2, 18), v, np.float32)}
+    obs = lambda v: {"state": np.full((2, 18), v, np.float32)}  # noqa: E731
     # step 0: both fly; step 1: drone 1 crashes; step 2: truncation (drone 0 bootstraps); step 3: new episode.
     steps = [(joint_info([1, 10], [0, 0]), False, False), (joint_info([1, -100], [0, 1]), False, False),
              (joint_info([1, 0], [0, 1]), False, True), (joint_info([2, 20], [0, 0]), False, False)]
@@ -230,7 +230,7 @@ def test_learner_round_up_bootstraps_and_only_a_crash_is_terminal():
     obs_space, act_space = spaces_for(n=2)
     agent = PPOAgent(obs_space, act_space, PPOConfig(rollout_steps=4, minibatch_size=4, epochs=1))
     learner = PPOLearner(agent)
-    obs = lambda v: {"state": np.full((2, 18), v, np.float32)}
+    obs = lambda v: {"state": np.full((2, 18), v, np.float32)}  # noqa: E731
     learner.act(obs(0))
     learner.observe(obs(1), joint_info([100, 100], [0, 0]), True, False)  # rounded up: terminated, no crash
     r = learner.rollout

@@ -4,16 +4,8 @@ import numpy as np
 import pytest
 
 from swarm_mj.task import geometry
-from swarm_mj.task.reward import (
-    TERM_NAMES,
-    angle_reward,
-    avoid_reward,
-    formation_reward,
-    goal_reward,
-    reward_terms,
-    speed_reward,
-    total_reward,
-)
+from swarm_mj.task.reward import (TERM_NAMES, angle_reward, avoid_reward, formation_reward, goal_reward,
+                                  reward_terms, speed_reward, total_reward)
 
 EPS = 1e-6
 

@@ -4,13 +4,13 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np
-import pytest
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
-from swarm_mj.config import EnvConfig
-from swarm_mj.constants import GRAVITY
-from swarm_mj.sim import Simulator
-from swarm_mj.sim.cameras import DroneCameras, OverviewRenderer
+from swarm_mj.config import EnvConfig  # noqa: E402
+from swarm_mj.constants import GRAVITY  # noqa: E402
+from swarm_mj.sim import Simulator  # noqa: E402
+from swarm_mj.sim.cameras import DroneCameras, OverviewRenderer  # noqa: E402
 
 FAR_OBSTACLES = np.array([[-18.0, 8.0], [-18.0, -18.0], [8.0, -18.0], [8.0, 8.0]])
 SPREAD = np.array([[0.0, 0.0], [0.0, 4.0], [0.0, -4.0], [-4.0, 4.0], [-4.0, -4.0]])
