@@ -1,5 +1,5 @@
 <!-- The world the swarm flies in: floor, lights, region border, overview camera.
-     Rendering settings follow DESIGN.md section 5: no shadows, no multisampling, low tessellation
+     Rendering settings keep llvmpipe cheap (BENCHMARKS.md, "Env throughput"): no shadows, no multisampling, low tessellation
      and a coarse floor grid, because off-screen rendering on llvmpipe pays for every one of them. -->
 <mujoco model="arena">
   <!-- 80 Hz physics: four substeps per 0.05 s control step, the onboard controller runs at each

@@ -1,6 +1,8 @@
 """Environment configuration: one frozen, validated dataclass with the paper's defaults.
 
-Every number in DESIGN.md section 1 is a field here. Invalid values raise ValueError naming the field,
+The task's geometry, motion, timing and observation switches (docs/task.md) are fields here; the
+reward bands are constants of swarm_mj/task/reward.py, the airframe's mass and rotors are in
+assets/quadrotor.xml. Invalid values raise ValueError naming the field,
 the value and what is allowed, so a typo in a config or a CLI flag fails at construction, not mid-run.
 """
 
@@ -71,7 +73,7 @@ class EnvConfig:
     render_mode: str | None = None
     trajectory: Trajectory = "random"  # dynamic scenario: random picks line, circle or figure8 per episode
 
-    # Geometry (DESIGN.md section 1).
+    # Geometry (docs/task.md).
     region_low: float = -20.0
     region_high: float = 10.0
     altitude: float = 2.0

@@ -21,7 +21,7 @@ def active_mask(crashed: np.ndarray) -> np.ndarray:
     """(T,N) True while a drone still flies at step t, counting the step it crashes on.
 
     The crash step is kept because that is where the clearance hits its minimum; the steps after are
-    dropped because a crashed drone is out of the episode (DESIGN.md 1) and its frozen or falling state
+    dropped because a crashed drone is out of the episode (docs/task.md) and its frozen or falling state
     says nothing about the policy. Works whether `crashed` is sticky or only set on the crash step.
     """
     crashed = np.asarray(crashed, dtype=bool)

@@ -166,6 +166,11 @@ def _train(cfg: TrainConfig) -> Path:
         from swarm_mj.rl.staged import train_staged  # teacher -> DAgger -> SAC, each stage resumable
 
         return train_staged(cfg, run_loop)
+    if not cfg.resume:
+        from swarm_mj.rl.presets import reference_minutes
+
+        print(f"plan: {cfg.algo} on {cfg.obs} ({cfg.env.dynamics}, {cfg.env.scenario}), {cfg.total_steps:,} env steps; "
+              f"ETA {reference_minutes(cfg)} on the reference machine (2-core x86_64 CPU); the bar shows this one's")
     return run_loop(cfg)
 
 

@@ -25,18 +25,18 @@ RECIPE_ENV = EnvConfig(approach_range=(4.0, 21.0), neighbour_velocities=True)
 RING = dict(num_cameras=3, camera_fovy_deg=120.0, camera_size=(40, 40), render_every=4)
 
 
-# Measured rates on the reference machine (2-core x86_64 CPU, no GPU; BENCHMARKS.md), for the ETA a
-# staged run prints before it starts: env steps per second of each stage, learning included.
-REFERENCE_RATES = {"state_teacher": 300.0, "dagger": 45.0, "pixel_sac": 35.0}
+# Measured rates on the reference machine (2-core x86_64 CPU, no GPU; BENCHMARKS.md), learning included,
+# for the ETA a run prints before it starts: env steps per second of state SAC (quadrotor, one torch
+# thread), of a DAgger round (camera flights + the actor's fit), and of pixel SAC on the camera ring.
+REFERENCE_RATES = {"state_sac": 320.0, "dagger": 60.0, "pixel_sac": 35.0}
 
 
-def reference_minutes(cfg: TrainConfig) -> str | None:
-    """'about N minutes' for a staged pixel run on the reference machine, from REFERENCE_RATES."""
+def reference_minutes(cfg: TrainConfig) -> str:
+    """'about N minutes' for this run on the reference machine, from REFERENCE_RATES."""
     d = cfg.dagger
-    if not d.teacher_steps:
-        return None
-    seconds = (d.teacher_steps / REFERENCE_RATES["state_teacher"] + (d.env_steps - d.teacher_steps)
-               / REFERENCE_RATES["dagger"] + max(0, cfg.total_steps - d.env_steps) / REFERENCE_RATES["pixel_sac"])
+    sac_steps = max(0, cfg.total_steps - d.env_steps)
+    seconds = (d.teacher_steps / REFERENCE_RATES["state_sac"] + (d.env_steps - d.teacher_steps) / REFERENCE_RATES["dagger"]
+               + sac_steps / REFERENCE_RATES["pixel_sac" if cfg.obs == "pixels" else "state_sac"])
     return f"about {seconds / 60:.0f} minutes"
 
 

@@ -44,10 +44,8 @@ def print_plan(cfg: TrainConfig, out: Path) -> None:
     print(f"plan ({out}): 1. state teacher {d.teacher_steps:,} env steps -> 2. DAgger {d.rounds} rounds x "
           f"{d.steps_per_round:,} env steps, {d.updates_per_round:,} actor updates each -> 3. asymmetric SAC "
           f"{sac:,} env steps")
-    minutes = reference_minutes(cfg)
-    if minutes:
-        print(f"ETA: {minutes} on the reference machine (2-core x86_64 CPU, no GPU); each stage's bar shows "
-              "its own ETA on this one")
+    print(f"ETA: {reference_minutes(cfg)} on the reference machine (2-core x86_64 CPU, no GPU); each stage's "
+          "bar shows its own ETA on this one")
 
 
 def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> Path:

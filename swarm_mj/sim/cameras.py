@@ -1,6 +1,6 @@
 """Off-screen rendering: every drone's forward camera through one GL context, and an overview view.
 
-Cost on llvmpipe is dominated by avoidable work (DESIGN.md section 5). So: one GL context and one
+Cost on llvmpipe is dominated by avoidable work (BENCHMARKS.md, "Env throughput"). So: one GL context and one
 MjrContext for all drones; the scene's geometry is collected once per frame (mjv_updateScene) and only
 the camera is swapped per drone (mjv_updateCamera); when the gray and depth images share a size, one
 mjr_render is followed by one mjr_readPixels that fills colour and depth together.

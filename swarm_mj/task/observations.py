@@ -1,4 +1,4 @@
-"""Per-drone egocentric observations, normalised (DESIGN.md section 1).
+"""Per-drone observations in world axes, normalised (docs/task.md, "Observations").
 
 `state` (18): own velocity (2), own position relative to the region centre (2), target relative
 position (2), target velocity (2), nearest 2 obstacles' relative positions (4), nearest 3 other drones'

@@ -21,7 +21,7 @@ def angle_reward(heading_deg: np.ndarray, distance_to_target: np.ndarray, d_goal
     """Eq. (14): 0 up to 40 deg, -1.5 up to 70 deg, else -3; only while the drone is outside d_goal.
 
     Inside the capture radius the drone should hold station, not keep flying at the target, so the
-    heading term is switched off there (DESIGN.md section 1).
+    heading term is switched off there (docs/task.md, "Reward").
     """
     a = np.asarray(heading_deg, dtype=np.float64)
     band = np.where(a <= 40.0, 0.0, np.where(a <= 70.0, -1.5, -3.0))

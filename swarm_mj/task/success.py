@@ -1,5 +1,5 @@
 """Rounded-up detection: every drone within d_goal of the target for hold_steps consecutive steps,
-with no crash in the episode (DESIGN.md section 1)."""
+with no crash in the episode (docs/task.md, "Success")."""
 
 from __future__ import annotations
 
