@@ -171,6 +171,12 @@ RECORD_KEYS = ("positions", "velocities", "crashed", "crash_kind", "distance_to_
                "obstacle_clearance", "neighbor_distance", "specific_thrust", "agent_rewards")
 
 
+def kinematics(cfg: EnvConfig) -> dict:
+    """What the kinematic ring bound needs (swarm_mj.metrics); defined for a static target only."""
+    return {"v_max": cfg.v_max, "a_max": cfg.a_max, "dt": cfg.dt, "hold_steps": cfg.hold_steps,
+            "static": cfg.scenario == "static"}
+
+
 def run_episode(env, controller, episode: EpisodeSpec, on_step=None) -> dict:
     """Play one episode; return its record (per-step arrays plus the start state and the layout).
 
@@ -204,6 +210,7 @@ def run_episode(env, controller, episode: EpisodeSpec, on_step=None) -> dict:
         target=np.stack(target), rounded_up=np.array(rounded), team_reward=np.array(rewards),
         start_positions=start_positions, start_target=start_target,
         obstacle_xy=np.asarray(unwrapped.obstacle_xy, float).reshape(-1, 2).copy(),
+        kinematics=kinematics(unwrapped.config),
         seed=episode.seed, layout=episode.layout, label=episode.label,
     )
     return record

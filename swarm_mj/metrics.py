@@ -2,7 +2,8 @@
 
 An episode record is a dict of per-step arrays, step t = the state after the t-th env.step:
   positions (T,N,3), target (T,3), crashed (T,N) bool, crash_kind (T,N) int, rounded_up (T,) bool,
-  obstacle_clearance (T,N), specific_thrust (T,N).
+  obstacle_clearance (T,N), specific_thrust (T,N); and, from the evaluator, start_positions (N,3),
+  start_target (3,) and `kinematics` (v_max, a_max, dt, hold_steps; None for a moving target).
 `episode_metrics` turns one record into a flat dict of numbers; `aggregate` turns many into mean/std.
 Nothing here touches the env, so every metric can be checked against a hand-built trajectory.
 """
@@ -108,13 +109,94 @@ def max_bearing_gap_deg(positions_xy: np.ndarray, target_xy: np.ndarray) -> floa
     return float(bearing_gaps_deg(positions_xy, target_xy).max())
 
 
+RING_RADIUS = 1.9  # m: the kinematic bound's ring of slots, just inside the 2 m capture radius
+
+
+def time_to_cover(distance: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
+    """Seconds to fly `distance` from rest: accelerate at a_max up to v_max, then straight at v_max."""
+    d = np.asarray(distance, dtype=float)
+    ramp = v_max**2 / (2 * a_max)  # metres covered while accelerating to v_max
+    return np.where(d <= ramp, np.sqrt(2 * d / a_max), v_max / a_max + (d - ramp) / v_max)
+
+
+def _perfect_matching(allowed: np.ndarray) -> bool:
+    """Does the bipartite graph allowed[drone, slot] match every drone? (Kuhn's augmenting paths)"""
+    n = allowed.shape[0]
+    owner = [-1] * allowed.shape[1]
+
+    def augment(i: int, seen: list[bool]) -> bool:
+        for j in np.flatnonzero(allowed[i]):
+            if not seen[j]:
+                seen[j] = True
+                if owner[j] < 0 or augment(owner[j], seen):
+                    owner[j] = i
+                    return True
+        return False
+
+    return all(augment(i, [False] * allowed.shape[1]) for i in range(n))
+
+
+def bottleneck_assignment(times: np.ndarray) -> float:
+    """Smallest achievable latest arrival when each drone takes its own slot: min over assignments of
+    the max of times[drone, slot] (binary search over the candidate values, a matching check each)."""
+    values = np.unique(times)
+    lo, hi = 0, len(values) - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if _perfect_matching(times <= values[mid]):
+            hi = mid
+        else:
+            lo = mid + 1
+    return float(values[lo])
+
+
+def kinematic_ring_bound(start_xy: np.ndarray, target_xy: np.ndarray, *, v_max: float, a_max: float, dt: float,
+                         hold_steps: int, radius: float = RING_RADIUS, rotations: int = 72) -> int:
+    """Fewest env steps in which every drone, from rest, could reach its own slot of a ring of N at
+    `radius` around a static target, plus the hold: the ring's rotation (searched over `rotations`
+    phases of its 360/N symmetry) and the slots are chosen to minimise the latest arrival. No policy
+    can round up faster than this while forming a ring; steps-to-round-up over it is the efficiency ratio."""
+    start = np.asarray(start_xy, dtype=float)[:, :2]
+    n = len(start)
+    best = math.inf
+    for phase in np.linspace(0.0, 2 * math.pi / n, rotations, endpoint=False):
+        angles = phase + 2 * math.pi * np.arange(n) / n
+        slots = np.asarray(target_xy, dtype=float)[:2] + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        dist = np.linalg.norm(start[:, None, :] - slots[None, :, :], axis=-1)
+        best = min(best, bottleneck_assignment(time_to_cover(dist, v_max, a_max)))
+    return int(math.ceil(best / dt - 1e-9)) + int(hold_steps)
+
+
+def ring_window(step: int, hold_steps: int) -> slice:
+    """The steps of the hold that ended in the round-up: the ring as formed (all drones inside)."""
+    return slice(max(0, step - hold_steps + 1), step + 1)
+
+
+def ring_metrics(record: dict, step: int, hold_steps: int) -> tuple[float, float]:
+    """(mean largest bearing gap, mean of the per-step minimum inter-UAV distance) over the formed ring."""
+    window = ring_window(step, hold_steps)
+    pos, target = record["positions"][window], record["target"][window]
+    gap = float(np.mean([max_bearing_gap_deg(p[:, :2], t[:2]) for p, t in zip(pos, target)]))
+    flying = np.ones(pos.shape[:2], dtype=bool)  # a successful episode has no crash
+    spacing = float(np.mean([min_inter_uav_distance(p[None], flying[:1]) for p in pos]))
+    return gap, spacing
+
+
 def episode_metrics(record: dict) -> dict:
     """All Table 5 numbers (plus extras) for one episode record."""
     active = active_mask(record["crashed"])
     step = rounded_up_step(record["rounded_up"])
-    gap = math.nan
+    kin = record.get("kinematics")
+    hold = int(kin["hold_steps"]) if kin else 10
+    gap = spacing = ratio = math.nan
     if step is not None:
-        gap = max_bearing_gap_deg(record["positions"][step, :, :2], record["target"][step, :2])
+        gap, spacing = ring_metrics(record, step, hold)
+    bound = None
+    if kin and kin.get("static") and "start_positions" in record:
+        bound = kinematic_ring_bound(record["start_positions"], record["start_target"], v_max=kin["v_max"],
+                                     a_max=kin["a_max"], dt=kin["dt"], hold_steps=hold)
+        if step is not None:
+            ratio = (step + 1) / bound
     return {
         "success": step is not None,
         "efficiency_steps": None if step is None else step + 1,
@@ -122,13 +204,17 @@ def episode_metrics(record: dict) -> dict:
         "min_inter_uav_distance": min_inter_uav_distance(record["positions"], active),
         "mean_specific_thrust": mean_specific_thrust(record["specific_thrust"], active),
         "max_bearing_gap_deg": gap,
+        "ring_inter_uav_distance": spacing,
+        "ring_bound_steps": bound,
+        "efficiency_ratio": ratio,
         "collisions": collision_counts(record["crash_kind"]),
         "steps": int(len(record["rounded_up"])),
     }
 
 
 MEAN_STD_KEYS = ("efficiency_steps", "min_obstacle_clearance", "min_inter_uav_distance",
-                 "mean_specific_thrust", "max_bearing_gap_deg")
+                 "mean_specific_thrust", "max_bearing_gap_deg", "ring_inter_uav_distance", "ring_bound_steps",
+                 "efficiency_ratio")
 
 
 def mean_std(values) -> dict:
@@ -142,7 +228,8 @@ def mean_std(values) -> dict:
 def aggregate(per_episode: list[dict]) -> dict:
     """Success rate, total collisions and mean/std of each metric over episodes.
 
-    Efficiency and bearing gap only exist for successful episodes, so their n is the success count.
+    Efficiency, its ratio to the ring bound and the ring's bearing gap and spacing only exist for
+    successful episodes, so their n is the success count; the bound exists for every static episode.
     """
     n = len(per_episode)
     out = {

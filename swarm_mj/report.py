@@ -22,7 +22,8 @@ COLUMNS = [
     ("Safety—Inner", "min_inter_uav_distance", 2),
     ("Consumption", "mean_specific_thrust", 2),
 ]
-EXTRA_COLUMNS = [("Max bearing gap (deg)", "max_bearing_gap_deg", 1)]
+EXTRA_COLUMNS = [("Max bearing gap (deg)", "max_bearing_gap_deg", 1), ("Ring spacing (m)", "ring_inter_uav_distance", 2),
+                 ("Ring bound (steps)", "ring_bound_steps", 0), ("Steps / bound", "efficiency_ratio", 2)]
 
 
 def _clean(value):
@@ -94,7 +95,11 @@ def markdown_report(report: dict) -> str:
         "Safety—Obstacle: minimum drone-centre to cylinder-surface distance (m); Safety—Inner: minimum "
         "centre-to-centre distance between drones (m); both the per-episode minimum, over flying drones. "
         "Consumption: mean specific thrust (m/s², hover = 9.81). Max bearing gap: largest angle between "
-        "neighbouring drones seen from the target at capture (72° = perfect ring of 5). "
+        "neighbouring drones seen from the target, averaged over the hold that ended in the round-up, the "
+        "ring as formed (72° = perfect ring of 5); Ring spacing: the minimum inter-UAV distance over the "
+        "same steps (2.35 m on a perfect 2 m ring of 5). Ring bound: the fewest steps in which every drone, "
+        "from rest at a_max then at v_max, could reach its own slot of a ring of N at 1.9 m (static target, "
+        "every episode) plus the 10-step hold; Steps / bound is each round-up's efficiency against it. "
         "Collisions count crashed drones by cause over all episodes. Values: mean ± std over episodes."
     )
     settings = ", ".join(f"{k}={v}" for k, v in meta.items() if k not in ("argv",))

@@ -130,3 +130,47 @@ def test_episode_metrics_and_aggregate():
     assert agg["min_obstacle_clearance"]["std"] == pytest.approx(1.0)
     none = M.aggregate([f])
     assert none["efficiency_steps"] == {"mean": None, "std": None, "n": 0}
+
+
+def test_time_to_cover_accelerates_then_cruises():
+    # a = v = 2: 1 m of ramp in 1 s, then 2 m/s.
+    assert M.time_to_cover(0.25, 2.0, 2.0) == pytest.approx(0.5)
+    assert M.time_to_cover(1.0, 2.0, 2.0) == pytest.approx(1.0)
+    assert M.time_to_cover(5.0, 2.0, 2.0) == pytest.approx(3.0)
+
+
+def test_bottleneck_assignment_minimises_the_latest_arrival():
+    times = np.array([[1.0, 9.0, 9.0], [2.0, 3.0, 9.0], [9.0, 4.0, 5.0]])
+    assert M.bottleneck_assignment(times) == 5.0  # 0->0, 1->1, 2->2; any swap needs a 9
+    # Greedy (each drone its own fastest slot) would clash on slot 0; the bottleneck is 4.
+    assert M.bottleneck_assignment(np.array([[1.0, 4.0], [2.0, 9.0]])) == 4.0
+
+
+def test_kinematic_ring_bound_of_drones_already_on_their_slots_is_the_hold():
+    slots = ring(5, radius=M.RING_RADIUS)
+    assert M.kinematic_ring_bound(slots, np.zeros(2), v_max=2.0, a_max=2.0, dt=0.05, hold_steps=10) == 10
+    # All five 11 m out on one line through the target: the farthest slot is 11 + 1.9 m away at most.
+    line = np.stack([np.full(5, -11.0), np.linspace(-2, 2, 5)], axis=1)
+    bound = M.kinematic_ring_bound(line, np.zeros(2), v_max=2.0, a_max=2.0, dt=0.05, hold_steps=10)
+    nearest = math.ceil(M.time_to_cover(11.0 - M.RING_RADIUS, 2.0, 2.0) / 0.05) + 10
+    farthest = math.ceil(M.time_to_cover(np.hypot(11.0 + M.RING_RADIUS, 2.0), 2.0, 2.0) / 0.05) + 10
+    assert nearest < bound < farthest
+
+
+def test_ring_metrics_read_the_hold_that_ended_in_the_round_up():
+    """A swarm that is bunched until the last 10 steps, then on a perfect ring: the ring's numbers."""
+    T, N = 30, 5
+    pos = np.zeros((T, N, 3))
+    pos[:, :, 0] = np.linspace(-1, 1, N)  # bunched on one side
+    pos[-10:, :, :2] = ring(N, radius=2.0)
+    rec = {"positions": pos, "target": np.zeros((T, 3)), "crashed": np.zeros((T, N), bool),
+           "crash_kind": np.zeros((T, N), int), "rounded_up": np.array([False] * (T - 1) + [True]),
+           "obstacle_clearance": np.full((T, N), 3.0), "specific_thrust": np.full((T, N), 9.81),
+           "start_positions": pos[0], "start_target": np.zeros(3),
+           "kinematics": {"v_max": 2.0, "a_max": 2.0, "dt": 0.05, "hold_steps": 10, "static": True}}
+    m = M.episode_metrics(rec)
+    assert m["max_bearing_gap_deg"] == pytest.approx(72.0)
+    assert m["ring_inter_uav_distance"] == pytest.approx(2 * 2.0 * math.sin(math.pi / 5))  # 2.35 m
+    assert m["ring_bound_steps"] > 10 and m["efficiency_ratio"] == pytest.approx(T / m["ring_bound_steps"])
+    moving = M.episode_metrics(rec | {"kinematics": rec["kinematics"] | {"static": False}})
+    assert moving["ring_bound_steps"] is None and math.isnan(moving["efficiency_ratio"])
