@@ -13,7 +13,6 @@ import sys
 import time
 
 import gymnasium as gym
-import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402

@@ -181,7 +181,7 @@ class EnvConfig:
         """Widths of the gray and depth observations: each camera's width times num_cameras."""
         return self.gray_hw[1] * self.num_cameras, self.depth_hw[1] * self.num_cameras
 
-    def replace(self, **changes) -> "EnvConfig":
+    def replace(self, **changes) -> EnvConfig:
         return dataclasses.replace(self, **changes)
 
     def to_kwargs(self) -> dict:

@@ -112,7 +112,8 @@ def resolve_policy(name: str, observation: str | None = None, dynamics: str | No
     except ck.CheckpointError as exc:
         raise EvalError(f"{name}: {exc}") from None
     except Exception as exc:  # a corrupt file can fail inside torch/pickle with any error type
-        raise EvalError(f"{name}: not a readable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        first_line = str(exc).splitlines()[0] if str(exc) else ""
+        raise EvalError(f"{name}: not a readable checkpoint ({type(exc).__name__}: {first_line})") from None
     trained = dict(getattr(policy, "env_kwargs", {}) or {})
     trained_obs = getattr(policy, "observation", None) or trained.get("observation", "state")
     if observation is not None and observation != trained_obs:

@@ -115,7 +115,8 @@ def test_flying_into_an_obstacle_crashes_and_freezes_the_drone(dynamics):
 
 def test_leaving_the_region_is_a_crash():
     env = make()
-    env.reset(seed=0, options={"drones": [[9, -5], [-12, -18], [-9, -18], [-6, -18], [-3, -18]], "obstacles": [[-15, 5], [-3, 5], [5, 5], [-15, -10]], "target": [-5, -5]})
+    env.reset(seed=0, options={"drones": [[9, -5], [-12, -18], [-9, -18], [-6, -18], [-3, -18]],
+                               "obstacles": [[-15, 5], [-3, 5], [5, 5], [-15, -10]], "target": [-5, -5]})
     push = np.zeros((5, 2), np.float32)
     push[0] = [1, 0]
     for _ in range(40):
@@ -140,7 +141,7 @@ def test_rounded_up_after_hold_steps_terminates():
 def test_truncated_at_max_steps():
     env = make(max_steps=5)
     env.reset(seed=0)
-    for i in range(5):
+    for _ in range(5):
         _, _, term, trunc, _ = env.step(np.zeros((5, 2), np.float32))
     assert trunc and not term
 

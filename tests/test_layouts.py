@@ -60,7 +60,8 @@ def test_a_wider_approach_range_keeps_layouts_valid_and_spans_it():
 
 
 def test_options_place_everything_exactly():
-    opts = {"drones": [[-10, -10], [-8, -10], [-6, -10], [-4, -10], [-2, -10]], "obstacles": [[-5, -5], [0, 0], [5, 5], [-15, 5]], "target": [-5, 3]}
+    opts = {"drones": [[-10, -10], [-8, -10], [-6, -10], [-4, -10], [-2, -10]],
+            "obstacles": [[-5, -5], [0, 0], [5, 5], [-15, 5]], "target": [-5, 3]}
     lay = layouts.layout_from_options(opts, np.random.default_rng(0), CFG)
     np.testing.assert_array_equal(lay.drones, opts["drones"])
     np.testing.assert_array_equal(lay.obstacles, opts["obstacles"])
@@ -71,7 +72,8 @@ def test_options_place_everything_exactly():
     ({"layout": "diagonal"}, "layout='diagonal'"),
     ({"drones": [[0, 0]] * 5}, "overlap"),
     ({"target": [50, 0]}, "outside the region"),
-    ({"obstacles": [[0, 0], [0.5, 0], [5, 5], [-15, 5]], "drones": [[-18, -18], [-15, -18], [-12, -18], [-9, -18], [-6, -18]]}, "obstacles 0 and 1 overlap"),
+    ({"obstacles": [[0, 0], [0.5, 0], [5, 5], [-15, 5]],
+      "drones": [[-18, -18], [-15, -18], [-12, -18], [-9, -18], [-6, -18]]}, "obstacles 0 and 1 overlap"),
     ({"drones": [[0, 0], [1, 1]]}, "shape (5, 2)"),
     ({"target": [0, np.nan]}, "finite"),
 ])
@@ -108,7 +110,8 @@ def test_evasive_target_flees_nearest_drone_and_stops_when_surrounded():
 def test_state_observation_layout_and_scales():
     drones = np.array([[-5.0, -5.0], [-2.0, -5.0]])
     vel = np.array([[1.0, 0.0], [0.0, -2.0]])
-    obs = state_observation(EnvConfig(num_drones=2, num_obstacles=1), drones, vel, np.array([10.0, -5.0]), np.array([0.5, 0.0]), np.array([[-5.0, -3.0]]))
+    obs = state_observation(EnvConfig(num_drones=2, num_obstacles=1), drones, vel, np.array([10.0, -5.0]), np.array([0.5, 0.0]),
+                            np.array([[-5.0, -3.0]]))
     assert obs.shape == (2, 18) and obs.dtype == np.float32
     np.testing.assert_allclose(obs[0, :8], [0.5, 0, 0, 0, 15 / LOCAL_SCALE, 0, 0.25, 0])
     np.testing.assert_allclose(obs[0, 8:10], [0, 2 / LOCAL_SCALE])
@@ -158,7 +161,8 @@ def test_visible_neighbours_lists_only_drones_the_depth_camera_sees(fovy, camera
     everyone = state_observation(cfg, *args, yaw)
     seen = state_observation(cfg.replace(visible_neighbours=True), *args, yaw)
     # Without the flag: the 3 nearest, the one behind first.
-    np.testing.assert_allclose(everyone[0, 12:18].reshape(3, 2), np.array([at(1.0, 180), at(1.5, 90), at(2.0, -46)]) / LOCAL_SCALE, atol=1e-6)
+    np.testing.assert_allclose(everyone[0, 12:18].reshape(3, 2),
+                               np.array([at(1.0, 180), at(1.5, 90), at(2.0, -46)]) / LOCAL_SCALE, atol=1e-6)
     if cameras == 3:  # all around: only range hides, so the 3 nearest as without the flag
         expected = [at(1.0, 180) / LOCAL_SCALE, at(1.5, 90) / LOCAL_SCALE, at(2.0, -46) / LOCAL_SCALE]
     elif fovy == 90.0:  # half-width 45: only the 44 degree one, then padding

@@ -10,12 +10,14 @@ from swarm_mj.task.reward import (TERM_NAMES, angle_reward, avoid_reward, format
 EPS = 1e-6
 
 
-@pytest.mark.parametrize("d, expected", [(14.0, 0.0), (28.0, -1.0), (2.0 + EPS, -(2.0 + EPS) / 14 + 1), (2.0, 100.0), (0.3, 100.0)])
+@pytest.mark.parametrize("d, expected", [(14.0, 0.0), (28.0, -1.0), (2.0 + EPS, -(2.0 + EPS) / 14 + 1), (2.0, 100.0),
+                                         (0.3, 100.0)])
 def test_goal_reward_eq13(d, expected):
     assert goal_reward(np.array([d]))[0] == pytest.approx(expected)
 
 
-@pytest.mark.parametrize("angle, expected", [(0.0, 0.0), (40.0, 0.0), (40.0 + EPS, -1.5), (70.0, -1.5), (70.0 + EPS, -3.0), (180.0, -3.0)])
+@pytest.mark.parametrize("angle, expected", [(0.0, 0.0), (40.0, 0.0), (40.0 + EPS, -1.5), (70.0, -1.5), (70.0 + EPS, -3.0),
+                                             (180.0, -3.0)])
 def test_angle_reward_eq14_outside_capture(angle, expected):
     assert angle_reward(np.array([angle]), np.array([5.0]))[0] == expected
 
@@ -24,12 +26,14 @@ def test_angle_reward_off_inside_capture_radius():
     assert angle_reward(np.array([120.0]), np.array([1.9]))[0] == 0.0
 
 
-@pytest.mark.parametrize("d, expected", [(0.0, -100.0), (1.2, -100.0), (1.2 + EPS, -30.0), (1.5, -30.0), (1.5 + EPS, -20.0), (2.2, -20.0), (2.2 + EPS, 0.0), (np.inf, 0.0)])
+@pytest.mark.parametrize("d, expected", [(0.0, -100.0), (1.2, -100.0), (1.2 + EPS, -30.0), (1.5, -30.0), (1.5 + EPS, -20.0),
+                                         (2.2, -20.0), (2.2 + EPS, 0.0), (np.inf, 0.0)])
 def test_avoid_reward_eq15(d, expected):
     assert avoid_reward(np.array([d]))[0] == expected
 
 
-@pytest.mark.parametrize("d, expected", [(0.5, -50.0), (0.5 + EPS, -8.0), (1.3, -8.0), (1.3 + EPS, -4.0), (2.2, -4.0), (2.2 + EPS, 0.0), (np.inf, 0.0)])
+@pytest.mark.parametrize("d, expected", [(0.5, -50.0), (0.5 + EPS, -8.0), (1.3, -8.0), (1.3 + EPS, -4.0), (2.2, -4.0),
+                                         (2.2 + EPS, 0.0), (np.inf, 0.0)])
 def test_formation_reward_eq16(d, expected):
     assert formation_reward(np.array([d]))[0] == expected
 
@@ -42,7 +46,8 @@ def test_speed_reward_eq17(v, expected):
 def test_total_is_sum_of_named_terms_eq11():
     rng = np.random.default_rng(0)
     n = 64
-    terms = reward_terms(rng.uniform(0, 30, n), rng.uniform(0, 180, n), rng.uniform(0, 4, n), rng.uniform(0, 4, n), rng.uniform(0, 3, n))
+    terms = reward_terms(rng.uniform(0, 30, n), rng.uniform(0, 180, n), rng.uniform(0, 4, n), rng.uniform(0, 4, n),
+                         rng.uniform(0, 3, n))
     assert tuple(terms) == TERM_NAMES
     manual = terms["goal"] + terms["angle"] + terms["avoid"] + terms["formation"] + terms["speed"]
     np.testing.assert_allclose(total_reward(terms), manual)

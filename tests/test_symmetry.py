@@ -80,7 +80,7 @@ def test_mirror_batch_mirrors_state_next_state_and_action_of_a_row_alike_and_lea
     g = random_symmetries(n, torch.device("cpu"), torch.Generator().manual_seed(3))
     for row in range(n):
         sx, sy, swap = g[row].tolist()
-        def image(x, y):
+        def image(x, y, sx=sx, sy=sy, swap=swap):  # bind this row's symmetry
             return (sx * y, sy * x) if swap else (sx * x, sy * y)
         expect = [*image(0.3, -0.7), OBS_LIMIT, OBS_LIMIT], [*image(0.1, 0.2), *image(-0.4, 0.6)], image(0.5, 0.1)
         torch.testing.assert_close(out.obs["state"][row], torch.tensor(expect[0]))

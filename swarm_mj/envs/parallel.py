@@ -6,8 +6,6 @@ not given) are zeros. Observations are the joint observation's row for that dron
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -32,11 +30,11 @@ class RoundUpParallelEnv(ParallelEnv):
         self._obs_space = spaces.Dict({k: _row_space(s) for k, s in self.env.observation_space.spaces.items()})
         self._act_space = _row_space(self.env.action_space)
 
-    @functools.lru_cache(maxsize=None)
+    # PettingZoo asks for the same space object on every call; these return the one built in __init__,
+    # so no lru_cache is needed (on a method it would also keep every env alive in a class-wide cache).
     def observation_space(self, agent: str) -> spaces.Space:
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Space:
         return self._act_space
 

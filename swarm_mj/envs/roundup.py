@@ -105,7 +105,8 @@ class RoundUpEnv(gym.Env):
         self.target_velocity = np.zeros(2)
         self.trajectory = None
         if self.trajectory_kind:
-            self.trajectory = target_motion.KnownTrajectory(self.trajectory_kind, layout.target, layout.approach_angle, self.config)
+            self.trajectory = target_motion.KnownTrajectory(self.trajectory_kind, layout.target, layout.approach_angle,
+                                                            self.config)
             self.target_xy, self.target_velocity = self.trajectory.state(0)
 
     def step(self, action):
@@ -153,7 +154,8 @@ class RoundUpEnv(gym.Env):
         cfg = self.config
         out = geometry.outside_region(self.sim.positions[:, :2], cfg.region_low, cfg.region_high)
         # One kind per crash, most specific first: an obstacle hit that also grazes a drone is an obstacle crash.
-        kind = np.select([obstacle_hit, drone_hit, floor_hit, out], [CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION], CRASH_NONE)
+        kind = np.select([obstacle_hit, drone_hit, floor_hit, out],
+                         [CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION], CRASH_NONE)
         new = was_active & (kind != CRASH_NONE)
         self.crash_kind[new] = kind[new]
         self.crashed |= new

@@ -29,7 +29,7 @@ class Counters:
     wall_seconds: float = 0.0
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Counters":
+    def from_dict(cls, data: dict) -> Counters:
         # Older checkpoints also carry update_debt, which now lives with the off-policy learner.
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})

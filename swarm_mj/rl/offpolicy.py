@@ -91,7 +91,8 @@ class OffPolicyConfig:
         if not isinstance(self.learning_starts, int) or isinstance(self.learning_starts, bool) or self.learning_starts < 0:
             raise ValueError(f"learning_starts={self.learning_starts!r} is not allowed; it must be a non-negative integer")
         if self.pool_size is not None and (not isinstance(self.pool_size, int) or self.pool_size < self.batch_size):
-            raise ValueError(f"pool_size={self.pool_size!r} is not allowed; it must be an integer >= batch_size={self.batch_size}")
+            raise ValueError(f"pool_size={self.pool_size!r} is not allowed; "
+                             f"it must be an integer >= batch_size={self.batch_size}")
         if not 0 < self.gamma < 1:
             raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
         if not 0 < self.tau <= 1:

@@ -16,8 +16,9 @@ relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m; the neighbo
 `EnvConfig.neighbour_scale`, 5 m unless set): the capture ring (2 m) and the
 penalty bands (2.2 m) need metre resolution near the drone. With the target offset on the 15 m scale
 the 2 m ring was 0.13 wide in input units and a one-drone, obstacle-free SAC run reached 25% success
-in 100k steps; on the 5 m scale, 80% (BENCHMARKS.md, "Learning diagnostics"). Everything is clipped to [-OBS_LIMIT, OBS_LIMIT]. A missing obstacle or neighbour (fewer than 2
-or 3 exist) reads as an object at the far corner (OBS_LIMIT, OBS_LIMIT): out of reach, never "here".
+in 100k steps; on the 5 m scale, 80% (BENCHMARKS.md, "Learning diagnostics"). Everything is clipped to
+[-OBS_LIMIT, OBS_LIMIT]. A missing obstacle or neighbour (fewer than 2 or 3 exist) reads as an object at
+the far corner (OBS_LIMIT, OBS_LIMIT): out of reach, never "here".
 """
 
 from __future__ import annotations
