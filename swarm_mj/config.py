@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal, get_args
 
 # Each allowed-value list is declared once, as the type the CLI shows; the tuples are read from it.
@@ -112,8 +112,6 @@ class EnvConfig:
     # rendering, most of a pixel env step. 1: every step (the Gymnasium contract of a current frame).
     render_every: int = 1
 
-    gray_hw: tuple[int, int] = field(init=False)
-    depth_hw: tuple[int, int] = field(init=False)
 
     def __post_init__(self) -> None:
         _choice("scenario", self.scenario, SCENARIOS)
@@ -152,8 +150,17 @@ class EnvConfig:
         object.__setattr__(self, "approach_range", (near, far))
         camera = _image_size("camera_size", self.camera_size)
         object.__setattr__(self, "camera_size", camera)
-        object.__setattr__(self, "gray_hw", camera if self.gray_size is None else _image_size("gray_size", self.gray_size))
-        object.__setattr__(self, "depth_hw", camera if self.depth_size is None else _image_size("depth_size", self.depth_size))
+        for name in ("gray_size", "depth_size"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _image_size(name, getattr(self, name)))
+
+    @property
+    def gray_hw(self) -> tuple[int, int]:
+        return self.camera_size if self.gray_size is None else self.gray_size
+
+    @property
+    def depth_hw(self) -> tuple[int, int]:
+        return self.camera_size if self.depth_size is None else self.depth_size
 
     @property
     def region_center(self) -> float:
