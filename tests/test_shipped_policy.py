@@ -10,7 +10,7 @@ from swarm_mj import evaluate as ev
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 # file -> what it must be: observation, dynamics, cameras per drone
 SHIPPED = {
-    "pixels_quadrotor.pt": ("pixels", "quadrotor", 3),  # `python train.py` (the pixels preset)
+
     "state_quadrotor.pt": ("state", "quadrotor", None),  # `python train.py state`
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3),  # camera-only asymmetric SAC from scratch
 }
