@@ -2,6 +2,7 @@
 critic, imitation lowers its error to the teacher, train.py continues it, bad inputs are refused."""
 
 import csv
+import dataclasses
 
 import numpy as np
 import pytest
@@ -124,3 +125,20 @@ def test_a_pixel_or_missing_teacher_is_refused(teacher_dir, tmp_path):
 def test_bad_distill_settings_name_the_field(field, value, teacher_dir):
     with pytest.raises(ValueError, match=field):
         DaggerConfig(**{field: value})
+
+
+def test_more_rounds_continue_a_finished_student(teacher_dir, tmp_path):
+    first = distill(small_distill(teacher_dir, tmp_path / "first", rounds=1))
+    before = load_checkpoint(first / "policy.pt")
+    cfg = small_distill(teacher_dir, tmp_path / "more", rounds=1, updates_per_round=1, lr=1e-12)
+    more = distill(dataclasses.replace(cfg, init_actor=str(first)))
+    after = load_checkpoint(more / "policy.pt")
+    with (more / "distill.csv").open() as f:
+        assert next(csv.DictReader(f))["flown_by"] == "student"  # no teacher round: the student flies
+    counters = after["counters"]
+    assert counters["teacher_env_steps"] == before["counters"]["teacher_env_steps"]
+    assert counters["distill_env_steps"] > before["counters"]["distill_env_steps"]
+    for name, weight in before["agent"]["actor"].items():  # started from it (lr ~0: still equal)
+        assert torch.allclose(after["agent"]["actor"][name], weight, atol=1e-6), name
+    with pytest.raises(CheckpointError, match="not a pixel run"):
+        distill(dataclasses.replace(cfg, init_actor=str(teacher_dir)))

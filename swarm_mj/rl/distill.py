@@ -61,6 +61,9 @@ class DistillConfig:
     """run directory or .pt of an `--obs state` SAC policy"""
     out: str | None = None  # student run directory; default <teacher>_pixels
     dagger: DaggerConfig = dataclasses.field(default_factory=DaggerConfig)  # its teacher_steps is unused here
+    init_actor: str | None = None
+    """a pixel run (or .pt) of this teacher's student to start from: more DAgger rounds for a finished
+    student, every round flown by it; its env steps and wall time count in"""
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     torch_threads: int = 2
@@ -196,6 +199,18 @@ def save_student(path: Path, train_cfg: TrainConfig, env, student: OffPolicyAgen
                     agent=student.state_dict() | {"update_debt": 0.0}, counters=counters, rng=rng_state(rng))
 
 
+def start_from(student: OffPolicyAgent, path: str, obs_space) -> dict:
+    """Load a finished student's actor into `student`; returns its counters (what it was trained for)."""
+    ckpt = load_checkpoint(resolve_checkpoint(path))
+    if ckpt["observation"] != "pixels" or ckpt["obs_shapes"] != {k: list(s.shape) for k, s in obs_space.spaces.items()}:
+        raise CheckpointError(f"init_actor {path} is not a pixel run of this teacher's env "
+                              f"(its observation shapes: {ckpt['obs_shapes']})")
+    student.actor.load_state_dict(ckpt["agent"]["actor"])
+    counters = dict(ckpt["counters"])
+    counters.setdefault("teacher_env_steps", counters["env_steps"])
+    return counters
+
+
 def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end.
     `train_cfg`: the student run's own config (a staged train.py run passes its own), else the teacher's
@@ -211,6 +226,9 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     rng = seed_everything(cfg.seed)
     env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
     teacher, student = build_student(teacher_ckpt, env.observation_space, env.action_space, train_cfg.torch_device())
+    taught = teacher_ckpt["counters"]
+    if cfg.init_actor:
+        taught = start_from(student, cfg.init_actor, env.observation_space)
     repeat, n = train_cfg.action_repeat, env.unwrapped.num_drones
     # At most one decision per drone and env step, and a round runs its last episode to the end. The
     # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
@@ -219,15 +237,15 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     data = DecisionSet(bound, per_agent_shapes(env.observation_space), student.act_dim)
     optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.dagger.lr)
     writer = SummaryWriter(str(out / "tb"))
-    taught = teacher_ckpt["counters"]
     rows, steps, start = [], 0, time.time()
     bar = tqdm(total=cfg.dagger.rounds * cfg.dagger.steps_per_round, unit="step", dynamic_ncols=True)
     try:
         for r in range(cfg.dagger.rounds):
-            stats = collect(env, teacher, student, data, cfg.dagger.steps_per_round, repeat, r > 0, rng, bar)
+            flown = r > 0 or cfg.init_actor is not None
+            stats = collect(env, teacher, student, data, cfg.dagger.steps_per_round, repeat, flown, rng, bar)
             loss = fit(student, optimiser, data, cfg.dagger.updates_per_round, cfg.dagger.batch_size, rng)
             steps += stats["env_steps"]
-            rows.append({"round": r, "flown_by": "student" if r else "teacher", **stats, "decisions": data.size,
+            rows.append({"round": r, "flown_by": "student" if flown else "teacher", **stats, "decisions": data.size,
                          "bc_loss": loss, "wall_seconds": round(time.time() - start, 2)})
             for name in ("success", "crashes", "bc_loss"):
                 writer.add_scalar(f"distill/{name}", rows[-1][name], steps)
@@ -235,7 +253,8 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
             write_csv(out / "distill.csv", rows, ROUND_FIELDS)
             counters = {"env_steps": int(taught["env_steps"]) + steps, "episodes": 0,
                         "wall_seconds": float(taught.get("wall_seconds", 0.0)) + time.time() - start,
-                        "teacher_env_steps": int(taught["env_steps"]), "distill_env_steps": steps}
+                        "teacher_env_steps": int(taught.get("teacher_env_steps", taught["env_steps"])),
+                        "distill_env_steps": int(taught.get("distill_env_steps", 0)) + steps}
             save_student(out / "checkpoints" / "latest.pt", train_cfg, env, student, counters, rng)
     finally:
         bar.close()
