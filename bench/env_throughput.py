@@ -1,6 +1,8 @@
 """Env steps/s for the whole 5-drone swarm: {state, pixels} x {point_mass, quadrotor}, at 64 x 64, at
 the paper's camera sizes, with a ring of 3 cameras and rendering every 4th step, plus camera frames/s.
-One process, random actions. Prints JSON.
+One process, random actions. Beside each case, measured in the same run, the bare-MuJoCo references
+of bench/references.py (physics of the env's model; the same frames rendered from the env's model and
+from a plain scene) and the case's rate as a fraction of each. Prints JSON.
 
     MUJOCO_GL=egl python bench/env_throughput.py [--steps 2000]
 """
@@ -16,6 +18,7 @@ import gymnasium as gym
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
+from references import references  # noqa: E402
 
 import swarm_mj  # noqa: E402
 
@@ -49,10 +52,14 @@ def steps_per_second(observation: str, dynamics: str, extra: dict | None, steps:
         if term or trunc:
             env.reset()
     elapsed = time.perf_counter() - start
-    env.close()
     rate = done_steps / elapsed
+    env.reset(seed=0)
+    refs = references(env, max(50, steps // 4))
+    env.close()
     out = {"observation": observation, "dynamics": dynamics, "steps": done_steps, "env_steps_per_s": round(rate, 1),
-           "real_time_factor": round(rate * 0.05, 1)}
+           "real_time_factor": round(rate * 0.05, 1), **refs}
+    for name, ref in refs.items():  # the env's rate as a fraction of each bare limit (1.0: no overhead)
+        out[name.replace("_steps_per_s", "_ratio")] = round(rate / ref, 3)
     if observation == "pixels":
         out.update({k: list(v) if isinstance(v, tuple) else v for k, v in (extra or {}).items()})
         cameras = (extra or {}).get("num_cameras", 1)
