@@ -115,7 +115,7 @@ def test_train_resumes_a_distilled_student(teacher_dir, tmp_path):
 
 def test_a_pixel_or_missing_teacher_is_refused(teacher_dir, tmp_path):
     student = distill(small_distill(teacher_dir, tmp_path / "student", rounds=1))
-    with pytest.raises(CheckpointError, match="needs an --obs state policy"):
+    with pytest.raises(CheckpointError, match="needs a state-observation policy"):
         load_teacher(str(student))
     with pytest.raises(CheckpointError, match="not found"):
         load_teacher(str(tmp_path / "nothing.pt"))

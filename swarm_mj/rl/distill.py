@@ -58,7 +58,7 @@ class DistillConfig:
     teacher with `--env.num-cameras 3 --env.camera-fovy-deg 120` for a ring, for instance)."""
 
     teacher: str
-    """run directory or .pt of an `--obs state` SAC policy"""
+    """run directory or .pt of a state-observation (`--env.observation state`) SAC policy"""
     out: str | None = None  # student run directory; default <teacher>_pixels
     dagger: DaggerConfig = dataclasses.field(default_factory=DaggerConfig)  # its teacher_steps is unused here
     init_actor: str | None = None
@@ -84,7 +84,7 @@ def load_teacher(path: str) -> dict:
                               "distillation needs a shared-pool SAC policy")
     if ckpt["observation"] != "state":
         raise CheckpointError(f"teacher {path} reads {ckpt['observation']!r} observations; "
-                              "distillation needs an --obs state policy")
+                              "distillation needs a state-observation policy (--env.observation state)")
     return ckpt
 
 
