@@ -4,16 +4,18 @@ the dynamics or the checkpoint format that would silently break one fails here."
 from pathlib import Path
 
 import pytest
+import torch
 
 from swarm_mj import evaluate as ev
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
-# file -> what it must be: observation, dynamics, cameras per drone, and the fixed layouts it rounded up
-# with no crash when it was shipped (results/eval_*/layouts: the pixels preset's policy loses "up" to a
-# drone-drone collision)
+# file -> what it must be: observation, dynamics, cameras per drone, and the fixed layouts it rounds up
+# with no crash, flown with one torch thread (the float sums, and so a marginal episode, depend on the
+# thread count): the pixels preset's policy loses "up" to a drone-drone collision, and "left" too with
+# one thread (it rounds "left" up with two; results/eval_pixels_quadrotor/layouts).
 ALL = ("up", "down", "left", "right")
 SHIPPED = {
-    "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ("down", "left", "right")),  # `python train.py`, seed 0
+    "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ("down", "right")),  # `python train.py`, seed 0
 
     "state_quadrotor.pt": ("state", "quadrotor", None, ALL),  # `python train.py state`, seed 0
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3, ALL),  # camera-only asymmetric SAC from scratch
@@ -21,8 +23,11 @@ SHIPPED = {
 
 
 @pytest.fixture(scope="module", params=sorted(SHIPPED))
-def shipped(request) -> tuple[str, ev.PolicySpec]:
-    return request.param, ev.resolve_policy(str(RESULTS / request.param))
+def shipped(request):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the same sums whatever ran before and whatever the machine's cores
+    yield request.param, ev.resolve_policy(str(RESULTS / request.param))
+    torch.set_num_threads(threads)
 
 
 def test_shipped_policy_is_what_its_name_says(shipped):
