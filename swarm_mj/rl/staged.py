@@ -70,5 +70,5 @@ def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> P
     reached = int(load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"])
     if reached < cfg.total_steps:
         print("stage 3/3: asymmetric SAC from the student")
-        run_loop(cfg.replace(resume=str(out), dagger=cfg.dagger))
+        run_loop(cfg.replace(resume=str(out)))
     return out
