@@ -15,7 +15,7 @@ import time
 import mujoco
 import numpy as np
 
-from swarm_mj.sim.cameras import drone_camera_ids
+from swarm_mj.sim.cameras import DroneCameras, drone_camera_ids
 from swarm_mj.sim.gl import gl_context
 
 
@@ -36,11 +36,7 @@ def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray,
     when gray and depth differ in size and the env renders each camera twice (timed at the larger)."""
     h, w = hw
     context = gl_context(w, h)
-    saved = model.vis.global_.offwidth, model.vis.global_.offheight
-    model.vis.global_.offwidth, model.vis.global_.offheight = w, h
-    con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
-    model.vis.global_.offwidth, model.vis.global_.offheight = saved
-    mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+    con = DroneCameras._context(model, w, h)  # an off-screen buffer of just the image size, as the env's
     scene, option = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom)), mujoco.MjvOption()
     option.geomgroup[:] = (1, 1, 0, 0, 0, 0)
     cams = []

@@ -32,7 +32,7 @@ from torch import nn
 
 from swarm_mj.rl import checkpoint
 from swarm_mj.rl.checkpoint import CheckpointError
-from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
+from swarm_mj.rl.offpolicy import OffPolicyAgent
 
 OPSET = 20
 TOLERANCE = 1e-4  # max |onnx - torch| accepted; float32 reorderings give ~1e-6
@@ -51,13 +51,10 @@ def load_agent(policy: str | Path) -> tuple[dict, OffPolicyAgent]:
         raise CheckpointError(f"checkpoint {path} holds a {ckpt['algo']!r} policy, which this exporter does not read")
     if "drones" in ckpt["agent"]:
         raise CheckpointError(f"checkpoint {path} holds one learner per drone (--pool independent), not a shared actor")
-    obs_space, act_space = checkpoint.spaces_from(ckpt)
-    try:
-        agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(**ckpt["agent"]["config"]), "cpu")
-        agent.load_state_dict(ckpt["agent"])
+    try:  # the acting part, as evaluation rebuilds it (actor in eval mode: no image augmentation)
+        agent = checkpoint.build_policy(ckpt, torch.device("cpu"))
     except (KeyError, TypeError, ValueError, RuntimeError) as err:
         raise CheckpointError(f"checkpoint {path} does not rebuild its agent: {str(err).splitlines()[0]}") from err
-    agent.actor.eval()  # no image augmentation: the actor as it acts
     return ckpt, agent
 
 

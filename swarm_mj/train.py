@@ -76,11 +76,7 @@ def resumed_config(cfg: TrainConfig) -> TrainConfig:
         saved = load_checkpoint(latest)["train_config"]
     else:
         saved = json.loads((run / "config.json").read_text())
-    if not isinstance(saved.get("env"), dict):  # a run from before the nested config
-        from swarm_mj.rl.legacy import nest_flat_config
-
-        saved = nest_flat_config(saved)
-    saved = saved | {k: getattr(cfg, k) for k in RUNTIME_FIELDS}
+    saved = saved | {k: getattr(cfg, k) for k in RUNTIME_FIELDS}  # from_dict nests a flat (older) layout
     saved["out"] = cfg.resume
     return TrainConfig.from_dict(saved)
 

@@ -1,6 +1,5 @@
 """The presets behind `python train.py [PRESET]`, the nested flags, and configs saved before sections."""
 
-import dataclasses
 import json
 
 import fake_swarm  # noqa: F401  (registers FakeSwarm-v0)
@@ -85,4 +84,4 @@ def test_the_shipped_flat_checkpoint_reads_as_its_sections():
     ckpt = load_checkpoint("results/sac_pixels_ring_aux_336k.pt")
     cfg = TrainConfig.from_dict(ckpt["train_config"])
     assert (cfg.env.num_cameras, cfg.env.render_every, cfg.agent.aux_state_weight, cfg.agent.mirror) == (3, 4, 1.0, True)
-    assert dataclasses.asdict(cfg.env) | {} and cfg.action_repeat == 4
+    assert (cfg.env.observation, cfg.env.camera_size, cfg.action_repeat) == ("pixels", (40, 40), 4)
