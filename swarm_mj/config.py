@@ -111,6 +111,11 @@ class EnvConfig:
     # each action for k steps reads only those frames, so k = its action repeat saves (k-1)/k of the
     # rendering, most of a pixel env step. 1: every step (the Gymnasium contract of a current frame).
     render_every: int = 1
+    # Not in the paper: the drones' cameras draw every other drone as its collider, the 0.25 m sphere,
+    # as a propeller cage would look. The airframe alone is 5 cm tall: level with the camera it falls
+    # between the pixel rows of a 40 x 40 image at 120 degrees, and a neighbour 1 m ahead covers no pixel.
+    # With it, 12 depth pixels at 2 m and 4 at 4 m. Off: the airframe only (what older policies saw).
+    visible_hulls: bool = False
 
 
     def __post_init__(self) -> None:
@@ -121,7 +126,7 @@ class EnvConfig:
         _choice("render_mode", self.render_mode, RENDER_MODES)
         for name in ("num_drones", "max_steps", "hold_steps", "render_every"):
             check_positive(name, getattr(self, name), integer=True)
-        for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours"):
+        for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         if not isinstance(self.num_cameras, int) or isinstance(self.num_cameras, bool) or self.num_cameras not in (1, 3, 5, 7):

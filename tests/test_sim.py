@@ -273,6 +273,58 @@ def test_depth_conversion_matches_mujoco_renderer(point):
     np.testing.assert_allclose(ours[near], reference[near], atol=1e-3)
 
 
+def test_every_drone_and_ring_camera_tile_matches_mujoco_renderer():
+    """All cameras render into tiles of one buffer read once: drone i's strip, camera k's third, is
+    exactly what mujoco.Renderer draws from uav_i's k-th camera (depth), for every drone."""
+    import mujoco
+
+    sim = make("point_mass", num_cameras=3, camera_fovy_deg=120.0)
+    obstacles = FAR_OBSTACLES.copy()
+    obstacles[0] = [2.0, 2.5]
+    sim.reset(SPREAD, obstacles, [2.0, -1.0], np.radians([0.0, 30.0, 100.0, -70.0, 180.0]))
+    cams = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max)
+    renderer = mujoco.Renderer(sim.model, 40, 40)
+    try:
+        ours = cams.render_metric_depth(sim.data)
+        option = mujoco.MjvOption()
+        option.geomgroup[:] = (1, 1, 0, 0, 0, 0)
+        renderer.enable_depth_rendering()
+        for i, row in enumerate(cams.cam_ids):
+            for k, cam in enumerate(row):
+                renderer.update_scene(sim.data, camera=int(cam), scene_option=option)
+                reference = renderer.render()
+                near = reference < 50.0
+                np.testing.assert_allclose(ours[i, :, 40 * k:40 * (k + 1)][near], reference[near], atol=1e-3)
+    finally:
+        cams.close()
+        renderer.close()
+
+
+@pytest.mark.parametrize("visible_hulls, seen", [(False, False), (True, True)])
+def test_a_level_neighbour_is_seen_only_with_visible_hulls(visible_hulls, seen):
+    """The airframe is 5 cm tall: level with the camera it falls between the rows of a 40 x 40 image at
+    120 degrees, even 2 m ahead. Drawn as its 0.25 m collider it covers pixels; a drone's own hull never
+    shows in its own images."""
+    sim = make("point_mass", num_cameras=3, camera_fovy_deg=120.0, visible_hulls=visible_hulls, num_obstacles=0)
+    cams = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max)
+    far = np.array([[-15.0, 8.0], [-15.0, -8.0], [8.0, -15.0]])
+    try:
+        sim.reset(np.vstack([[0.0, 0.0], [-15.0, 0.0], far]), np.zeros((0, 2)), [8.0, 8.0], np.zeros(5))
+        _, alone = cams.render(sim.data)
+        sim.reset(np.vstack([[0.0, 0.0], [2.0, 0.0], far]), np.zeros((0, 2)), [8.0, 8.0], np.zeros(5))
+        _, near = cams.render(sim.data)
+    finally:
+        cams.close()
+    changed = alone[0] != near[0]
+    assert changed.any() == seen
+    if seen:  # in the forward (middle) camera, about 2 m away
+        rows, cols = np.nonzero(changed)
+        assert (40 <= cols).all() and (cols < 80).all()
+        quantum = sim.cfg.depth_max / 255.0
+        assert abs(near[0][changed].min() * quantum - (2.0 - 0.25 - 0.26)) < 0.1
+    assert (alone[0][:19] == 255).all()  # above the horizon nothing but sky: no own hull in view
+
+
 def test_cameras_at_paper_sizes(point):
     point.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
     cams = DroneCameras(point.model, (540, 720), (224, 224), point.cfg.depth_max)

@@ -46,8 +46,9 @@ def state() -> TrainConfig:
 
 def pixels() -> TrainConfig:
     # The teacher reads only the neighbours the ring could see (visible_neighbours), so its actions
-    # depend on nothing the camera-only student cannot know.
-    env = dataclasses.replace(RECIPE_ENV, observation="pixels", visible_neighbours=True, **RING)
+    # depend on nothing the camera-only student cannot know; the cameras draw the drones as their 0.25 m
+    # colliders (visible_hulls), without which a level neighbour covers no pixel of a 40 x 40 image.
+    env = dataclasses.replace(RECIPE_ENV, observation="pixels", visible_neighbours=True, visible_hulls=True, **RING)
     dagger = DaggerConfig(teacher_steps=150_000, rounds=8, updates_per_round=4_000)
     return TrainConfig(env=env, agent=RECIPE_AGENT, dagger=dagger, total_steps=dagger.env_steps)
 

@@ -16,6 +16,7 @@ from swarm_mj.config import EnvConfig
 
 OBSTACLE_RGBA = (0.55, 0.55, 0.6, 1.0)
 TARGET_RGBA = (1.0, 0.1, 0.1, 1.0)
+HULL_RGBA = (0.2, 0.2, 0.25, 1.0)  # the airframe's colour, opaque
 
 
 def drone_name(index: int) -> str:
@@ -71,6 +72,9 @@ def _attach_drones(root: mjcf.RootElement, cfg: EnvConfig) -> None:
         drone = mjcf.from_path(str(constants.QUADROTOR_XML))
         drone.model = drone_name(i)  # the attachment prefix: "uav_0/..."
         _add_camera_ring(drone, cfg)
+        if cfg.visible_hulls:  # group 1: drawn by the drones' cameras and the overview alike
+            hull = drone.find("geom", "hull")
+            hull.group, hull.rgba = 1, HULL_RGBA
         # MuJoCo allows a free joint only on a top-level body, and attach() nests the drone's root
         # body under an attachment frame; so the joint moves from the airframe onto that frame.
         drone.find("joint", "root").remove()

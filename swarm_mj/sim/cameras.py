@@ -2,8 +2,10 @@
 
 Cost on llvmpipe is dominated by avoidable work (BENCHMARKS.md, "Env throughput"). So: one GL context and one
 MjrContext for all drones; the scene's geometry is collected once per frame (mjv_updateScene) and only
-the camera is swapped per drone (mjv_updateCamera); when the gray and depth images share a size, one
-mjr_render is followed by one mjr_readPixels that fills colour and depth together.
+the camera is swapped per drone (mjv_updateCamera); when the gray and depth images share a size, every
+camera renders into its own tile of one off-screen buffer laid out as the observation is (drone i's row,
+camera k's column), and ONE mjr_readPixels per frame fills colour and depth of all of them: each read
+waits for the rasteriser to finish, so fifteen reads cost fifteen pipeline drains.
 """
 
 from __future__ import annotations
@@ -64,6 +66,9 @@ class DroneCameras:
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
             raise ValueError(f"camera size {height}x{width} exceeds the model's off-screen buffer "
                              f"{model.vis.global_.offheight}x{model.vis.global_.offwidth} (arena.xml <global>)")
+        self._one_pass = self.gray_hw == self.depth_hw
+        if self._one_pass:  # the tiled buffer: N rows of K camera tiles
+            width, height = self.ring * width, self.n * height
         self._gl = gl_context(width, height)
         self._con = self._context(model, width, height)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reversed Z: precise far away
@@ -77,11 +82,18 @@ class DroneCameras:
             self._cams.append(cam)
         gh, gw = self.gray_hw
         dh, dw = self.depth_hw
-        self._rgb = np.empty((self.n * self.ring, gh, gw, 3), dtype=np.uint8)
-        self._zbuf = np.empty((self.n * self.ring, dh, dw), dtype=np.float32)
+        if self._one_pass:
+            self._rgb = np.empty((self.n * gh, self.ring * gw, 3), dtype=np.uint8)
+            self._zbuf = np.empty((self.n * gh, self.ring * gw), dtype=np.float32)
+            self._whole_rect = mujoco.MjrRect(0, 0, self.ring * gw, self.n * gh)
+            # OpenGL's rows count from the bottom: drone 0's row of tiles is the top one.
+            self._tiles = [mujoco.MjrRect(k * gw, (self.n - 1 - i) * gh, gw, gh)
+                           for i in range(self.n) for k in range(self.ring)]
+        else:
+            self._rgb = np.empty((self.n * self.ring, gh, gw, 3), dtype=np.uint8)
+            self._zbuf = np.empty((self.n * self.ring, dh, dw), dtype=np.float32)
         self._gray_rect = mujoco.MjrRect(0, 0, gw, gh)
         self._depth_rect = mujoco.MjrRect(0, 0, dw, dh)
-        self._one_pass = self.gray_hw == self.depth_hw
 
     @staticmethod
     def _context(model: mujoco.MjModel, width: int, height: int) -> mujoco.MjrContext:
@@ -106,35 +118,39 @@ class DroneCameras:
             if i:
                 mujoco.mjv_updateCamera(self.model, data, cam, self._scene)
             if self._one_pass:
-                mujoco.mjr_render(self._gray_rect, self._scene, self._con)
-                mujoco.mjr_readPixels(self._rgb[i], self._zbuf[i], self._gray_rect, self._con)
+                mujoco.mjr_render(self._tiles[i], self._scene, self._con)
                 continue
             mujoco.mjr_render(self._gray_rect, self._scene, self._con)
             mujoco.mjr_readPixels(self._rgb[i], None, self._gray_rect, self._con)
             mujoco.mjr_render(self._depth_rect, self._scene, self._con)
             mujoco.mjr_readPixels(None, self._zbuf[i], self._depth_rect, self._con)
+        if self._one_pass:
+            mujoco.mjr_readPixels(self._rgb, self._zbuf, self._whole_rect, self._con)
+
+    def _images(self, raw: np.ndarray) -> np.ndarray:
+        """Raw (bottom-row-first) buffer -> (N, H, K*W) top-row-first images, strip order."""
+        if self._one_pass:  # the tiles already lie as the observation does
+            return raw[::-1].reshape(self.n, raw.shape[0] // self.n, *raw.shape[1:])
+        images = raw[:, ::-1]
+        if self.ring == 1:
+            return images
+        _, h, w = images.shape[:3]
+        return images.reshape(self.n, self.ring, h, w, *images.shape[3:]).swapaxes(1, 2).reshape(
+            self.n, h, self.ring * w, *images.shape[3:])
 
     def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         self._gl.make_current()
         self._draw(data)
-        rgb = self._rgb[:, ::-1]  # OpenGL reads bottom row first
-        gray = ((rgb.astype(np.uint16) @ LUMA + 128) >> 8).astype(np.uint8)
-        metres = depth_to_metres(self._zbuf[:, ::-1], self.model)
+        gray = ((self._images(self._rgb).astype(np.uint16) @ LUMA + 128) >> 8).astype(np.uint8)
+        metres = depth_to_metres(self._images(self._zbuf), self.model)
         depth = (np.minimum(metres, self.depth_max) * (255.0 / self.depth_max) + 0.5).astype(np.uint8)
-        return self._strip(gray), self._strip(depth)
-
-    def _strip(self, images: np.ndarray) -> np.ndarray:
-        """(N*K, H, W) per-camera images -> (N, H, K*W), each drone's cameras side by side."""
-        if self.ring == 1:
-            return images
-        _, h, w = images.shape
-        return images.reshape(self.n, self.ring, h, w).transpose(0, 2, 1, 3).reshape(self.n, h, self.ring * w)
+        return gray, depth
 
     def render_metric_depth(self, data: mujoco.MjData) -> np.ndarray:
         """(N,Hd,K*Wd) float depth in metres, unclipped (diagnostics and tests)."""
         self._gl.make_current()
         self._draw(data)
-        return self._strip(depth_to_metres(self._zbuf[:, ::-1], self.model))
+        return depth_to_metres(self._images(self._zbuf), self.model)
 
     def close(self) -> None:
         if self._gl is not None:
