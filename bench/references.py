@@ -1,8 +1,8 @@
 """Bare-MuJoCo references an env's rate is measured against, in the same run (machines differ 3-5x):
 
 - physics: `mj_step` alone on the env's own model, the same substeps per env step, no Python around it;
-- render: the same frames (every drone's cameras, colour + depth, one scene update per step) rendered
-  by plain mujoco calls from the env's own model;
+- render: the same frames (every drone's cameras, colour + depth, one scene update per step, one read
+  of a buffer tiled with every camera's image) rendered by plain mujoco calls from the env's own model;
 - plain render: the same cameras in a plain scene (one sphere per drone, the cylinders, an untextured
   floor): what rendering those frames costs when the scene itself is cheap.
 """
@@ -32,11 +32,16 @@ def physics_rate(model: mujoco.MjModel, data: mujoco.MjData, substeps: int, step
 
 def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray, hw: tuple[int, int],
                 steps: int, passes: int = 1) -> float:
-    """Env steps/s of rendering every listed camera once a step (colour + depth read back); `passes` 2
-    when gray and depth differ in size and the env renders each camera twice (timed at the larger)."""
+    """Env steps/s of rendering every listed camera once a step, colour + depth read back. With one pass
+    (gray and depth of one size) every camera draws into its tile of one buffer and the frame is read once,
+    the cheapest way to get those pixels; `passes` 2 when gray and depth differ in size and each camera
+    is rendered and read twice (timed at the larger)."""
     h, w = hw
-    context = gl_context(w, h)
-    con = DroneCameras._context(model, w, h)  # an off-screen buffer of just the image size, as the env's
+    rows, ring = np.shape(cam_ids)
+    tiled = passes == 1
+    bw, bh = (ring * w, rows * h) if tiled else (w, h)
+    context = gl_context(bw, bh)
+    con = DroneCameras._context(model, bw, bh)  # an off-screen buffer of just this size, as the env's
     scene, option = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom)), mujoco.MjvOption()
     option.geomgroup[:] = (1, 1, 0, 0, 0, 0)
     cams = []
@@ -44,16 +49,22 @@ def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray,
         cam = mujoco.MjvCamera()
         cam.type, cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, int(cid)
         cams.append(cam)
-    rect, rgb, depth = mujoco.MjrRect(0, 0, w, h), np.empty((h, w, 3), np.uint8), np.empty((h, w), np.float32)
+    whole = mujoco.MjrRect(0, 0, bw, bh)
+    tiles = [mujoco.MjrRect((i % ring) * w, (i // ring) * h, w, h) if tiled else whole for i in range(len(cams))]
+    rgb, depth = np.empty((bh, bw, 3), np.uint8), np.empty((bh, bw), np.float32)
     t0 = time.perf_counter()
     for _ in range(steps):
         mujoco.mjv_updateScene(model, data, option, None, cams[0], mujoco.mjtCatBit.mjCAT_ALL, scene)
         for i, cam in enumerate(cams):
             if i:
                 mujoco.mjv_updateCamera(model, data, cam, scene)
-            for _ in range(passes):
-                mujoco.mjr_render(rect, scene, con)
-                mujoco.mjr_readPixels(rgb, depth, rect, con)
+            mujoco.mjr_render(tiles[i], scene, con)
+            if not tiled:
+                mujoco.mjr_readPixels(rgb, depth, whole, con)
+                mujoco.mjr_render(whole, scene, con)
+                mujoco.mjr_readPixels(rgb, depth, whole, con)
+        if tiled:
+            mujoco.mjr_readPixels(rgb, depth, whole, con)
     rate = steps / (time.perf_counter() - t0)
     con.free()
     context.free()

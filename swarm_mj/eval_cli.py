@@ -46,6 +46,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="eval_out", help="output directory (default eval_out)")
     p.add_argument("--obs", default=None, help="override the observation mode: state or pixels")
     p.add_argument("--dynamics", default=None, help="override the dynamics: quadrotor or point_mass")
+    p.add_argument("--num-drones", type=int, default=None,
+                   help="fly a swarm of this size (1-16) instead of the trained one: the observation lists the "
+                        "nearest neighbours, whatever the swarm's size")
+    p.add_argument("--num-obstacles", type=int, default=None,
+                   help="this many obstacles (0-16) instead of the trained number")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -73,6 +78,9 @@ def check_inputs(args):
     if args.video_episodes < 0:
         raise EvalError(f"--video-episodes {args.video_episodes} is not valid; it must be >= 0")
     specs = [resolve_policy(name, args.obs, args.dynamics) for name in args.policies]
+    field = {k: v for k, v in (("num_drones", args.num_drones), ("num_obstacles", args.num_obstacles)) if v is not None}
+    for s in specs:
+        s.env_kwargs.update(field)
     labels = [s.label for s in specs]
     for s in specs:
         if labels.count(s.label) > 1:  # keep table rows and file names apart
@@ -134,6 +142,7 @@ def _video_hook(out, spec, scenario, plan, filmed, recorders):
 def _meta(args, scenarios, layouts, plan) -> dict:
     return {"scenarios": scenarios, "layouts": layouts, "episodes": len(plan), "seed": args.seed,
             "max_steps": args.max_steps or EnvConfig().max_steps,
+            "num_drones": args.num_drones, "num_obstacles": args.num_obstacles,
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 

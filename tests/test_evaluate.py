@@ -2,6 +2,7 @@
 
 import json
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -115,6 +116,20 @@ def test_apf_rounds_up_the_four_layouts(tmp_path):
     assert sum(entry["collisions"].values()) == 0
 
 
+def test_a_trained_policy_flies_another_swarm_size_and_field(tmp_path):
+    """--num-drones / --num-obstacles: the shipped 5-drone state policy flies 3 drones among 6 obstacles
+    (its observation lists the nearest neighbours and obstacles, whatever their number)."""
+    out = tmp_path / "out"
+    policy = str(Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt")
+    argv = [policy, "--num-drones", "3", "--num-obstacles", "6", "--episodes", "1", "--max-steps", "40",
+            "--out", str(out), "--no-progress"]
+    scenarios, layouts, specs = eval_cli.check_inputs(eval_cli.build_parser().parse_args(argv))
+    assert specs[0].env_kwargs["num_drones"] == 3 and specs[0].env_kwargs["num_obstacles"] == 6
+    assert eval_cli.main(argv) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["meta"]["num_drones"] == 3 and report["meta"]["num_obstacles"] == 6
+
+
 @pytest.mark.parametrize("argv", [
     ["no_such_policy"],
     ["{tmp}/missing.pt"],
@@ -123,6 +138,8 @@ def test_apf_rounds_up_the_four_layouts(tmp_path):
     ["apf", "--scenario", "orbit"],
     ["apf", "--episodes", "0"],
     ["apf", "--bogus-flag"],
+    ["apf", "--num-drones", "40"],
+    ["apf", "--num-obstacles", "-1"],
 ])
 def test_bad_inputs_one_line_exit_2_no_outputs(tmp_path, capsys, argv):
     (tmp_path / "garbage.pt").write_bytes(os.urandom(512))

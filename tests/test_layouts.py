@@ -41,6 +41,23 @@ def test_random_layouts_are_valid_and_seeded():
     np.testing.assert_array_equal(a.obstacles, b.obstacles)
 
 
+@pytest.mark.parametrize("count", [0, 2, 6, 8, 12])
+def test_random_layouts_hold_any_allowed_number_of_obstacles(count):
+    """The corridor takes four; more scatter over the region under the same clearances. Up to four, the
+    layouts are those of four with the first `count` drawn (the same random draws)."""
+    cfg = EnvConfig(num_obstacles=count)
+    for seed in range(10):
+        lay = layouts.random_layout(np.random.default_rng(seed), cfg)
+        layouts.validate_layout(lay, cfg)
+        assert lay.obstacles.shape == (count, 2)
+        if count:
+            centres = np.linalg.norm(lay.obstacles[:, None] - lay.obstacles[None], axis=-1) + 1e3 * np.eye(count)
+            assert centres.min() >= 2 * cfg.obstacle_radius + layouts.OBSTACLE_GAP - 1e-9
+        if count >= 4:
+            four = layouts.random_layout(np.random.default_rng(seed), CFG)
+            np.testing.assert_array_equal(lay.obstacles[:4], four.obstacles)
+
+
 def test_a_wider_approach_range_keeps_layouts_valid_and_spans_it():
     cfg = EnvConfig(approach_range=(4.0, 21.0))
     dist = []

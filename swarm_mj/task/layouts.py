@@ -25,6 +25,7 @@ OBSTACLE_GAP = 2 * SAFE_CLEARANCE  # m between neighbouring obstacle surfaces
 # Shorter corridors than this cannot hold the obstacles with their keep-outs: obstacles then scatter
 # over the whole region instead (only start distributions wider than the default reach here).
 MIN_CORRIDOR = 12.0
+CORRIDOR_OBSTACLES = 4  # what a 16-21 m corridor holds 6.4 m apart; the rest scatter over the region
 _ROTATIONS = {"up": 0.0, "left": 0.5 * np.pi, "down": np.pi, "right": 1.5 * np.pi}
 # Canonical "up" layout, offsets from the region centre: swarm below, target above, obstacles between.
 _UP_TARGET = np.array([0.0, 8.0])
@@ -98,7 +99,7 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
     for _ in range(400):
         if len(placed) == cfg.num_obstacles:
             return np.array(placed).reshape(-1, 2)
-        if corridor:
+        if corridor and len(placed) < CORRIDOR_OBSTACLES:
             # The first obstacle blocks the straight line from the swarm to the target; the rest scatter.
             lateral = 1.5 if not placed else 6.5
             p = start + along * rng.uniform(0.1, 0.9) + side * rng.uniform(-lateral, lateral)
