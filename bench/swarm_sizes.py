@@ -1,0 +1,83 @@
+"""One policy, other swarms and fields: held-out success with 3-8 drones and 0-8 obstacles.
+
+The observation lists the nearest obstacles and neighbours, whatever their number, so a policy trained
+with 5 drones and 4 obstacles can fly any other; this measures how far that holds. Each case is an
+`evaluate.py POLICY --num-drones N --num-obstacles M` run (static target, 16-21 m starts, seeds from
+`--seed`), its report kept under `--out`/<case>; a case whose report exists is read, not re-run.
+Prints one JSON document and writes `--out`/table.md.
+
+    python bench/swarm_sizes.py results/pixels_quadrotor.pt --episodes 100 --seed 70000
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import tyro  # noqa: E402
+from common import emit  # noqa: E402
+
+from swarm_mj import eval_cli  # noqa: E402
+from swarm_mj.rl.checkpoint import atomic_write_text  # noqa: E402
+
+
+@dataclass
+class Args:
+    policy: tyro.conf.Positional[str]
+    episodes: int = 100
+    seed: int = 70_000  # first episode seed; use seeds the policy never trained or was tuned on
+    drones: tuple[int, ...] = (3, 4, 5, 6, 8)  # with the trained number of obstacles
+    obstacles: tuple[int, ...] = (0, 2, 6, 8)  # with the trained number of drones
+    out: str = "runs/swarm_sizes"
+
+
+def cases(args: Args) -> list[tuple[str, list[str]]]:
+    """(name, extra evaluate.py flags) for each swarm size, then each field."""
+    sizes = [(f"drones_{n}", ["--num-drones", str(n)]) for n in args.drones]
+    fields = [(f"obstacles_{m}", ["--num-obstacles", str(m)]) for m in args.obstacles]
+    return sizes + fields
+
+
+def run_case(args: Args, name: str, flags: list[str]) -> dict:
+    out = Path(args.out) / name
+    if not (out / "report.json").is_file():
+        argv = [args.policy, *flags, "--episodes", str(args.episodes), "--seed", str(args.seed), "--out", str(out),
+                "--no-progress"]
+        if eval_cli.main(argv) != 0:
+            raise SystemExit(f"swarm_sizes: evaluate.py {' '.join(argv)} failed")
+    entry = json.loads((out / "report.json").read_text())["results"][0]
+    kw = entry["env_kwargs"]
+    steps = entry["efficiency_steps"]
+    crash_free = sum(1 for e in entry["per_episode"] if not any(e["collisions"].values()))
+    return {"case": name, "num_drones": kw.get("num_drones", 5), "num_obstacles": kw.get("num_obstacles", 4),
+            "episodes": entry["episodes"], "success_rate": entry["success_rate"], "steps_mean": steps["mean"],
+            "steps_std": steps["std"], "collisions": entry["collisions"], "crash_free_episodes": crash_free,
+            "wall_seconds": entry.get("wall_seconds")}
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| drones | obstacles | success | no crash | steps to round up | drone-drone / obstacle crashes |",
+             "|---:|---:|---:|---:|---|---|"]
+    for r in rows:
+        steps = "—" if r["steps_mean"] is None else f"{r['steps_mean']:.0f} ± {r['steps_std']:.0f}"
+        c = r["collisions"]
+        lines.append(f"| {r['num_drones']} | {r['num_obstacles']} | {100 * r['success_rate']:.0f}% of {r['episodes']} | "
+                     f"{r['crash_free_episodes']} | {steps} | {c['drone']} / {c['obstacle']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(args: Args) -> dict:
+    rows = [run_case(args, name, flags) for name, flags in cases(args)]
+    atomic_write_text(Path(args.out) / "table.md", table(rows))
+    return {"bench": "swarm_sizes", "policy": args.policy, "seed": args.seed, "episodes": args.episodes, "cases": rows}
+
+
+if __name__ == "__main__":
+    emit(main(tyro.cli(Args)))
