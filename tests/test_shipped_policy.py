@@ -11,11 +11,10 @@ from swarm_mj import evaluate as ev
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 # file -> what it must be: observation, dynamics, cameras per drone, and the fixed layouts it rounds up
 # with no crash, flown with one torch thread (the float sums, and so a marginal episode, depend on the
-# thread count): the pixels preset's policy loses "up" to a drone-drone collision, and "left" too with
-# one thread (it rounds "left" up with two; results/eval_pixels_quadrotor/layouts).
+# thread count; results/eval_pixels_quadrotor/layouts).
 ALL = ("up", "down", "left", "right")
 SHIPPED = {
-    "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ("down", "right")),  # `python train.py`, seed 0
+    "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ALL),  # `python train.py`, seed 0
 
     "state_quadrotor.pt": ("state", "quadrotor", None, ALL),  # `python train.py state`, seed 0
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3, ALL),  # camera-only asymmetric SAC from scratch
@@ -37,6 +36,8 @@ def test_shipped_policy_is_what_its_name_says(shipped):
     assert spec.env_kwargs["dynamics"] == dynamics
     if cameras:
         assert spec.env_kwargs["num_cameras"] == cameras and spec.env_kwargs["camera_fovy_deg"] == 120.0
+    if name == "pixels_quadrotor.pt":  # the default preset's: it sees the drones as their colliders
+        assert spec.env_kwargs["visible_hulls"] and spec.env_kwargs["visible_neighbours"]
 
 
 def test_shipped_policy_still_rounds_up_its_layouts(shipped):
