@@ -1,8 +1,6 @@
 """Learner throughput: SAC updates per second on the swarm's spaces (5 drones), state mode at batch
 500 (paper) and pixel mode (64 x 64 gray+depth CNN actor, privileged critic) at batch 256, on CPU and,
-when present, CUDA. Sampling from a filled shared pool is included. On a CPU with native bfloat16 the
-pixel update is also timed with `bf16_encoder` and its ratio to float32 given (same run). Prints one
-JSON line."""
+when present, CUDA. Sampling from a filled shared pool is included. Prints one JSON line."""
 
 from __future__ import annotations
 
@@ -20,7 +18,6 @@ import torch  # noqa: E402
 import tyro  # noqa: E402
 
 from swarm_mj.rl.buffer import make_pool  # noqa: E402
-from swarm_mj.rl.networks import native_bf16  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig  # noqa: E402
 
 
@@ -45,9 +42,9 @@ def spaces(n: int, pixels: bool, hw: int, cameras: int = 1):
     return gym.spaces.Dict(d), gym.spaces.Box(-1, 1, (n, 2), np.float32)
 
 
-def measure(args: Args, pixels: bool, device: str, bf16: bool = False) -> dict:
+def measure(args: Args, pixels: bool, device: str) -> dict:
     obs_space, act_space = spaces(args.drones, pixels, args.image, args.cameras)
-    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=args.algo, bf16_encoder=bf16), device)
+    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=args.algo), device)
     pool = make_pool(obs_space, act_space, capacity=20_000, device=device, seed=0)
     for t in range(1000):
         pool.add(obs_space.sample(), act_space.sample(), np.zeros(args.drones, np.float32), obs_space.sample(),
@@ -61,7 +58,7 @@ def measure(args: Args, pixels: bool, device: str, bf16: bool = False) -> dict:
         n += 1
     if device == "cuda":
         torch.cuda.synchronize()
-    return {"mode": "pixels" if pixels else "state", "device": device, "batch": batch, "bf16_encoder": bf16,
+    return {"mode": "pixels" if pixels else "state", "device": device, "batch": batch,
             **({"image": [args.image, args.image * args.cameras]} if pixels else {}),
             "updates_per_second": round(n / (time.time() - start), 1), "updates": n}
 
@@ -70,10 +67,6 @@ def main(args: Args) -> dict:
     torch.set_num_threads(args.threads)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     results = [measure(args, pixels, d) for d in devices for pixels in (False, True)]
-    if native_bf16():
-        fast = measure(args, True, "cpu", bf16=True)
-        fp32 = next(r for r in results if r["mode"] == "pixels" and r["device"] == "cpu")
-        results.append(fast | {"ratio_to_float32": round(fast["updates_per_second"] / fp32["updates_per_second"], 2)})
     return {"bench": "sac_throughput", "algo": args.algo, "results": results,
             "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "torch": torch.__version__,
                         "threads": args.threads, "load_avg_1m": round(os.getloadavg()[0], 2),

@@ -8,7 +8,7 @@ from torch.distributions import Normal, TransformedDistribution
 from torch.distributions.transforms import TanhTransform
 
 from swarm_mj.rl.buffer import make_pool
-from swarm_mj.rl.networks import native_bf16, Critic, random_shift, squashed_sample, tanh_log_abs_det
+from swarm_mj.rl.networks import Critic, random_shift, squashed_sample, tanh_log_abs_det
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, polyak
 
 N = 3
@@ -119,28 +119,6 @@ def test_eval_mode_is_deterministic_and_sampling_is_not():
     obs = obs_space.sample()
     np.testing.assert_array_equal(agent.act(obs, eval_mode=True), agent.act(obs, eval_mode=True))
     assert not np.array_equal(agent.act(obs), agent.act(obs))
-
-
-@pytest.mark.skipif(not native_bf16(), reason="this CPU has no native bfloat16")
-def test_bf16_encoder_trains_in_bfloat16_and_acts_in_float32():
-    """bf16_encoder: training passes run the convolutions in bfloat16 (features within bf16 rounding of the
-    float32 ones), eval passes are the float32 network exactly; an update still moves the encoder."""
-    obs_space, act_space = spaces(True, (36, 108))
-    plain = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(augment=False))
-    fast = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(augment=False, bf16_encoder=True))
-    fast.actor.load_state_dict(plain.actor.state_dict())
-    obs = {k: torch.as_tensor(v) for k, v in obs_space.sample().items()}
-    with torch.no_grad():
-        plain.actor.eval(), fast.actor.eval()
-        assert torch.equal(plain.actor.encoder(obs), fast.actor.encoder(obs))
-        plain.actor.train(), fast.actor.train()
-        ref, low = plain.actor.encoder(obs), fast.actor.encoder(obs)
-    assert low.dtype == torch.float32 and not torch.equal(ref, low)
-    assert (ref - low).abs().max() < 0.1  # LayerNorm-ed features: bf16 keeps ~3 significant digits
-    pool = filled_pool(obs_space, act_space)
-    conv0 = fast.actor.encoder.convs[0].weight.clone()
-    fast.update(pool.sample(32))
-    assert not torch.equal(conv0, fast.actor.encoder.convs[0].weight)
 
 
 def test_random_shift_is_an_integer_crop_of_the_replicate_padded_image():

@@ -78,13 +78,6 @@ class Critic(nn.Module):
         return x.squeeze(-1)
 
 
-def native_bf16() -> bool:
-    """Whether this CPU computes bfloat16 natively (AMX or AVX512-BF16), where oneDNN's bf16 convolutions
-    beat float32 ones; emulated elsewhere, and slower there."""
-    probe = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
-    return bool(torch.backends.mkldnn.is_available() and probe is not None and probe())
-
-
 def random_shift(x: torch.Tensor, pad: int = 4) -> torch.Tensor:
     """DrQ augmentation: replicate-pad by `pad`, crop back at a random integer offset per image.
     Written as two gathers with clamped row and column indices (clamping IS replicate padding):
@@ -102,12 +95,10 @@ class PixelEncoder(nn.Module):
     Linear + LayerNorm to `feature_dim`. The flatten width is measured with a dummy forward, so any
     camera size works (64 x 64 default, the paper's 224 x 224 too)."""
 
-    def __init__(self, image_hw: tuple[int, int], in_channels: int = 2, feature_dim: int = 64, augment: bool = False,
-                 bf16: bool = False) -> None:
+    def __init__(self, image_hw: tuple[int, int], in_channels: int = 2, feature_dim: int = 64, augment: bool = False) -> None:
         super().__init__()
         self.image_hw = tuple(image_hw)
         self.augment = augment
-        self.bf16 = bf16 and native_bf16()  # training passes only; acting stays float32
         self.convs = nn.Sequential(
             nn.Conv2d(in_channels, 32, 8, stride=4), nn.ReLU(),
             nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
@@ -136,9 +127,6 @@ class PixelEncoder(nn.Module):
         if self.augment and self.training:
             x = random_shift(x)  # on uint8: a quarter of the bytes to move
         x = x.float().div_(255.0).contiguous(memory_format=torch.channels_last)
-        if self.bf16 and self.training and x.device.type == "cpu":
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                return self.head(self.convs(x)).float()
         return self.head(self.convs(x))
 
 
@@ -147,13 +135,11 @@ class Actor(nn.Module):
     features with `proprio`. Returns the pre-tanh mean and (stochastic only) the clamped log-std."""
 
     def __init__(self, obs_shapes: dict[str, tuple[int, ...]], act_dim: int, stochastic: bool,
-                 feature_dim: int = 64, augment: bool = False, hidden: tuple[int, ...] = ACTOR_HIDDEN,
-                 bf16: bool = False) -> None:
+                 feature_dim: int = 64, augment: bool = False, hidden: tuple[int, ...] = ACTOR_HIDDEN) -> None:
         super().__init__()
         self.pixels = all(k in obs_shapes for k in PIXEL_KEYS)
         if self.pixels:
-            self.encoder: PixelEncoder | None = PixelEncoder(obs_shapes["depth"][-2:], len(PIXEL_KEYS), feature_dim, augment,
-                                                             bf16)
+            self.encoder: PixelEncoder | None = PixelEncoder(obs_shapes["depth"][-2:], len(PIXEL_KEYS), feature_dim, augment)
             self.vector_key = "proprio"
             in_dim = self.encoder.feature_dim + obs_shapes["proprio"][-1]
         else:

@@ -69,11 +69,6 @@ class OffPolicyConfig:
     n_step: int = 3  # decisions summed into each critic target before bootstrapping (not in the paper)
     feature_dim: int = 64  # pixel encoder output width
     augment: bool = True  # random-shift the actor's images in updates (pixel mode; DrQ)
-    bf16_encoder: bool = False
-    """pixels (not in the paper): the CNN encoder runs in bfloat16 autocast in updates (the actor's fit,
-    its SAC loss, the critic's next actions) on CPUs that compute bfloat16 natively (AMX, AVX512-BF16);
-    float32 elsewhere, and acting and evaluation stay float32. 1.4x the encoder's updates/s on the
-    reference machine (BENCHMARKS.md, "Learner throughput")."""
     critic_layer_norm: bool = False
     """LayerNorm in the critic's hidden layers (not in the paper; RLPD's guard for many updates per env
     step). Measured: the ring's reward came sooner but crashes rose (3.3 against 1.4 an episode)."""
@@ -106,7 +101,7 @@ class OffPolicyConfig:
             raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if not self.exploration_noise >= 0:
             raise ValueError(f"exploration_noise={self.exploration_noise!r} is not allowed; it must be >= 0")
-        for name in ("augment", "bf16_encoder", "critic_layer_norm", "mirror"):
+        for name in ("augment", "critic_layer_norm", "mirror"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         w = self.aux_state_weight
@@ -139,7 +134,7 @@ class OffPolicyAgent:
         dev = self.device
 
         self.actor = Actor(self.obs_shapes, self.act_dim, stochastic=self.sac, feature_dim=cfg.feature_dim,
-                           augment=cfg.augment, bf16=cfg.bf16_encoder).to(dev)
+                           augment=cfg.augment).to(dev)
         self.critic = Critic(self.obs_shapes["state"][-1], self.act_dim, n_q=2 if self.sac else 1,
                              layer_norm=cfg.critic_layer_norm).to(dev)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
