@@ -28,7 +28,7 @@ RING = dict(num_cameras=3, camera_fovy_deg=120.0, camera_size=(40, 40), render_e
 # Measured rates on the reference machine (2-core x86_64 CPU, no GPU; BENCHMARKS.md), learning included,
 # for the ETA a run prints before it starts: env steps per second of state SAC (quadrotor, one torch
 # thread), of a DAgger round (camera flights + the actor's fit), and of pixel SAC on the camera ring.
-REFERENCE_RATES = {"state_sac": 320.0, "dagger": 60.0, "pixel_sac": 35.0}
+REFERENCE_RATES = {"state_sac": 320.0, "dagger": 70.0, "pixel_sac": 35.0}
 
 
 def reference_minutes(cfg: TrainConfig) -> str:
