@@ -59,8 +59,9 @@ def paper() -> TrainConfig:
 
 PRESETS = {
     "pixels": (pixels, "camera-only CNN actor on the quadrotor: a state teacher (150k env steps), then 8 "
-                       "DAgger rounds into a ring of three 120-degree cameras; no privileged input when acting. "
-                       "75-89% of 100 held-out static episodes over two seeds, about 1 hour on a 2-core CPU"),
+                       "DAgger rounds into a ring of three 120-degree cameras that see the drones as their "
+                       "colliders; no privileged input when acting. 94% and 96% of 100 held-out static episodes "
+                       "on two seeds, 45-60 minutes on a 2-core CPU"),
     "state": (state, "state SAC on the quadrotor, the 150,000-step recipe (lr 1e-3, mirror augmentation, "
                      "near starts, neighbour velocities): 96% of 100 held-out episodes (seed 0), 100% of 20 "
                      "on three seeds; about 10 minutes on a 2-core CPU"),
