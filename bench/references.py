@@ -50,7 +50,7 @@ def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray,
         cam.type, cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, int(cid)
         cams.append(cam)
     whole = mujoco.MjrRect(0, 0, bw, bh)
-    tiles = [mujoco.MjrRect((i % ring) * w, (i // ring) * h, w, h) if tiled else whole for i in range(len(cams))]
+    tiles = [mujoco.MjrRect((i % ring) * w, (i // ring) * h, w, h) for i in range(len(cams))]
     rgb, depth = np.empty((bh, bw, 3), np.uint8), np.empty((bh, bw), np.float32)
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -58,9 +58,10 @@ def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray,
         for i, cam in enumerate(cams):
             if i:
                 mujoco.mjv_updateCamera(model, data, cam, scene)
-            mujoco.mjr_render(tiles[i], scene, con)
-            if not tiled:
-                mujoco.mjr_readPixels(rgb, depth, whole, con)
+            if tiled:
+                mujoco.mjr_render(tiles[i], scene, con)
+                continue
+            for _ in range(passes):
                 mujoco.mjr_render(whole, scene, con)
                 mujoco.mjr_readPixels(rgb, depth, whole, con)
         if tiled:

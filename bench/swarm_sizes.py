@@ -25,7 +25,11 @@ import tyro  # noqa: E402
 from common import emit  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
+from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.rl.checkpoint import atomic_write_text  # noqa: E402
+
+
+DEFAULT = EnvConfig()  # what a checkpoint's saved env keywords leave out
 
 
 @dataclass
@@ -56,7 +60,8 @@ def run_case(args: Args, name: str, flags: list[str]) -> dict:
     kw = entry["env_kwargs"]
     steps = entry["efficiency_steps"]
     crash_free = sum(1 for e in entry["per_episode"] if not any(e["collisions"].values()))
-    return {"case": name, "num_drones": kw.get("num_drones", 5), "num_obstacles": kw.get("num_obstacles", 4),
+    return {"case": name, "num_drones": kw.get("num_drones", DEFAULT.num_drones),
+            "num_obstacles": kw.get("num_obstacles", DEFAULT.num_obstacles),
             "episodes": entry["episodes"], "success_rate": entry["success_rate"], "steps_mean": steps["mean"],
             "steps_std": steps["std"], "collisions": entry["collisions"], "crash_free_episodes": crash_free,
             "wall_seconds": entry.get("wall_seconds")}

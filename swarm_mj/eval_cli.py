@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly a swarm of this size (1-16) instead of the trained one: the observation lists the "
                         "nearest neighbours, whatever the swarm's size")
     p.add_argument("--num-obstacles", type=int, default=None,
-                   help="this many obstacles (0-16) instead of the trained number")
+                   help="this many obstacles (0-16; up to 12 fit a random layout) instead of the trained number")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 

@@ -89,11 +89,11 @@ class DroneCameras:
             # OpenGL's rows count from the bottom: drone 0's row of tiles is the top one.
             self._tiles = [mujoco.MjrRect(k * gw, (self.n - 1 - i) * gh, gw, gh)
                            for i in range(self.n) for k in range(self.ring)]
-        else:
+        else:  # each camera rendered and read twice, gray and depth at their own sizes
             self._rgb = np.empty((self.n * self.ring, gh, gw, 3), dtype=np.uint8)
             self._zbuf = np.empty((self.n * self.ring, dh, dw), dtype=np.float32)
-        self._gray_rect = mujoco.MjrRect(0, 0, gw, gh)
-        self._depth_rect = mujoco.MjrRect(0, 0, dw, dh)
+            self._gray_rect = mujoco.MjrRect(0, 0, gw, gh)
+            self._depth_rect = mujoco.MjrRect(0, 0, dw, dh)
 
     @staticmethod
     def _context(model: mujoco.MjModel, width: int, height: int) -> mujoco.MjrContext:
