@@ -23,11 +23,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -44,6 +42,7 @@ from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS, check_positive  # noqa: E402
 from swarm_mj.rl.checkpoint import load_checkpoint  # noqa: E402
 from swarm_mj.rl.legacy import nest_flat_config  # noqa: E402
+from swarm_mj.rl.sweep import train_on_ray  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
@@ -64,7 +63,8 @@ class CompareConfig:
     max_steps: int = 600  # training episode limit
     eval_max_steps: int | None = None  # evaluation episode limit; None: the env's 600
     num_envs: int = 1
-    jobs: int = 1  # training runs at once, each in its own process with one torch thread (spawned)
+    jobs: int = 1  # training runs at once on this machine, each a Ray task with one torch thread (1: in this process)
+    ray_address: str | None = None  # a Ray cluster to run the training runs on ("auto": the one `ray start` made)
     learning_starts: int | None = None  # None: TrainConfig's 10,000 transitions
     checkpoint_every: int = 10_000
     skip_train: bool = False
@@ -151,15 +151,13 @@ def pending_runs(cfg: CompareConfig, methods: list[Method]) -> list[TrainConfig]
 
 def train_all(cfg: CompareConfig, methods: list[Method]) -> None:
     todo = pending_runs(cfg, methods)
-    if cfg.jobs == 1:
+    if cfg.jobs == 1 and cfg.ray_address is None:
         for tc in todo:
             train(tc)
         return
-    # Spawned workers, one torch thread each, so `jobs` runs share the cores instead of oversubscribing.
-    todo = [dataclasses.replace(tc, torch_threads=1) for tc in todo]
-    with ProcessPoolExecutor(cfg.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        for out in pool.map(train, todo):
-            print(f"[compare] {out}: done", flush=True)
+    # Ray tasks with one CPU and one torch thread each: `jobs` at once here, or the cluster's CPUs.
+    for out in train_on_ray(todo, cfg.jobs, cfg.ray_address):
+        print(f"[compare] {out}: done", flush=True)
 
 
 def policy_file(run: Path) -> Path | None:

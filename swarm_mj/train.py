@@ -31,7 +31,9 @@ from swarm_mj.rl.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeS
                                     plot_learning_curve, read_metrics, record_episodes, save_arrays, write_metrics)
 from swarm_mj.rl.train_config import TrainConfig
 
-RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "save_pool", "resume", "out")  # a resume may change these
+# A resume may change these.
+RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "save_pool", "resume", "out", "workers", "ray_address",
+                  "push_every", "worker_steps")
 
 
 # ---- construction ---------------------------------------------------------------------------------
@@ -67,15 +69,18 @@ def checkpoint(path: Path, cfg: TrainConfig, envs, learner, counters: Counters, 
                     counters=vars(counters).copy(), rng=rng_state(np_rng))
 
 
-def resumed_config(cfg: TrainConfig) -> TrainConfig:
-    """The saved config of the run in cfg.resume, with this invocation's runtime knobs on top. A run
-    with a teacher stage that has no checkpoint of its own yet is read from its config.json."""
-    run = Path(cfg.resume)
+def saved_config(run: Path) -> dict:
+    """The train config a run was started with. A run with a teacher stage that has no checkpoint of
+    its own yet is read from its config.json."""
     latest = run / "checkpoints" / "latest.pt"
     if latest.is_file() or not (run / "config.json").is_file():
-        saved = load_checkpoint(latest)["train_config"]
-    else:
-        saved = json.loads((run / "config.json").read_text())
+        return load_checkpoint(latest)["train_config"]
+    return json.loads((run / "config.json").read_text())
+
+
+def resumed_config(cfg: TrainConfig) -> TrainConfig:
+    """The saved config of the run in cfg.resume, with this invocation's runtime knobs on top."""
+    saved = saved_config(Path(cfg.resume))
     saved = saved | {k: getattr(cfg, k) for k in RUNTIME_FIELDS}  # from_dict nests a flat (older) layout
     saved["out"] = cfg.resume
     return TrainConfig.from_dict(saved)
@@ -172,6 +177,10 @@ def _train(cfg: TrainConfig) -> Path:
 
 def run_loop(cfg: TrainConfig) -> Path:
     """The loop itself; with cfg.resume set it continues the run in that directory."""
+    if cfg.workers:
+        from swarm_mj.rl.ray_loop import run_loop_workers  # the env steps on Ray actors, the learner here
+
+        return run_loop_workers(cfg)
     out = Path(cfg.default_out())
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2))

@@ -66,6 +66,12 @@ class _Pool:
         self.pos = 0  # next slot to write
         self.full = False
 
+    def cut_streams(self, streams) -> None:
+        """These streams' writer lost its place (a restarted rollout worker): the next `add` of each
+        starts a new episode instead of continuing the one whose end never arrived."""
+        for s in np.asarray(streams).tolist():
+            self.current.pop(s, None)
+
     def obs_bytes(self) -> int:
         return sum(int(np.prod(s)) * self.obs_dtypes[k].itemsize for k, s in self.obs_shapes.items())
 

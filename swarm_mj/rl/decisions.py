@@ -34,10 +34,14 @@ class DecisionWriter:
                  action_repeat: int = 1, reward_scale: float = 1.0, crash_penalty: float = 0.0) -> None:
         self.pool, self.gamma, self.action_repeat = pool, gamma, action_repeat
         self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
-        self.n_drones = num_drones
-        self.alive = np.ones((num_envs, num_drones), bool)  # drones that have not crashed this episode
-        self.since = np.zeros(num_envs, np.int64)  # env steps into the current decision
-        self.reward_sum = np.zeros((num_envs, num_drones))
+        self.n_envs, self.n_drones = num_envs, num_drones
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every decision in progress: the envs are starting new episodes."""
+        self.alive = np.ones((self.n_envs, self.n_drones), bool)  # drones that have not crashed this episode
+        self.since = np.zeros(self.n_envs, np.int64)  # env steps into the current decision
+        self.reward_sum = np.zeros((self.n_envs, self.n_drones))
         self.held: np.ndarray | None = None  # (K, N, A) the actions being held
         self.start_obs: dict[str, np.ndarray] | None = None  # (K, N, ...) observations they were chosen on
 

@@ -64,9 +64,14 @@ class OffPolicyLearner:
     def observe(self, obs, actions, next_obs, terminated, truncated, infos) -> dict[str, float] | None:
         del obs, actions  # the writer holds the decision's own observation and action
         self.writer.write(next_obs, terminated, truncated, infos)
+        return self.learn(self.num_envs)
+
+    def learn(self, env_steps: int) -> dict[str, float] | None:
+        """The updates `env_steps` new env steps are owed, once the pool holds `learning_starts`
+        transitions (the in-process loop calls it every step; Ray workers' chunks call it per chunk)."""
         if len(self.pool) < self.learning_starts:
             return None
-        self.update_debt += self.updates_per_step * self.num_envs
+        self.update_debt += self.updates_per_step * env_steps
         metrics = None
         while self.update_debt >= 1.0:
             metrics = self.agent.update(self.pool.sample(self.batch_size))
@@ -130,10 +135,11 @@ class PPOTrainLearner:
 
 
 def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.spaces.Box, device: torch.device,
-              share: int = 1, seed: int | None = None):
+              share: int = 1, seed: int | None = None, pool=None):
     """One learner for these spaces. `share` > 1: it is one of that many independent learners, so its
     pool holds 1/share of the capacity and starts learning after 1/share of the transitions (see
-    swarm_mj.rl.independent for why)."""
+    swarm_mj.rl.independent for why). `pool`: what the off-policy writer adds to instead of a new pool
+    (a rollout worker's outbox)."""
     seed = cfg.seed if seed is None else seed
     if cfg.algo == "ppo":
         return PPOTrainLearner(PPOAgent(obs_space, act_space, cfg.ppo, device), cfg.num_envs)
@@ -141,7 +147,8 @@ def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.space
         agent = OffPolicyAgent(obs_space, act_space, cfg.agent_config(), device)
         a = cfg.agent
         capacity = max(a.batch_size, cfg.pool_capacity // share)
-        pool = make_pool(obs_space, act_space, capacity, device, seed=seed, n_step=a.n_step)
+        if pool is None:
+            pool = make_pool(obs_space, act_space, capacity, device, seed=seed, n_step=a.n_step)
         return OffPolicyLearner(agent, pool, cfg.num_envs, int(act_space.shape[0]),
                                 learning_starts=math.ceil(a.learning_starts / share), batch_size=a.batch_size,
                                 updates_per_step=a.updates_per_step, reward_scale=a.reward_scale,

@@ -86,4 +86,23 @@ def parse_cli(args: list[str], prog: str = "train.py") -> TrainConfig:
         args = [DEFAULT_PRESET, *args]
     choices = tuple(Annotated[TrainConfig, tyro.conf.subcommand(name, default=make(), description=text)]
                     for name, (make, text) in PRESETS.items())
-    return tyro.cli(Union[choices], default=preset(DEFAULT_PRESET), args=args, prog=prog)  # noqa: UP007
+    cfg = tyro.cli(Union[choices], default=preset(DEFAULT_PRESET), args=args, prog=prog)  # noqa: UP007
+    return keep_saved_runtime(cfg, args) if cfg.resume else cfg
+
+
+def keep_saved_runtime(cfg: TrainConfig, args: list[str]) -> TrainConfig:
+    """`--resume RUN`: a runtime knob not on the command line keeps the run's own value (a plain
+    `--resume` of a 150,000-step state run finishes it, rather than taking the default preset's budget).
+    A run directory that cannot be read is left for train() to report."""
+    from pathlib import Path
+
+    from swarm_mj.rl.checkpoint import CheckpointError
+    from swarm_mj.train import RUNTIME_FIELDS, saved_config
+
+    try:
+        saved = TrainConfig.from_dict(saved_config(Path(cfg.resume)))
+    except (CheckpointError, ValueError, OSError):
+        return cfg
+    named = {a.split("=")[0].lstrip("-").replace("-", "_") for a in args if a.startswith("--")}
+    kept = {k: getattr(saved, k) for k in RUNTIME_FIELDS if k not in named and k not in ("resume", "out")}
+    return cfg.replace(**kept)

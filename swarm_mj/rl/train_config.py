@@ -89,6 +89,12 @@ class TrainConfig:
     eval_episodes: int = 5
     log_every: int = 1_000  # env steps between TensorBoard scalars of the learner
     torch_threads: int = 2
+    workers: int = 0
+    """Ray rollout workers, each flying its own num_envs worlds (swarm_mj.rl.ray_loop); 0: the envs step
+    in this process. SAC and DDPG with the shared pool."""
+    ray_address: str | None = None  # with workers: the cluster to join ("auto": `ray start`'s); None: Ray starts here
+    push_every: int = 10  # with workers: learner updates between publications of the actor's weights
+    worker_steps: int = 50  # with workers: env steps per world in each chunk a worker sends
 
     def __post_init__(self) -> None:
         self.validate()
@@ -101,10 +107,17 @@ class TrainConfig:
                               ("dagger", DaggerConfig)):
             if not isinstance(getattr(self, name), section):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be a {section.__name__}")
-        for name in ("total_steps", "num_envs", "checkpoint_every", "eval_episodes", "log_every", "torch_threads"):
+        for name in ("total_steps", "num_envs", "checkpoint_every", "eval_episodes", "log_every", "torch_threads",
+                     "push_every", "worker_steps"):
             check_positive(name, getattr(self, name), integer=True)
         if not isinstance(self.eval_every, int) or self.eval_every < 0:
             raise ValueError(f"eval_every={self.eval_every!r} is not allowed; it must be a non-negative integer")
+        if not isinstance(self.workers, int) or isinstance(self.workers, bool) or self.workers < 0:
+            raise ValueError(f"workers={self.workers!r} is not allowed; it must be a non-negative integer (0: no Ray)")
+        if self.workers and (self.algo == "ppo" or self.pool != "shared"):
+            raise ValueError(f"workers={self.workers!r} is not allowed with algo={self.algo!r}, pool={self.pool!r}; "
+                             "rollout workers feed the shared pool of sac or ddpg (use 0: PPO and per-drone pools "
+                             "train in-process)")
         if not isinstance(self.save_pool, bool):
             raise ValueError(f"save_pool={self.save_pool!r} is not allowed; it must be true or false")
         if self.device == "cuda" and not torch.cuda.is_available():

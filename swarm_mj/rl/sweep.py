@@ -1,0 +1,72 @@
+"""Many training runs as Ray tasks, on this machine or a cluster: bench/compare.py's methods and seeds,
+bench/sweep.py's seeds of a preset.
+
+Each run is one task with one CPU and one torch thread; locally Ray is started with `jobs` CPUs, so
+that many run at once, and on a cluster (`address`) its CPUs decide. A run that already reached its
+budget is skipped (`pending`); one with a checkpoint resumes, also when Ray retries a task whose
+process died, so a retried run continues instead of starting over.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+from swarm_mj.rl.checkpoint import load_checkpoint
+from swarm_mj.rl.train_config import TrainConfig
+
+TASK_RETRIES = 3  # a run whose process dies (OOM, a lost node) is restarted this often, from its checkpoint
+
+
+def trained_steps(run: Path) -> int:
+    """Env steps of the run's finished policy (0 when it has none)."""
+    policy = run / "policy.pt"
+    return int(load_checkpoint(policy)["counters"]["env_steps"]) if policy.is_file() else 0
+
+
+def with_resume(cfg: TrainConfig) -> TrainConfig:
+    """The run continues from its directory when that holds a checkpoint, else starts there."""
+    out = Path(cfg.default_out())
+    resume = (out / "checkpoints" / "latest.pt").is_file() or (out / "teacher" / "checkpoints" / "latest.pt").is_file()
+    return dataclasses.replace(cfg, out=str(out), resume=str(out) if resume else None)
+
+
+def pending(configs: Iterable[TrainConfig]) -> list[TrainConfig]:
+    """The runs still to train: a finished one (policy.pt at the budget) is dropped, the rest resume if they can."""
+    todo = []
+    for cfg in configs:
+        run = Path(cfg.default_out())
+        done = trained_steps(run) >= cfg.total_steps
+        print(f"[sweep] {run}: {'trained, skipped' if done else 'to train'}", flush=True)
+        if not done:
+            todo.append(with_resume(cfg))
+    return todo
+
+
+def _train_task(cfg: TrainConfig) -> str:
+    from swarm_mj.train import train
+
+    return str(train(with_resume(cfg)))
+
+
+def train_on_ray(configs: list[TrainConfig], jobs: int, address: str | None = None) -> Iterator[str]:
+    """Train every config as a Ray task; yields each run directory as it finishes."""
+    import ray
+
+    from swarm_mj.rl.ray_loop import start_ray
+
+    started = start_ray(address, jobs)
+    task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_train_task)
+    try:
+        # Absolute run directories: a task's working directory is Ray's, not this shell's.
+        pending_refs = [task.remote(dataclasses.replace(c, torch_threads=1, out=os.path.abspath(c.default_out()),
+                                                        resume=c.resume and os.path.abspath(c.resume)))
+                        for c in configs]
+        while pending_refs:
+            ready, pending_refs = ray.wait(pending_refs, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if started:
+            ray.shutdown()
