@@ -86,3 +86,15 @@ def test_the_shipped_flat_checkpoint_reads_as_its_sections():
     cfg = TrainConfig.from_dict(ckpt["train_config"])
     assert (cfg.env.num_cameras, cfg.env.render_every, cfg.agent.aux_state_weight, cfg.agent.mirror) == (3, 4, 1.0, True)
     assert (cfg.env.observation, cfg.env.camera_size, cfg.action_repeat) == ("pixels", (40, 40), 4)
+
+
+def test_a_plain_resume_keeps_the_runs_own_budget_and_named_flags_change_it(tmp_path):
+    """`train.py --resume RUN` of a state run finishes that run; it does not take the default preset's budget."""
+    out = train(flat_config(env_id="FakeSwarm-v0", obs="state", num_drones=2, max_steps=20, total_steps=80,
+                            learning_starts=40, batch_size=16, checkpoint_every=40, torch_threads=1,
+                            out=str(tmp_path / "run")))
+    plain = parse_cli(["--resume", str(out)])
+    assert (plain.total_steps, plain.workers, plain.num_envs) == (80, 0, 1)
+    named = parse_cli(["--resume", str(out), "--total-steps", "120", "--workers=2"])
+    assert (named.total_steps, named.workers) == (120, 2)
+    assert parse_cli(["--resume", str(tmp_path / "missing")]).resume  # unreadable: left for train() to report
