@@ -1,12 +1,12 @@
 """Training with Ray rollout workers: `train.py --workers K [--ray-address ADDR]`.
 
 K Ray actors (swarm_mj.rl.workers.RolloutWorker) each fly their own `num_envs` worlds with a copy of
-the learner's actor and return chunks of `worker_steps` env steps per world. The learner stays in
+the learner's actor and return chunks of `worker_steps` env steps per world, two queued on each. The learner stays in
 this process (on the GPU when there is one) with the one shared experience pool: it replays each
 chunk's transitions into the pool, makes the updates those env steps are owed (the in-process
 `updates_per_step`), and hands the worker its next chunk with the latest weights, re-published every
 `push_every` updates. Each chunk says which weights (the learner's update count, its version) it
-was flown with, so a worker acts at most one chunk plus `push_every` updates behind the learner.
+was flown with: a worker acts about two chunks' updates plus `push_every` behind the learner.
 
 Faults: Ray restarts a worker that dies (up to MAX_RESTARTS times) and retries its chunk on the new
 process; what the dead one had not sent is lost, and its streams are cut in the pool so no transition
@@ -22,6 +22,7 @@ import os
 import signal
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import NamedTuple
 
@@ -37,6 +38,9 @@ from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.rl.workers import Chunk, RolloutWorker
 from swarm_mj.train import evaluate, log_episodes, log_learner, restore, save_all, seed_everything
 
+# Chunks queued on each worker: it flies the next while the driver learns from the last, so the worker
+# never waits on the learner (the price: its weights are up to one more chunk older).
+IN_FLIGHT = 2
 MAX_RESTARTS = 10  # per worker: a worker that keeps dying (a broken GL on its node) ends the run with its error
 
 
@@ -78,7 +82,7 @@ class Fleet:
         self.workers = [remote.remote(cfg.to_dict(), i) for i in range(cfg.workers)]
         self.steps_per_chunk = cfg.worker_steps * cfg.num_envs
         self.worker_steps = cfg.worker_steps
-        self.pending: dict = {}  # ObjectRef -> worker index
+        self.queues: list[deque] = [deque() for _ in range(cfg.workers)]  # each worker's chunks in flight, oldest first
         self.incarnations: list[str | None] = [None] * cfg.workers
         self.weights, self.version = None, 0
         self.stats = {"workers": cfg.workers, "chunks": 0, "restarts": 0, "max_policy_lag": 0,
@@ -103,20 +107,20 @@ class Fleet:
             self.version = version
 
     def submit(self, index: int) -> None:
-        ref = self.workers[index].collect.remote(self.worker_steps, self.weights, self.version)
-        self.pending[ref] = index
+        self.queues[index].append(self.workers[index].collect.remote(self.worker_steps, self.weights, self.version))
 
     def in_flight_steps(self) -> int:
-        return len(self.pending) * self.steps_per_chunk
+        return sum(map(len, self.queues)) * self.steps_per_chunk
 
     def next_chunk(self) -> tuple[Chunk, bool]:
-        """The first chunk to arrive, and whether its worker restarted since its last one."""
+        """The next chunk of the first worker to deliver one, and whether that worker restarted since its
+        last one. A worker runs its chunks in order, so its oldest is taken: its streams stay in order."""
         import ray
 
-        ready, _ = ray.wait(list(self.pending), num_returns=1)
-        index = self.pending.pop(ready[0])
+        ready, _ = ray.wait([q[0] for q in self.queues if q], num_returns=1)
+        index = next(i for i, q in enumerate(self.queues) if q and q[0] == ready[0])
         try:
-            chunk: Chunk = ray.get(ready[0])
+            chunk: Chunk = ray.get(self.queues[index].popleft())
         except ray.exceptions.RayError as err:
             raise WorkerFailed(f"rollout worker {index} failed and Ray could not bring it back "
                                f"(restarts allowed: {MAX_RESTARTS}): {err}") from err
@@ -173,9 +177,10 @@ def _learn(cfg: TrainConfig, out: Path, fleet: Fleet, spaces: Spaces, learner, c
         atomic_write_text(out / "workers.json", json.dumps(fleet.stats, indent=2))
 
     fleet.publish(learner.agent.actor, learner.num_updates)
-    for i in range(cfg.workers):
-        if counters.env_steps + fleet.in_flight_steps() < cfg.total_steps:
-            fleet.submit(i)
+    for _ in range(IN_FLIGHT):
+        for i in range(cfg.workers):
+            if counters.env_steps + fleet.in_flight_steps() < cfg.total_steps:
+                fleet.submit(i)
     try:
         while counters.env_steps < cfg.total_steps:
             chunk, restarted = fleet.next_chunk()

@@ -1,0 +1,101 @@
+"""Training throughput with K = 0 (in-process), 1, 2 Ray rollout workers: env steps/s and updates/s of
+real `train.py` runs, each in a fresh process (and a fresh local Ray), side by side on this machine.
+
+Cases: the `state` preset (quadrotor, state SAC, one torch thread) and camera-only SAC on the `pixels`
+preset's ring of three 40 x 40 cameras without its teacher stage. Each run's rate is over its loop
+(counters.wall_seconds: after Ray and the workers have started); the start-up is reported apart.
+Rounds alternate the order of K so that a drift of the machine's speed hits every K alike. Writes
+JSON with the machine, each run, each case's median rates and their ratios to K = 0.
+
+    MUJOCO_GL=egl python bench/ray_throughput.py --out bench/results/ray_throughput.json
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import tyro  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import machine  # noqa: E402
+
+from swarm_mj.rl.checkpoint import atomic_write_text, load_checkpoint  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = {
+    "state": ["state"],
+    "pixels": ["pixels", "--dagger.teacher-steps", "0", "--agent.aux-state-weight", "1.0"],
+}
+
+
+@dataclass
+class Args:
+    cases: tuple[str, ...] = ("state", "pixels")
+    workers: tuple[int, ...] = (0, 1, 2)
+    rounds: int = 2
+    state_steps: int = 20_000  # env steps per state run (updates from 1,000 transitions: 800 env steps at action repeat 4)
+    pixel_steps: int = 3_000  # env steps per pixel run
+    out: str | None = None
+
+
+def run(case: str, k: int, steps: int, out: Path) -> dict:
+    flags = [*CASES[case], "--total-steps", str(steps), "--workers", str(k), "--out", str(out),
+             "--agent.learning-starts", "1000", "--checkpoint-every", str(10 * steps)]
+    t0 = time.time()
+    proc = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags], cwd=ROOT, capture_output=True, text=True,
+                          env=os.environ | {"TQDM_DISABLE": "1"})
+    total = time.time() - t0
+    if proc.returncode:
+        raise SystemExit(f"ray_throughput: {case} with {k} workers failed:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
+    policy = load_checkpoint(out / "policy.pt")
+    loop = float(policy["counters"]["wall_seconds"])
+    steps_done, updates = int(policy["counters"]["env_steps"]), int(policy["agent"]["num_updates"])
+    return {"case": case, "workers": k, "env_steps": steps_done, "updates": updates, "loop_seconds": round(loop, 2),
+            "startup_seconds": round(total - loop, 2), "env_steps_per_s": round(steps_done / loop, 1),
+            "updates_per_s": round(updates / loop, 2)}
+
+
+def summary(runs: list[dict], case: str, workers: tuple[int, ...]) -> dict:
+    med = {k: {m: statistics.median(r[m] for r in runs if r["case"] == case and r["workers"] == k)
+               for m in ("env_steps_per_s", "updates_per_s", "startup_seconds")} for k in workers}
+    base = med[0] if 0 in med else None
+    out = {}
+    for k, m in med.items():
+        out[f"K={k}"] = m | ({"env_steps_ratio_to_K0": round(m["env_steps_per_s"] / base["env_steps_per_s"], 3),
+                              "updates_ratio_to_K0": round(m["updates_per_s"] / base["updates_per_s"], 3)} if base else {})
+    return out
+
+
+def main(args: Args) -> dict:
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            order = args.workers if r % 2 == 0 else tuple(reversed(args.workers))
+            for case in args.cases:
+                steps = args.state_steps if case == "state" else args.pixel_steps
+                for k in order:
+                    runs.append(run(case, k, steps, Path(tmp) / f"{case}_k{k}_r{r}"))
+                    print(json.dumps(runs[-1]), flush=True)
+    result = {"bench": "ray_throughput", "machine": machine(), "runs": runs,
+              "summary": {c: summary(runs, c, args.workers) for c in args.cases}}
+    text = json.dumps(result, indent=2)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(Path(args.out), text)
+    print(text)
+    return result
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
