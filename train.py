@@ -9,12 +9,13 @@ import sys
 
 from swarm_mj.rl.checkpoint import CheckpointError
 from swarm_mj.rl.presets import parse_cli
+from swarm_mj.rl.workers import WorkerFailed
 from swarm_mj.train import train
 
 if __name__ == "__main__":
     config = parse_cli(sys.argv[1:])  # bad flags and values: tyro's one error box, exit code 2
     try:
         print(f"run directory: {train(config)}")
-    except (CheckpointError, ValueError) as err:  # a bad --resume directory or checkpoint: one line
+    except (CheckpointError, ValueError, WorkerFailed) as err:  # a bad --resume directory, checkpoint or worker: one line
         print(f"train.py: error: {err}", file=sys.stderr)
         sys.exit(2)

@@ -2,8 +2,10 @@
 real `train.py` runs, each in a fresh process (and a fresh local Ray), side by side on this machine.
 
 Cases: the `state` preset (quadrotor, state SAC, one torch thread) and camera-only SAC on the `pixels`
-preset's ring of three 40 x 40 cameras without its teacher stage. Each run's rate is over its loop
-(counters.wall_seconds: after Ray and the workers have started); the start-up is reported apart.
+preset's ring of three 40 x 40 cameras without its teacher stage, each learning (updates from 1,000
+transitions) and collecting only (no update: what more workers add where the learner is not the bound).
+Each run's rate is over its loop (counters.wall_seconds: after Ray and the workers have started); the
+start-up is reported apart.
 Rounds alternate the order of K so that a drift of the machine's speed hits every K alike. Writes
 JSON with the machine, each run, each case's median rates and their ratios to K = 0.
 
@@ -33,15 +35,20 @@ from common import machine  # noqa: E402
 from swarm_mj.rl.checkpoint import atomic_write_text, load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+PIXELS = ["pixels", "--dagger.teacher-steps", "0", "--agent.aux-state-weight", "1.0"]
+# case -> (train.py flags, transitions before the first update). The *_collect cases never update: the
+# rate of collection alone, what K workers add where the learner is not the bound.
 CASES = {
-    "state": ["state"],
-    "pixels": ["pixels", "--dagger.teacher-steps", "0", "--agent.aux-state-weight", "1.0"],
+    "state": (["state"], 1_000),
+    "pixels": (PIXELS, 1_000),
+    "state_collect": (["state"], 10**9),
+    "pixels_collect": (PIXELS, 10**9),
 }
 
 
 @dataclass
 class Args:
-    cases: tuple[str, ...] = ("state", "pixels")
+    cases: tuple[str, ...] = ("state", "pixels", "state_collect", "pixels_collect")
     workers: tuple[int, ...] = (0, 1, 2)
     rounds: int = 2
     state_steps: int = 20_000  # env steps per state run (updates from 1,000 transitions: 800 env steps at action repeat 4)
@@ -50,8 +57,9 @@ class Args:
 
 
 def run(case: str, k: int, steps: int, out: Path) -> dict:
-    flags = [*CASES[case], "--total-steps", str(steps), "--workers", str(k), "--out", str(out),
-             "--agent.learning-starts", "1000", "--checkpoint-every", str(10 * steps)]
+    preset, learning_starts = CASES[case]
+    flags = [*preset, "--total-steps", str(steps), "--workers", str(k), "--out", str(out),
+             "--agent.learning-starts", str(learning_starts), "--checkpoint-every", str(10 * steps)]
     t0 = time.time()
     proc = subprocess.run([sys.executable, str(ROOT / "train.py"), *flags], cwd=ROOT, capture_output=True, text=True,
                           env=os.environ | {"TQDM_DISABLE": "1"})
@@ -72,8 +80,10 @@ def summary(runs: list[dict], case: str, workers: tuple[int, ...]) -> dict:
     base = med[0] if 0 in med else None
     out = {}
     for k, m in med.items():
-        out[f"K={k}"] = m | ({"env_steps_ratio_to_K0": round(m["env_steps_per_s"] / base["env_steps_per_s"], 3),
-                              "updates_ratio_to_K0": round(m["updates_per_s"] / base["updates_per_s"], 3)} if base else {})
+        out[f"K={k}"] = dict(m)
+        for rate in ("env_steps_per_s", "updates_per_s"):
+            if base and base[rate]:
+                out[f"K={k}"][f"{rate}_ratio_to_K0"] = round(m[rate] / base[rate], 3)
     return out
 
 
@@ -83,7 +93,7 @@ def main(args: Args) -> dict:
         for r in range(args.rounds):
             order = args.workers if r % 2 == 0 else tuple(reversed(args.workers))
             for case in args.cases:
-                steps = args.state_steps if case == "state" else args.pixel_steps
+                steps = args.state_steps if case.startswith("state") else args.pixel_steps
                 for k in order:
                     runs.append(run(case, k, steps, Path(tmp) / f"{case}_k{k}_r{r}"))
                     print(json.dumps(runs[-1]), flush=True)

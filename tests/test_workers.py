@@ -183,3 +183,12 @@ def test_a_killed_worker_is_restarted_sigterm_checkpoints_and_resume_finishes(tm
                              capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
     assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] >= total
+
+
+def test_a_worker_that_cannot_start_ends_the_run_with_one_error_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "train.py"), "state", "--workers", "1", "--env-id", "nosuch/Env-v0",
+                           "--out", str(tmp_path / "run")], cwd=ROOT, env=os.environ | {"TQDM_DISABLE": "1"},
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]  # above it, Ray relays the worker's own traceback
+    assert last.startswith("train.py: error: a rollout worker could not start:") and "nosuch" in last, proc.stderr[-2000:]

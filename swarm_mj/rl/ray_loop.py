@@ -35,17 +35,13 @@ from swarm_mj.rl.checkpoint import atomic_write_text
 from swarm_mj.rl.learners import build_learner
 from swarm_mj.rl.loop_parts import Counters, read_metrics, write_metrics
 from swarm_mj.rl.train_config import TrainConfig
-from swarm_mj.rl.workers import Chunk, RolloutWorker
+from swarm_mj.rl.workers import Chunk, RolloutWorker, WorkerFailed
 from swarm_mj.train import evaluate, log_episodes, log_learner, restore, save_all, seed_everything
 
 # Chunks queued on each worker: it flies the next while the driver learns from the last, so the worker
 # never waits on the learner (the price: its weights are up to one more chunk older).
 IN_FLIGHT = 2
 MAX_RESTARTS = 10  # per worker: a worker that keeps dying (a broken GL on its node) ends the run with its error
-
-
-class WorkerFailed(RuntimeError):
-    """A rollout worker died more often than Ray may restart it, or its code raised."""
 
 
 class Spaces(NamedTuple):
@@ -89,14 +85,19 @@ class Fleet:
                       "env_steps_by_worker": [0] * cfg.workers}
 
     def spaces(self) -> Spaces:
-        import ray
-
-        return Spaces(*ray.get(self.workers[0].spaces.remote()))
+        return Spaces(*self._get(self.workers[0].spaces.remote(), "could not start"))
 
     def start(self, seeds: list[int]) -> None:
+        self._get([w.start.remote(int(s)) for w, s in zip(self.workers, seeds)], "could not start")
+
+    @staticmethod
+    def _get(refs, what: str):
         import ray
 
-        ray.get([w.start.remote(int(s)) for w, s in zip(self.workers, seeds)])
+        try:
+            return ray.get(refs)
+        except ray.exceptions.RayError as err:
+            raise WorkerFailed(f"a rollout worker {what}: {_last_line(err)}") from err
 
     def publish(self, actor: torch.nn.Module, version: int) -> None:
         """The weights every chunk submitted from now on is flown with (CPU tensors in Ray's object store)."""
@@ -123,7 +124,7 @@ class Fleet:
             chunk: Chunk = ray.get(self.queues[index].popleft())
         except ray.exceptions.RayError as err:
             raise WorkerFailed(f"rollout worker {index} failed and Ray could not bring it back "
-                               f"(restarts allowed: {MAX_RESTARTS}): {err}") from err
+                               f"(restarts allowed: {MAX_RESTARTS}): {_last_line(err)}") from err
         restarted = self.incarnations[index] not in (None, chunk.incarnation)
         self.incarnations[index] = chunk.incarnation
         self.stats["chunks"] += 1
@@ -136,6 +137,12 @@ class Fleet:
 
         for w in self.workers:
             ray.kill(w, no_restart=True)
+
+
+def _last_line(err: Exception) -> str:
+    """Ray's error text ends with the worker's own exception; the rest is its traceback."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return lines[-1] if lines else type(err).__name__
 
 
 def run_loop_workers(cfg: TrainConfig) -> Path:

@@ -24,6 +24,10 @@ from swarm_mj.rl.loop_parts import Counters, EpisodeStats, record_episodes
 from swarm_mj.rl.train_config import TrainConfig
 
 
+class WorkerFailed(RuntimeError):
+    """A rollout worker could not start, or died more often than Ray may restart it."""
+
+
 class Chunk(NamedTuple):
     worker: int  # the worker's index
     incarnation: str  # new each time the worker's process starts (a Ray restart included)
