@@ -69,7 +69,7 @@ def start_ray(address: str | None, local_cpus: int) -> bool:
 
 
 class Fleet:
-    """K rollout workers, one chunk in flight on each."""
+    """K rollout workers, IN_FLIGHT chunks queued on each."""
 
     def __init__(self, cfg: TrainConfig) -> None:
         import ray
