@@ -8,6 +8,7 @@ the env's own reward and info, and checkpoints are written periodically, on Ctrl
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import random
@@ -144,8 +145,31 @@ def log_learner(writer: SummaryWriter, bar: tqdm, metrics: dict[str, float], env
     writer.add_scalar("train/steps_per_second", bar.format_dict.get("rate") or 0.0, env_step)
 
 
+class _Held:
+    depth = 0  # nested held_interrupts() blocks
+    pending = False  # a stop arrived inside one
+
+
 def _interrupt(signum, frame):
+    if _Held.depth:
+        _Held.pending = True
+        return
     raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def held_interrupts(deliver: bool = True):
+    """Ctrl-C and SIGTERM wait until the block is done (a stop landing in a checkpoint's write, or in the
+    first save's import of matplotlib, would leave it half done), then stop the loop (`deliver`)."""
+    _Held.depth += 1
+    try:
+        yield
+    finally:
+        _Held.depth -= 1
+        if not _Held.depth and _Held.pending:
+            _Held.pending = False
+            if deliver:
+                raise KeyboardInterrupt
 
 
 def train(cfg: TrainConfig) -> Path:
@@ -153,11 +177,14 @@ def train(cfg: TrainConfig) -> Path:
     # Jobs started in the background of a non-interactive shell ignore SIGINT, so this is their way out.
     if threading.current_thread() is not threading.main_thread():
         return _train(cfg)  # signal handlers can only be installed from the main thread
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, _interrupt)}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where the shell ignores it
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
     try:
         return _train(cfg)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _train(cfg: TrainConfig) -> Path:
@@ -225,14 +252,16 @@ def run_loop(cfg: TrainConfig) -> Path:
                     writer.add_scalar(name, value, counters.env_steps)
                 next_eval += cfg.eval_every
             if counters.env_steps >= next_ckpt:
-                save_all(out, cfg, envs, learner, counters, np_rng, rows)
+                with held_interrupts():
+                    save_all(out, cfg, envs, learner, counters, np_rng, rows)
                 next_ckpt += cfg.checkpoint_every
             bar.update(k_envs)
     except KeyboardInterrupt:
         bar.write("interrupted: saving a checkpoint")
     finally:
         bar.close()
-    save_all(out, cfg, envs, learner, counters, np_rng, rows)
+    with held_interrupts(deliver=False):
+        save_all(out, cfg, envs, learner, counters, np_rng, rows)
     if counters.env_steps >= cfg.total_steps:
         checkpoint(out / "policy.pt", cfg, envs, learner, counters, np_rng)
     writer.close()

@@ -209,3 +209,27 @@ def test_train_cli_bad_resume_is_one_line_and_exit_code_2(tmp_path):
         assert proc.returncode == 2
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], proc.stderr
+
+
+def test_a_stop_that_lands_in_a_save_waits_for_it_to_finish():
+    import os
+    import signal
+
+    import pytest
+
+    from swarm_mj.train import _interrupt, held_interrupts
+
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        done = []
+        with pytest.raises(KeyboardInterrupt):
+            with held_interrupts():
+                os.kill(os.getpid(), signal.SIGTERM)  # mid-write
+                done.append("the rest of the save")
+        assert done == ["the rest of the save"]
+        with held_interrupts(deliver=False):  # the final save: the run is stopping anyway
+            os.kill(os.getpid(), signal.SIGTERM)
+        with pytest.raises(KeyboardInterrupt):  # outside a save it stops at once
+            os.kill(os.getpid(), signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGTERM, previous)

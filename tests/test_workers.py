@@ -1,7 +1,7 @@
 """Ray rollout workers (train.py --workers K): a worker's chunk is exactly what the in-process loop writes
 to its pool, it flies the learner's weights (the version counter), a restarted worker's streams are cut;
-through Ray, a 2-worker run trains, and a run whose worker is killed goes on, stops on SIGTERM with a
-checkpoint and resumes with another number of workers."""
+through Ray, a 2-worker run trains, a run whose worker is killed finishes, SIGTERM checkpoints a run
+that resumes with another number of workers, and a worker that cannot start is one error line."""
 
 import json
 import os
@@ -160,13 +160,22 @@ def test_two_workers_train_into_one_pool_with_the_learners_weights(tmp_path):
     assert len((out / "metrics.csv").read_text().splitlines()) > 10  # episodes from both workers, renumbered
 
 
-def test_a_killed_worker_is_restarted_sigterm_checkpoints_and_resume_finishes(tmp_path):
+def test_a_killed_worker_is_restarted_and_the_run_finishes(tmp_path):
+    out = tmp_path / "run"
+    proc = train_cli(out, "--workers", "1", "--total-steps", "3000")  # one worker: only its restart can finish the run
+    wait_for(lambda: (out / "checkpoints" / "latest.pt").is_file() and workers_of(proc), proc)
+    workers_of(proc)[0].kill()  # as the OOM killer or a crashed GL driver would
+    log = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 0, log[-3000:]
+    fleet = json.loads((out / "workers.json").read_text())
+    assert fleet["restarts"] == 1
+    assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] >= 3000
+
+
+def test_sigterm_checkpoints_a_run_with_workers_and_resume_finishes_it_with_fewer(tmp_path):
     out = tmp_path / "run"
     proc = train_cli(out, "--workers", "2", "--total-steps", "100000")
     wait_for(lambda: (out / "checkpoints" / "latest.pt").is_file() and len(workers_of(proc)) == 2, proc)
-    workers_of(proc)[0].kill()  # as the OOM killer or a crashed GL driver would
-    wait_for(lambda: (out / "workers.json").is_file()
-             and json.loads((out / "workers.json").read_text())["restarts"] >= 1, proc)
     fleet = workers_of(proc)
     proc.send_signal(signal.SIGTERM)
     log = proc.communicate(timeout=120)[0]

@@ -36,7 +36,7 @@ from swarm_mj.rl.learners import build_learner
 from swarm_mj.rl.loop_parts import Counters, read_metrics, write_metrics
 from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.rl.workers import Chunk, RolloutWorker, WorkerFailed
-from swarm_mj.train import evaluate, log_episodes, log_learner, restore, save_all, seed_everything
+from swarm_mj.train import evaluate, held_interrupts, log_episodes, log_learner, restore, save_all, seed_everything
 
 # Chunks queued on each worker: it flies the next while the driver learns from the last, so the worker
 # never waits on the learner (the price: its weights are up to one more chunk older).
@@ -179,9 +179,10 @@ def _learn(cfg: TrainConfig, out: Path, fleet: Fleet, spaces: Spaces, learner, c
     metrics: dict[str, float] = {}
     start, wall0 = time.time(), counters.wall_seconds
 
-    def save() -> None:
-        save_all(out, cfg, spaces, learner, counters, np_rng, rows)
-        atomic_write_text(out / "workers.json", json.dumps(fleet.stats, indent=2))
+    def save(deliver: bool = True) -> None:
+        with held_interrupts(deliver):
+            save_all(out, cfg, spaces, learner, counters, np_rng, rows)
+            atomic_write_text(out / "workers.json", json.dumps(fleet.stats, indent=2))
 
     fleet.publish(learner.agent.actor, learner.num_updates)
     for _ in range(IN_FLIGHT):
@@ -226,11 +227,11 @@ def _learn(cfg: TrainConfig, out: Path, fleet: Fleet, spaces: Spaces, learner, c
     except KeyboardInterrupt:
         bar.write("interrupted: saving a checkpoint")
     except WorkerFailed:
-        save()  # a worker Ray could not restart: keep what was learned, resumable
+        save(deliver=False)  # a worker Ray could not restart: keep what was learned, resumable
         raise
     finally:
         bar.close()
-    save()
+    save(deliver=False)
     if counters.env_steps >= cfg.total_steps:
         from swarm_mj.train import checkpoint
 
