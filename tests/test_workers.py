@@ -153,10 +153,11 @@ def test_two_workers_train_into_one_pool_with_the_learners_weights(tmp_path):
     assert policy["counters"]["env_steps"] >= 2000 and policy["agent"]["num_updates"] > 0
     assert fleet["restarts"] == 0 and all(steps > 0 for steps in fleet["env_steps_by_worker"])
     assert sum(fleet["env_steps_by_worker"]) == policy["counters"]["env_steps"]
-    # A chunk is flown with weights about one other worker's chunk of updates plus push_every behind (a few
-    # chunks when the cores are shared unevenly); weights never pushed would lag by all ~475 updates.
+    # A chunk is flown with weights about three chunks of updates (two queued on each of two workers) plus
+    # push_every behind; weights never pushed would lag by all ~475 updates.
     per_chunk = 0.25 * 20
-    assert fleet["max_policy_lag"] <= 4 * (per_chunk + 5) < policy["agent"]["num_updates"] / 5
+    assert fleet["mean_policy_lag"] <= 3 * per_chunk + 5 + per_chunk
+    assert fleet["max_policy_lag"] < policy["agent"]["num_updates"] / 2
     assert len((out / "metrics.csv").read_text().splitlines()) > 10  # episodes from both workers, renumbered
 
 

@@ -81,7 +81,8 @@ class Fleet:
         self.queues: list[deque] = [deque() for _ in range(cfg.workers)]  # each worker's chunks in flight, oldest first
         self.incarnations: list[str | None] = [None] * cfg.workers
         self.weights, self.version = None, 0
-        self.stats = {"workers": cfg.workers, "chunks": 0, "restarts": 0, "max_policy_lag": 0,
+        self.lag_sum = 0
+        self.stats = {"workers": cfg.workers, "chunks": 0, "restarts": 0, "mean_policy_lag": 0.0, "max_policy_lag": 0,
                       "env_steps_by_worker": [0] * cfg.workers}
 
     def spaces(self) -> Spaces:
@@ -131,6 +132,13 @@ class Fleet:
         self.stats["restarts"] += int(restarted)
         self.stats["env_steps_by_worker"][index] += chunk.env_steps
         return chunk, restarted
+
+    def record_lag(self, lag: int) -> None:
+        """Updates the learner had made beyond the weights a chunk was flown with (after next_chunk)."""
+        st = self.stats
+        self.lag_sum += lag
+        st["mean_policy_lag"] = round(self.lag_sum / st["chunks"], 2)
+        st["max_policy_lag"] = max(st["max_policy_lag"], lag)
 
     def close(self) -> None:
         import ray
@@ -192,7 +200,7 @@ def _learn(cfg: TrainConfig, out: Path, fleet: Fleet, spaces: Spaces, learner, c
     try:
         while counters.env_steps < cfg.total_steps:
             chunk, restarted = fleet.next_chunk()
-            fleet.stats["max_policy_lag"] = max(fleet.stats["max_policy_lag"], learner.num_updates - chunk.version)
+            fleet.record_lag(learner.num_updates - chunk.version)
             if restarted:
                 learner.pool.cut_streams(chunk.streams)
             for call in chunk.transitions:
