@@ -28,7 +28,7 @@ from swarm_mj.rl.checkpoint import (ActionHold, atomic_write_text, check_compati
                                     save_checkpoint, set_rng_state)
 from swarm_mj.rl.learners import build_learner
 # Re-exported: bench/time_to_success.py imports read_metrics from here.
-from swarm_mj.rl.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, load_arrays,  # noqa: F401
+from swarm_mj.rl.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, Schedule, load_arrays,  # noqa: F401
                                     plot_learning_curve, read_metrics, record_episodes, save_arrays, write_metrics)
 from swarm_mj.rl.train_config import TrainConfig
 
@@ -202,19 +202,22 @@ def _train(cfg: TrainConfig) -> Path:
     return run_loop(cfg)
 
 
+def prepare_run(cfg: TrainConfig) -> tuple[Path, np.random.Generator, torch.device]:
+    """The run directory with its config.json, torch's threads, the seeded RNGs and the learner's device."""
+    out = Path(cfg.default_out())
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2))
+    torch.set_num_threads(cfg.torch_threads)
+    return out, seed_everything(cfg.seed), cfg.torch_device()
+
+
 def run_loop(cfg: TrainConfig) -> Path:
     """The loop itself; with cfg.resume set it continues the run in that directory."""
     if cfg.workers:
         from swarm_mj.rl.ray_loop import run_loop_workers  # the env steps on Ray actors, the learner here
 
         return run_loop_workers(cfg)
-    out = Path(cfg.default_out())
-    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2))
-    torch.set_num_threads(cfg.torch_threads)
-    np_rng = seed_everything(cfg.seed)
-    device = cfg.torch_device()
-
+    out, np_rng, device = prepare_run(cfg)
     envs = make_envs(cfg)
     learner = build_learner(cfg, envs.single_observation_space, envs.single_action_space, device)
     counters = restore(out, cfg, envs, learner, np_rng, device) if cfg.resume else Counters()
@@ -226,9 +229,7 @@ def run_loop(cfg: TrainConfig) -> Path:
     obs, _ = envs.reset(seed=[int(s) for s in np_rng.integers(0, 2**31, k_envs)])
     stats = EpisodeStats(np.zeros(k_envs), np.zeros(k_envs, int))
     bar = tqdm(total=cfg.total_steps, initial=counters.env_steps, unit="step", dynamic_ncols=True)
-    next_ckpt = counters.env_steps + cfg.checkpoint_every
-    next_eval = counters.env_steps + cfg.eval_every if cfg.eval_every else None
-    next_log = counters.env_steps + cfg.log_every
+    schedule = Schedule(counters.env_steps, log=cfg.log_every, eval=cfg.eval_every, checkpoint=cfg.checkpoint_every)
     metrics: dict[str, float] = {}
     start, wall0 = time.time(), counters.wall_seconds
     try:
@@ -244,17 +245,14 @@ def run_loop(cfg: TrainConfig) -> Path:
             if finished:
                 log_episodes(writer, bar, rows, finished, counters)
                 write_metrics(out / "metrics.csv", rows)
-            if counters.env_steps >= next_log and metrics:
+            if metrics and schedule.due("log", counters.env_steps):
                 log_learner(writer, bar, metrics, counters.env_steps)
-                next_log += cfg.log_every
-            if next_eval is not None and counters.env_steps >= next_eval:
+            if schedule.due("eval", counters.env_steps):
                 for name, value in evaluate(cfg, learner, cfg.eval_episodes, cfg.seed + 10_000).items():
                     writer.add_scalar(name, value, counters.env_steps)
-                next_eval += cfg.eval_every
-            if counters.env_steps >= next_ckpt:
+            if schedule.due("checkpoint", counters.env_steps):
                 with held_interrupts():
                     save_all(out, cfg, envs, learner, counters, np_rng, rows)
-                next_ckpt += cfg.checkpoint_every
             bar.update(k_envs)
     except KeyboardInterrupt:
         bar.write("interrupted: saving a checkpoint")

@@ -35,6 +35,21 @@ class Counters:
         return cls(**{k: v for k, v in data.items() if k in known})
 
 
+class Schedule:
+    """The env steps at which the loop next logs the learner, evaluates and checkpoints; `due` says
+    whether one is due now and, if so, moves it on by its period (a period of 0: never)."""
+
+    def __init__(self, env_steps: int, **every: int) -> None:
+        self.every = every
+        self.next = {name: env_steps + period for name, period in every.items() if period}
+
+    def due(self, name: str, env_steps: int) -> bool:
+        if name not in self.next or env_steps < self.next[name]:
+            return False
+        self.next[name] += self.every[name]
+        return True
+
+
 @dataclass
 class EpisodeStats:
     """Running per-env episode sums, reset when that env's episode ends."""

@@ -33,10 +33,10 @@ from tqdm import tqdm
 
 from swarm_mj.rl.checkpoint import atomic_write_text
 from swarm_mj.rl.learners import build_learner
-from swarm_mj.rl.loop_parts import Counters, read_metrics, write_metrics
+from swarm_mj.rl.loop_parts import Counters, Schedule, read_metrics, write_metrics
 from swarm_mj.rl.train_config import TrainConfig
 from swarm_mj.rl.workers import Chunk, RolloutWorker, WorkerFailed
-from swarm_mj.train import evaluate, held_interrupts, log_episodes, log_learner, restore, save_all, seed_everything
+from swarm_mj.train import evaluate, held_interrupts, log_episodes, log_learner, prepare_run, restore, save_all
 
 # Chunks queued on each worker: it flies the next while the driver learns from the last, so the worker
 # never waits on the learner (the price: its weights are up to one more chunk older).
@@ -157,12 +157,7 @@ def run_loop_workers(cfg: TrainConfig) -> Path:
     """swarm_mj.train.run_loop with the env steps done by Ray workers; the same files come out."""
     import ray
 
-    out = Path(cfg.default_out())
-    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2))
-    torch.set_num_threads(cfg.torch_threads)
-    np_rng = seed_everything(cfg.seed)
-    device = cfg.torch_device()
+    out, np_rng, device = prepare_run(cfg)
     started = start_ray(cfg.ray_address, max(cfg.workers, os.cpu_count() or 1))  # K > cores still runs
     fleet = Fleet(cfg)
     try:
@@ -181,9 +176,7 @@ def _learn(cfg: TrainConfig, out: Path, fleet: Fleet, spaces: Spaces, learner, c
     rows = read_metrics(out / "metrics.csv", counters.episodes)
     writer = SummaryWriter(str(out / "tb"))
     bar = tqdm(total=cfg.total_steps, initial=counters.env_steps, unit="step", dynamic_ncols=True)
-    next_ckpt = counters.env_steps + cfg.checkpoint_every
-    next_eval = counters.env_steps + cfg.eval_every if cfg.eval_every else None
-    next_log = counters.env_steps + cfg.log_every
+    schedule = Schedule(counters.env_steps, log=cfg.log_every, eval=cfg.eval_every, checkpoint=cfg.checkpoint_every)
     metrics: dict[str, float] = {}
     start, wall0 = time.time(), counters.wall_seconds
 
@@ -220,17 +213,14 @@ def _learn(cfg: TrainConfig, out: Path, fleet: Fleet, spaces: Spaces, learner, c
                                wall_seconds=round(counters.wall_seconds, 2))
                 log_episodes(writer, bar, rows, chunk.episodes, counters)
                 write_metrics(out / "metrics.csv", rows)
-            if counters.env_steps >= next_log and metrics:
+            if metrics and schedule.due("log", counters.env_steps):
                 log_learner(writer, bar, metrics, counters.env_steps)
                 writer.add_scalar("train/policy_lag", learner.num_updates - chunk.version, counters.env_steps)
-                next_log += cfg.log_every
-            if next_eval is not None and counters.env_steps >= next_eval:
+            if schedule.due("eval", counters.env_steps):
                 for name, value in evaluate(cfg, learner, cfg.eval_episodes, cfg.seed + 10_000).items():
                     writer.add_scalar(name, value, counters.env_steps)
-                next_eval += cfg.eval_every
-            if counters.env_steps >= next_ckpt:
+            if schedule.due("checkpoint", counters.env_steps):
                 save()
-                next_ckpt += cfg.checkpoint_every
             bar.update(chunk.env_steps)
     except KeyboardInterrupt:
         bar.write("interrupted: saving a checkpoint")
