@@ -26,3 +26,13 @@ def test_a_finished_run_is_skipped_and_a_larger_budget_continues_it(tmp_path):
 
     (more,) = compare.pending_runs(dataclasses.replace(cfg, total_steps=300), [method])
     assert more.resume == str(method.run_dir(tmp_path, 0)) and more.total_steps == 300
+
+
+def test_with_jobs_the_runs_train_as_ray_tasks(tmp_path):
+    cfg = compare.CompareConfig(total_steps=200, seeds=(0, 1), out=str(tmp_path), max_steps=50, learning_starts=100,
+                                batch_size=32, checkpoint_every=100, jobs=2)
+    methods = [compare.Method("ddpg", "static")]
+    compare.train_all(cfg, methods)
+    for seed in (0, 1):
+        assert compare.trained_steps(methods[0].run_dir(tmp_path, seed) / "policy.pt") == 200
+    assert compare.pending_runs(cfg, methods) == []

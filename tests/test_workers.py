@@ -77,8 +77,9 @@ def test_worker_streams_are_offset_by_its_index_and_cover_its_drones():
     worker.close()
 
 
-def test_the_worker_flies_the_weights_of_the_version_it_reports():
-    cfg = small()
+@pytest.mark.parametrize("algo", ["sac", "ddpg"])
+def test_the_worker_flies_the_weights_of_the_version_it_reports(algo):
+    cfg = small(algo=algo)
     worker = RolloutWorker(cfg.to_dict(), index=0)
     envs = make_envs(cfg)
     learner = build_one(cfg, envs.single_observation_space, envs.single_action_space, torch.device("cpu"))
