@@ -21,7 +21,6 @@ refilled), and an evaluation whose report.json is newer than all its policies is
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import sys
@@ -40,9 +39,8 @@ from compare_report import write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS, check_positive  # noqa: E402
-from swarm_mj.rl.checkpoint import load_checkpoint  # noqa: E402
 from swarm_mj.rl.legacy import nest_flat_config  # noqa: E402
-from swarm_mj.rl.sweep import train_on_ray  # noqa: E402
+from swarm_mj.rl.sweep import pending, train_on_ray  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
@@ -125,28 +123,12 @@ def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
     return TrainConfig.from_dict(nest_flat_config(flat, defaults={}))
 
 
-def trained_steps(policy: Path) -> int:
-    return int(load_checkpoint(policy)["counters"]["env_steps"])
-
-
 def pending_runs(cfg: CompareConfig, methods: list[Method]) -> list[TrainConfig]:
-    """The runs still to train (one whose policy.pt has the budget is done; one holding a checkpoint
-    resumes, so a larger --total-steps continues finished runs), per-drone pools first: five learners
-    update five times as often, so they are the longest."""
-    todo = []
-    for m in sorted(methods, key=lambda m: m.pool == "shared"):
-        for seed in cfg.seeds:
-            run = m.run_dir(Path(cfg.out), seed)
-            if (run / "policy.pt").is_file() and trained_steps(run / "policy.pt") >= cfg.total_steps:
-                print(f"[compare] {run.name}: trained, skipped", flush=True)
-                continue
-            tc = train_config(cfg, m, seed)
-            resume = (run / "checkpoints" / "latest.pt").is_file()
-            if resume:
-                tc = dataclasses.replace(tc, resume=str(run))  # continue an interrupted run
-            print(f"[compare] {run.name}: {'resuming' if resume else 'training'} to {cfg.total_steps} steps", flush=True)
-            todo.append(tc)
-    return todo
+    """The runs still to train (swarm_mj.rl.sweep.pending: one whose policy.pt has the budget is done, one
+    holding a checkpoint resumes, so a larger --total-steps continues finished runs), per-drone pools
+    first: five learners update five times as often, so they are the longest."""
+    ordered = sorted(methods, key=lambda m: m.pool == "shared")
+    return pending([train_config(cfg, m, seed) for m in ordered for seed in cfg.seeds])
 
 
 def train_all(cfg: CompareConfig, methods: list[Method]) -> None:

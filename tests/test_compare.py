@@ -9,6 +9,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import compare  # noqa: E402
 
+from swarm_mj.rl.sweep import trained_steps  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
 
@@ -34,5 +35,5 @@ def test_with_jobs_the_runs_train_as_ray_tasks(tmp_path):
     methods = [compare.Method("ddpg", "static")]
     compare.train_all(cfg, methods)
     for seed in (0, 1):
-        assert compare.trained_steps(methods[0].run_dir(tmp_path, seed) / "policy.pt") == 200
+        assert trained_steps(methods[0].run_dir(tmp_path, seed)) == 200
     assert compare.pending_runs(cfg, methods) == []
