@@ -28,11 +28,12 @@ def obstacle_name(index: int) -> str:
 
 
 def _add_obstacles(root: mjcf.RootElement, cfg: EnvConfig) -> None:
-    # Static bodies (no joint): reset moves them by writing model.body_pos, which the kinematics read
-    # every step. They start far outside the region so an un-reset model has a clear field.
+    # Mocap bodies: fixed in the world like static bodies, but placed through data.mocap_pos, so every
+    # MjData of one model (the worlds of a batch) has its own field. They start far outside the region
+    # so an un-reset world has a clear field.
     half = 0.5 * cfg.obstacle_height
     for j in range(cfg.num_obstacles):
-        body = root.worldbody.add("body", name=obstacle_name(j), pos=[100.0 + 5 * j, 100.0, half])
+        body = root.worldbody.add("body", name=obstacle_name(j), mocap=True, pos=[100.0 + 5 * j, 100.0, half])
         body.add("geom", name=obstacle_name(j), type="cylinder", size=[cfg.obstacle_radius, half],
                  rgba=OBSTACLE_RGBA, contype=2, conaffinity=1)
 

@@ -6,6 +6,8 @@ MuJoCo indices, so the layout of the compiled model stays a private matter of ar
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 
@@ -39,9 +41,16 @@ class Physics:
         self.mass = model.body_subtreemass[self.drone_body].copy()
         self.inertia = model.body_inertia[self.drone_core].copy()  # (N,3) principal, body frame
         self.obstacle_body = np.array([_id(model, body, obstacle_name(j)) for j in range(self.m)], dtype=int)
+        self.obstacle_mocap = model.body_mocapid[self.obstacle_body]
         self.target_mocap = model.body_mocapid[_id(model, body, constants.TARGET_BODY)]
         self._actuators(model)
         self._geom_maps(model, geom)
+
+    def with_data(self, data: mujoco.MjData) -> Physics:
+        """The same accessors over another MjData of this model (another world of a batch)."""
+        other = copy.copy(self)
+        other.data = data
+        return other
 
     def _actuators(self, model: mujoco.MjModel) -> None:
         act = mujoco.mjtObj.mjOBJ_ACTUATOR
@@ -64,6 +73,7 @@ class Physics:
         for j in range(self.m):
             self.geom_kind[_id(model, geom, obstacle_name(j))] = OBSTACLE
         self.geom_kind[_id(model, geom, "floor")] = FLOOR
+        self.geom_row = np.array([3, 0, 1, 2])[self.geom_kind]  # kind -> row of contacts(): OTHER is row 3
 
     # --- drones -----------------------------------------------------------------------------------
     @property
@@ -116,11 +126,11 @@ class Physics:
 
     # --- obstacles and target --------------------------------------------------------------------
     def obstacle_xy(self) -> np.ndarray:
-        return self.model.body_pos[self.obstacle_body, :2].copy()
+        return self.data.mocap_pos[self.obstacle_mocap, :2].copy()
 
     def set_obstacle_xy(self, xy: np.ndarray) -> None:
         xy = np.asarray(xy, dtype=float).reshape(self.m, 2)
-        self.model.body_pos[self.obstacle_body, :2] = xy
+        self.data.mocap_pos[self.obstacle_mocap, :2] = xy
 
     def target_xy(self) -> np.ndarray:
         return self.data.mocap_pos[self.target_mocap, :2].copy()
@@ -131,16 +141,11 @@ class Physics:
     # --- contacts --------------------------------------------------------------------------------
     def contacts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per drone: touching (another drone, an obstacle, the floor) in the current data.contact."""
-        hit = np.zeros((3, self.n), dtype=bool)
+        hit = np.zeros((4, self.n), dtype=bool)  # rows: drone, obstacle, floor, anything else (dropped)
         ncon = self.data.ncon
-        if ncon == 0:
-            return hit[0], hit[1], hit[2]
-        pairs = self.data.contact.geom[:ncon]  # (ncon,2)
-        drone, kind = self.geom_drone[pairs], self.geom_kind[pairs]
-        for a, b in ((0, 1), (1, 0)):
-            mine = drone[:, a] >= 0
-            other = kind[:, b]
-            for row, k in enumerate((DRONE, OBSTACLE, FLOOR)):
-                sel = mine & (other == k)
-                hit[row, drone[sel, a]] = True
+        if ncon:
+            pairs = self.data.contact.geom[:ncon]  # (ncon,2)
+            drone, row = self.geom_drone[pairs], self.geom_row[pairs[:, ::-1]]  # each side's drone, other's kind
+            mine = drone >= 0
+            hit[row[mine], drone[mine]] = True
         return hit[0], hit[1], hit[2]

@@ -1,4 +1,6 @@
-"""Distances and angles between drones, obstacles and the target (pure functions, metres and degrees)."""
+"""Distances and angles between drones, obstacles and the target (pure functions, metres and degrees).
+
+Every function takes drones as (..., N, 2) and the target as (..., 2): one world or a batch of them."""
 
 from __future__ import annotations
 
@@ -9,27 +11,28 @@ MIN_HEADING_SPEED = 0.05
 
 
 def distance_to_target(drone_xy: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(drone_xy - target_xy[None, :], axis=1)
+    return np.linalg.norm(drone_xy - target_xy[..., None, :], axis=-1)
 
 
 def obstacle_clearance(drone_xy: np.ndarray, obstacle_xy: np.ndarray, obstacle_radius: float) -> np.ndarray:
     """Drone centre to the nearest cylinder surface (negative inside a cylinder); inf with no obstacles."""
-    if len(obstacle_xy) == 0:
-        return np.full(len(drone_xy), np.inf)
-    centre = np.linalg.norm(drone_xy[:, None, :] - obstacle_xy[None, :, :], axis=2)
-    return centre.min(axis=1) - obstacle_radius
+    if obstacle_xy.shape[-2] == 0:
+        return np.full(drone_xy.shape[:-1], np.inf)
+    centre = np.linalg.norm(drone_xy[..., :, None, :] - obstacle_xy[..., None, :, :], axis=-1)
+    return centre.min(axis=-1) - obstacle_radius
 
 
 def pairwise_distances(drone_xy: np.ndarray) -> np.ndarray:
-    """(N, N) centre-to-centre distances with inf on the diagonal."""
-    d = np.linalg.norm(drone_xy[:, None, :] - drone_xy[None, :, :], axis=2)
-    np.fill_diagonal(d, np.inf)
+    """(..., N, N) centre-to-centre distances with inf on the diagonal."""
+    d = np.linalg.norm(drone_xy[..., :, None, :] - drone_xy[..., None, :, :], axis=-1)
+    diagonal = np.arange(d.shape[-1])
+    d[..., diagonal, diagonal] = np.inf
     return d
 
 
 def neighbor_distance(drone_xy: np.ndarray) -> np.ndarray:
     """Centre to centre distance to the nearest other drone; inf for a lone drone."""
-    return pairwise_distances(drone_xy).min(axis=1)
+    return pairwise_distances(drone_xy).min(axis=-1)
 
 
 def heading_angle_deg(velocity_xy: np.ndarray, drone_xy: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
@@ -37,13 +40,13 @@ def heading_angle_deg(velocity_xy: np.ndarray, drone_xy: np.ndarray, target_xy: 
 
     A drone slower than MIN_HEADING_SPEED gets 180: hovering away from the target is not heading to it.
     """
-    to_target = target_xy[None, :] - drone_xy
-    speed = np.linalg.norm(velocity_xy, axis=1)
-    dist = np.linalg.norm(to_target, axis=1)
-    cos = np.einsum("ij,ij->i", velocity_xy, to_target) / np.maximum(speed * dist, 1e-12)
+    to_target = target_xy[..., None, :] - drone_xy
+    speed = np.linalg.norm(velocity_xy, axis=-1)
+    dist = np.linalg.norm(to_target, axis=-1)
+    cos = (velocity_xy * to_target).sum(axis=-1) / np.maximum(speed * dist, 1e-12)
     angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
     return np.where(speed < MIN_HEADING_SPEED, 180.0, angle)
 
 
 def outside_region(drone_xy: np.ndarray, low: float, high: float) -> np.ndarray:
-    return np.any((drone_xy < low) | (drone_xy > high), axis=1)
+    return np.any((drone_xy < low) | (drone_xy > high), axis=-1)

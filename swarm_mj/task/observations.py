@@ -49,43 +49,45 @@ def proprio_dim(cfg: EnvConfig) -> int:
 
 def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
-    """(N, k, 2) offsets from each origin to its k nearest points not `hidden` ((N, M) bool), nearest first,
-    padded with far values, and (N, k) indices of those points (-1 for padding)."""
-    n = len(origin_xy)
-    out = np.full((n, k, 2), FAR)
-    index = np.full((n, k), -1)
-    take = min(k, len(others_xy))
+    """(..., N, k, 2) offsets from each origin to its k nearest points not `hidden` ((..., N, M) bool),
+    nearest first, padded with far values, and (..., N, k) indices of those points (-1 for padding)."""
+    lead = origin_xy.shape[:-1]
+    out = np.full((*lead, k, 2), FAR)
+    index = np.full((*lead, k), -1)
+    take = min(k, others_xy.shape[-2])
     if take == 0:
         return out, index
-    offsets = others_xy[None, :, :] - origin_xy[:, None, :]
-    dist = np.linalg.norm(offsets, axis=2)
+    offsets = others_xy[..., None, :, :] - origin_xy[..., :, None, :]
+    dist = np.linalg.norm(offsets, axis=-1)
     if hidden is not None:
         dist = np.where(hidden, np.inf, dist)
-    order = np.argsort(dist, axis=1)[:, :take]
-    found = np.isfinite(np.take_along_axis(dist, order, axis=1))
-    index[:, :take] = np.where(found, order, -1)
-    out[:, :take] = np.where(found[:, :, None], np.take_along_axis(offsets, order[:, :, None], axis=1), FAR)
+    order = np.argsort(dist, axis=-1)[..., :take]
+    found = np.isfinite(np.take_along_axis(dist, order, axis=-1))
+    index[..., :take] = np.where(found, order, -1)
+    out[..., :take, :] = np.where(found[..., None], np.take_along_axis(offsets, order[..., None], axis=-2), FAR)
     return out, index
 
 
 def hidden_neighbours(cfg: EnvConfig, drone_xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray:
-    """(N, N) True where drone j is not a neighbour drone i may list: itself always, and with
+    """(..., N, N) True where drone j is not a neighbour drone i may list: itself always, and with
     `cfg.visible_neighbours` every drone outside i's depth cameras (bearing off every camera's axis by
     more than half its horizontal field of view, or distance at or beyond depth_max)."""
-    hidden = np.eye(len(drone_xy), dtype=bool)
+    n = drone_xy.shape[-2]
+    hidden = np.broadcast_to(np.eye(n, dtype=bool), (*drone_xy.shape[:-2], n, n))
     if not cfg.visible_neighbours:
         return hidden
-    offsets = drone_xy[None, :, :] - drone_xy[:, None, :]
-    bearing = np.arctan2(offsets[..., 1], offsets[..., 0]) - np.asarray(yaw)[:, None]
+    offsets = drone_xy[..., None, :, :] - drone_xy[..., :, None, :]
+    bearing = np.arctan2(offsets[..., 1], offsets[..., 0]) - np.asarray(yaw)[..., :, None]
     axes = np.radians(cfg.camera_yaws_deg)
     off_axis = np.abs(np.angle(np.exp(1j * (bearing[..., None] - axes)))).min(axis=-1)  # wrapped to [0, pi]
-    return hidden | (off_axis > cfg.camera_half_width) | (np.linalg.norm(offsets, axis=2) >= cfg.depth_max)
+    return hidden | (off_axis > cfg.camera_half_width) | (np.linalg.norm(offsets, axis=-1) >= cfg.depth_max)
 
 
 def _neighbour_velocities(drone_vel_xy: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """(N, k, 2) velocities of the listed neighbours minus each drone's own; 0 for padding."""
-    relative = drone_vel_xy[np.maximum(index, 0)] - drone_vel_xy[:, None, :]
-    return np.where(index[:, :, None] >= 0, relative, 0.0)
+    """(..., N, k, 2) velocities of the listed neighbours minus each drone's own; 0 for padding."""
+    listed = np.take_along_axis(drone_vel_xy[..., None, :, :], np.maximum(index, 0)[..., None], axis=-2)
+    relative = listed - drone_vel_xy[..., :, None, :]
+    return np.where(index[..., None] >= 0, relative, 0.0)
 
 
 def state_observation(
@@ -97,26 +99,27 @@ def state_observation(
     obstacle_xy: np.ndarray,
     yaw: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(N, state_dim(cfg)) float32 state observation for every drone; `yaw` (N,) headings are needed only
-    with cfg.visible_neighbours."""
-    n = len(drone_xy)
+    """(..., N, state_dim(cfg)) float32 state observation for every drone of one world (drones (N, 2),
+    target (2,), obstacles (M, 2)) or of a batch (a leading axis on each); `yaw` (..., N) headings are
+    needed only with cfg.visible_neighbours."""
+    lead = drone_xy.shape[:-1]  # (..., N)
     half = cfg.region_half
     neighbours, index = _nearest(drone_xy, drone_xy, NEAREST_DRONES, hidden_neighbours(cfg, drone_xy, yaw))
     parts = [
         drone_vel_xy / cfg.v_max,
         (drone_xy - cfg.region_center) / half,
-        (target_xy[None, :] - drone_xy) / LOCAL_SCALE,
-        np.broadcast_to(target_vel_xy / cfg.v_max, (n, 2)),
-        _nearest(drone_xy, obstacle_xy, NEAREST_OBSTACLES)[0].reshape(n, -1) / LOCAL_SCALE,
-        neighbours.reshape(n, -1) / cfg.neighbour_scale,
+        (target_xy[..., None, :] - drone_xy) / LOCAL_SCALE,
+        np.broadcast_to((target_vel_xy / cfg.v_max)[..., None, :], (*lead, 2)),
+        _nearest(drone_xy, obstacle_xy, NEAREST_OBSTACLES)[0].reshape(*lead, -1) / LOCAL_SCALE,
+        neighbours.reshape(*lead, -1) / cfg.neighbour_scale,
     ]
     if cfg.neighbour_velocities:
-        parts.append(_neighbour_velocities(drone_vel_xy, index).reshape(n, -1) / cfg.v_max)
-    obs = np.concatenate(parts, axis=1)
+        parts.append(_neighbour_velocities(drone_vel_xy, index).reshape(*lead, -1) / cfg.v_max)
+    obs = np.concatenate(parts, axis=-1)
     return np.clip(obs, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
 
 def proprio_from_state(state: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     if cfg.proprio_neighbours:  # own 8 entries, then every neighbour entry (state[12:])
-        return np.concatenate([state[:, :PROPRIO_DIM], state[:, NEIGHBOUR_START:]], axis=1)
-    return np.ascontiguousarray(state[:, :PROPRIO_DIM])
+        return np.concatenate([state[..., :PROPRIO_DIM], state[..., NEIGHBOUR_START:]], axis=-1)
+    return np.ascontiguousarray(state[..., :PROPRIO_DIM])

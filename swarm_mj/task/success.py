@@ -7,17 +7,21 @@ import numpy as np
 
 
 class RoundUpTracker:
-    def __init__(self, d_goal: float, hold_steps: int):
+    """One world (shape ()) or a batch of worlds (shape (B,)): drones' arrays carry one more axis."""
+
+    def __init__(self, d_goal: float, hold_steps: int, shape: tuple[int, ...] = ()):
         self.d_goal, self.hold_steps = d_goal, hold_steps
-        self.reset()
+        self.held = np.zeros(shape, dtype=np.int64)
+        self.any_crash = np.zeros(shape, dtype=bool)
 
-    def reset(self) -> None:
-        self.held = 0
-        self.any_crash = False
+    def reset(self, worlds=...) -> None:
+        """Start over, in every world or in the ones indexed by `worlds`."""
+        self.held[worlds] = 0
+        self.any_crash[worlds] = False
 
-    def update(self, distance_to_target: np.ndarray, crashed: np.ndarray) -> bool:
-        """Feed one step; True once the capture has been held long enough."""
-        self.any_crash |= bool(np.any(crashed))
-        inside = bool(np.all(distance_to_target <= self.d_goal)) and not self.any_crash
-        self.held = self.held + 1 if inside else 0
+    def update(self, distance_to_target: np.ndarray, crashed: np.ndarray) -> np.ndarray:
+        """Feed one step ((..., N) arrays); True where the capture has been held long enough."""
+        self.any_crash |= np.any(crashed, axis=-1)
+        inside = np.all(distance_to_target <= self.d_goal, axis=-1) & ~self.any_crash
+        self.held = np.where(inside, self.held + 1, 0)
         return self.held >= self.hold_steps

@@ -1,0 +1,207 @@
+"""The round-up task over B worlds at once: the one place where sim (MuJoCo) and task (pure functions)
+meet. The single env (`RoundUpEnv`) is a batch of one; the vector env (`RoundUpVectorEnv`) is a batch
+of B. Each step applies the actions, moves the targets, advances the physics, detects crashes, then
+computes the reward terms, the observations and the round-up state from the new positions, as arrays
+shaped (B, N, ...). Only layouts (at reset), moving targets and the cameras go world by world.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from swarm_mj.config import EnvConfig
+from swarm_mj.sim.simulator import BatchSimulator
+from swarm_mj.task import geometry, target_motion
+from swarm_mj.task.layouts import layout_from_options, random_layout
+from swarm_mj.task.observations import OBS_LIMIT, proprio_dim, proprio_from_state, state_dim, state_observation
+from swarm_mj.task.reward import TERM_NAMES, reward_terms, total_reward
+from swarm_mj.task.success import RoundUpTracker
+
+# crash_kind codes in info
+CRASH_NONE, CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION = 0, 1, 2, 3, 4
+KNOWN_TRAJECTORIES = ("line", "circle", "figure8")
+
+
+def swarm_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
+    """One world's observation and action spaces: a row per drone."""
+    n = cfg.num_drones
+    obs = {"state": spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, state_dim(cfg)), np.float32)}
+    if cfg.observation == "pixels":
+        obs["proprio"] = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (n, proprio_dim(cfg)), np.float32)
+        gray_w, depth_w = cfg.image_widths
+        obs["gray"] = spaces.Box(0, 255, (n, cfg.gray_hw[0], gray_w), np.uint8)
+        obs["depth"] = spaces.Box(0, 255, (n, cfg.depth_hw[0], depth_w), np.uint8)
+    return spaces.Dict(obs), spaces.Box(-1.0, 1.0, (n, 2), np.float32)
+
+
+class RoundUpBatch:
+    def __init__(self, cfg: EnvConfig, num_worlds: int = 1, sim: BatchSimulator | None = None):
+        self.config = cfg
+        self.sim = sim if sim is not None else BatchSimulator(cfg, num_worlds)
+        self.num_worlds = b = self.sim.num_worlds
+        self.num_drones = n = cfg.num_drones
+        self.observation_space, self.action_space = swarm_spaces(cfg)
+        self.cameras = None
+        self.frames: tuple[np.ndarray, np.ndarray] | None = None  # each world's last (gray, depth)
+        if cfg.observation == "pixels":
+            # Imported here so that state-only envs never create a GL context.
+            from swarm_mj.sim.cameras import DroneCameras
+
+            self.cameras = DroneCameras(self.sim.model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max)
+            self.frames = (np.zeros((b, *self.observation_space["gray"].shape), np.uint8),
+                           np.zeros((b, *self.observation_space["depth"].shape), np.uint8))
+        self.tracker = RoundUpTracker(cfg.d_goal, cfg.hold_steps, (b,))
+        self.crashed = np.zeros((b, n), dtype=bool)
+        self.crash_kind = np.zeros((b, n), dtype=np.int64)
+        self.trajectory: list[target_motion.KnownTrajectory | None] = [None] * b
+        self.trajectory_kind: list[str | None] = [None] * b
+        self.steps = np.zeros(b, dtype=np.int64)
+
+    # -- reset ------------------------------------------------------------------------------------------
+    def reset(self, worlds: np.ndarray, rngs: list[np.random.Generator], options: dict | None = None):
+        """Start a new episode in each listed world, drawn from that world's generator. Returns their
+        observations and infos, batched over the listed worlds."""
+        worlds = np.asarray(worlds, dtype=np.int64)
+        for w in worlds:
+            self._reset_world(int(w), rngs[w], options)
+        return self.observe(worlds, self._measure(worlds), np.zeros((len(worlds), self.num_drones)), {},
+                            np.zeros(len(worlds), bool), np.ones(len(worlds), bool))
+
+    def _reset_world(self, w: int, rng: np.random.Generator, options: dict | None) -> None:
+        cfg = self.config
+        kind = self.trajectory_kind[w] = self._pick_trajectory(rng)
+        path = target_motion.trajectory_path(kind, cfg) if kind else None
+        layout = layout_from_options(options, rng, cfg, path) if options else random_layout(rng, cfg, path)
+        to_target = layout.target[None, :] - layout.drones
+        heading = np.arctan2(to_target[:, 1], to_target[:, 0])
+        target_xy, target_velocity = layout.target.astype(np.float64), np.zeros(2)
+        self.trajectory[w] = None
+        if kind:
+            self.trajectory[w] = target_motion.KnownTrajectory(kind, layout.target, layout.approach_angle, cfg)
+            target_xy, target_velocity = self.trajectory[w].state(0)
+        self.sim.reset(w, layout.drones, layout.obstacles, target_xy, heading)
+        self.sim.set_target(w, target_xy, target_velocity)
+        self.crashed[w] = False
+        self.crash_kind[w] = CRASH_NONE
+        self.tracker.reset(w)
+        self.steps[w] = 0
+
+    def _pick_trajectory(self, rng: np.random.Generator) -> str | None:
+        if self.config.scenario != "dynamic":
+            return None
+        if self.config.trajectory == "random":
+            return KNOWN_TRAJECTORIES[rng.integers(len(KNOWN_TRAJECTORIES))]
+        return self.config.trajectory
+
+    # -- step -------------------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray):
+        """Advance every world one control step with actions (B, N, 2) in [-1, 1]. Returns observations,
+        team rewards (B,), terminated (B,), truncated (B,) and infos, all batched over the worlds."""
+        cfg = self.config
+        accel = self._check_actions(actions) * cfg.a_max
+        was_active = ~self.crashed
+        accel[~was_active] = 0.0
+        self._move_targets()
+        self.sim.step(accel, was_active)
+        self.steps += 1
+        self._detect_crashes(was_active)
+        every = np.arange(self.num_worlds)
+        m = self._measure(every)
+        terms = reward_terms(m["distance_to_target"], m["heading_deg"], m["obstacle_clearance"],
+                             m["neighbor_distance"], m["speed"], cfg.d_goal)
+        # A drone that crashed on an earlier step is out: it earns nothing any more.
+        terms = {name: np.where(was_active, value, 0.0) for name, value in terms.items()}
+        rewards = total_reward(terms)
+        rounded_up = self.tracker.update(m["distance_to_target"], self.crashed)
+        terminated = rounded_up | self.crashed.all(axis=-1)
+        truncated = (self.steps >= cfg.max_steps) & ~terminated
+        # The last frame is always fresh: a round-up or truncation bootstraps from it.
+        render = terminated | truncated | (self.steps % cfg.render_every == 0)
+        obs, info = self.observe(every, m, rewards, terms, rounded_up, render)
+        return obs, rewards.sum(axis=-1), terminated, truncated, info
+
+    def _check_actions(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        expected = (self.num_worlds, *self.action_space.shape)
+        if a.shape != expected:
+            raise ValueError(f"action shape {a.shape} is not allowed; expected {expected} (worlds, num_drones, 2)"
+                             if self.num_worlds > 1 else
+                             f"action shape {a.shape[1:]} is not allowed; expected {self.action_space.shape} "
+                             "(num_drones, 2)")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a.tolist()}; expected finite values in [-1, 1]")
+        return np.clip(a, -1.0, 1.0)
+
+    def _move_targets(self) -> None:
+        cfg, sim = self.config, self.sim
+        for w, trajectory in enumerate(self.trajectory):
+            if trajectory is not None:
+                sim.set_target(w, *trajectory.state(int(self.steps[w]) + 1))
+            elif cfg.scenario == "evasive":
+                velocity = target_motion.evasive_velocity(sim.target_xy[w], sim.positions[w, :, :2], ~self.crashed[w],
+                                                          sim.obstacle_xy[w], cfg)
+                xy = np.clip(sim.target_xy[w] + velocity * cfg.dt, cfg.region_low, cfg.region_high)
+                sim.set_target(w, xy, velocity)
+
+    def _detect_crashes(self, was_active: np.ndarray) -> None:
+        drone_hit, obstacle_hit, floor_hit = self.sim.contacts
+        cfg = self.config
+        out = geometry.outside_region(self.sim.positions[..., :2], cfg.region_low, cfg.region_high)
+        # One kind per crash, most specific first: an obstacle hit that also grazes a drone is an obstacle crash.
+        kind = np.select([obstacle_hit, drone_hit, floor_hit, out],
+                         [CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION], CRASH_NONE)
+        new = was_active & (kind != CRASH_NONE)
+        self.crash_kind[new] = kind[new]
+        self.crashed |= new
+
+    # -- observation ------------------------------------------------------------------------------------
+    def _measure(self, worlds: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-drone geometry of the listed worlds' current state, shared by the reward, the tracker and info."""
+        cfg, sim = self.config, self.sim
+        xy, vel, target = sim.positions[worlds, :, :2], sim.velocities[worlds, :, :2], sim.target_xy[worlds]
+        return {
+            "distance_to_target": geometry.distance_to_target(xy, target),
+            "heading_deg": geometry.heading_angle_deg(vel, xy, target),
+            "obstacle_clearance": geometry.obstacle_clearance(xy, sim.obstacle_xy[worlds], cfg.obstacle_radius),
+            "neighbor_distance": geometry.neighbor_distance(xy),
+            "speed": np.linalg.norm(vel, axis=-1),
+        }
+
+    def observe(self, worlds: np.ndarray, m: dict, rewards: np.ndarray, terms: dict, rounded_up: np.ndarray,
+                render: np.ndarray):
+        """Observations and infos of the listed worlds; their cameras render where `render` is set."""
+        cfg, sim = self.config, self.sim
+        pos, vel = sim.positions[worlds], sim.velocities[worlds]
+        state = state_observation(cfg, pos[..., :2], vel[..., :2], sim.target_xy[worlds], sim.target_velocity[worlds],
+                                  sim.obstacle_xy[worlds], sim.yaw[worlds])
+        obs = {"state": state}
+        if self.cameras is not None:
+            obs["proprio"] = proprio_from_state(state, cfg)
+            gray, depth = self.frames
+            for w in worlds[render]:
+                gray[w], depth[w] = self.cameras.render(sim.worlds.datas[w])
+            obs["gray"], obs["depth"] = gray[worlds], depth[worlds]
+        zeros = np.zeros(pos.shape[:-1])
+        target = np.concatenate([sim.target_xy[worlds], np.full((len(worlds), 1), cfg.altitude)], axis=-1)
+        info = {
+            "agent_rewards": np.asarray(rewards, dtype=np.float64),
+            "reward_terms": terms if terms else {name: zeros.copy() for name in TERM_NAMES},
+            "positions": pos.copy(),
+            "velocities": vel.copy(),
+            "target_position": target,
+            "target_velocity": sim.target_velocity[worlds].copy(),
+            "crashed": self.crashed[worlds],
+            "crash_kind": self.crash_kind[worlds],
+            "rounded_up": np.asarray(rounded_up, dtype=bool),
+            "distance_to_target": m["distance_to_target"],
+            "obstacle_clearance": m["obstacle_clearance"],
+            "neighbor_distance": m["neighbor_distance"],
+            "specific_thrust": sim.specific_thrust[worlds],
+        }
+        return obs, info
+
+    def close(self) -> None:
+        if self.cameras is not None:
+            self.cameras.close()
+        self.cameras = None
