@@ -15,10 +15,11 @@ import sys
 import time
 
 import gymnasium as gym
+from gymnasium.vector import AutoresetMode
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
-from references import references  # noqa: E402
+from references import physics_rate, references  # noqa: E402
 
 import swarm_mj  # noqa: E402
 
@@ -68,15 +69,66 @@ def steps_per_second(observation: str, dynamics: str, extra: dict | None, steps:
     return out
 
 
+# The batched cases: the state env on both dynamics, and the ring of three 40 x 40 cameras.
+BATCHED = [
+    ("state", "quadrotor", None),
+    ("state", "point_mass", None),
+    ("pixels", "quadrotor", {"camera_size": (40, 40), "num_cameras": 3, "camera_fovy_deg": 120.0}),
+]
+
+
+def bare_physics(observation: str, dynamics: str, extra: dict | None, steps: int) -> float:
+    env = gym.make(swarm_mj.ENV_ID, observation="state", dynamics=dynamics, **_no_cameras(extra))
+    env.reset(seed=0)
+    rate = references(env, steps // 10)["bare_physics_steps_per_s"]
+    env.close()
+    return rate
+
+
+def _no_cameras(extra: dict | None) -> dict:
+    return {k: v for k, v in (extra or {}).items() if k not in ("camera_size", "num_cameras", "camera_fovy_deg")}
+
+
+def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, worlds: int, steps: int) -> dict:
+    """Random actions in B worlds, SAME_STEP autoreset (as train.py --num-worlds), beside bare physics."""
+    before = bare_physics(observation, dynamics, extra, steps)
+    envs = gym.make_vec(swarm_mj.ENV_ID, num_envs=worlds, vectorization_mode="vector_entry_point",
+                        autoreset_mode=AutoresetMode.SAME_STEP, observation=observation, dynamics=dynamics,
+                        **(extra or {}))
+    envs.reset(seed=0)
+    envs.action_space.seed(0)
+    actions = [envs.action_space.sample() for _ in range(64)]
+    for i in range(10):
+        envs.step(actions[i])
+    calls = max(10, steps // worlds)
+    start = time.perf_counter()
+    for i in range(calls):
+        envs.step(actions[i % 64])
+    rate = calls * worlds / (time.perf_counter() - start)
+    envs.close()
+    bare = 0.5 * (before + bare_physics(observation, dynamics, extra, steps))
+    out = {"observation": observation, "dynamics": dynamics, "worlds": worlds, "world_steps_per_s": round(rate, 1),
+           "bare_physics_steps_per_s": round(bare, 1), "cost_vs_bare_physics": round(bare / rate, 2)}
+    out.update({k: list(v) if isinstance(v, tuple) else v for k, v in (extra or {}).items()})
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--worlds", type=int, nargs="+", default=[1, 4, 16])
+    parser.add_argument("--batched-only", action="store_true", help="skip the single-env cases")
     args = parser.parse_args()
     results = []
-    for observation, dynamics, extra in CASES:
+    for observation, dynamics, extra in [] if args.batched_only else CASES:
         n = args.steps if extra is None or "camera_size" in extra else max(200, args.steps // 10)
         results.append(steps_per_second(observation, dynamics, extra, n))
-    emit({"benchmark": "env_throughput", "num_drones": 5, "results": results})
+    batched = []
+    for observation, dynamics, extra in BATCHED:
+        n = args.steps if observation == "state" else max(100, args.steps // 5)
+        for worlds in args.worlds:
+            batched.append(world_steps_per_second(observation, dynamics, extra, worlds, n))
+    emit({"benchmark": "env_throughput", "num_drones": 5, "results": results, "batched": batched})
 
 
 if __name__ == "__main__":

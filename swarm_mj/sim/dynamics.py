@@ -60,7 +60,7 @@ class PointMass:
     def step(self, accel: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dt, vmax = self.cfg.dt, self.cfg.v_max
         active = np.asarray(active, dtype=bool)
-        xy = self.worlds.qpos()[..., :2]
+        xy = self.worlds.state()[0][..., :2]
         v0 = np.where(active[..., None], self.vel, 0.0)
         v1 = v0 + np.where(active[..., None], accel, 0.0) * dt
         speed = np.linalg.norm(v1, axis=-1)
@@ -209,7 +209,7 @@ class Quadrotor:
         of each world with a held drone; nothing at all while every drone flies."""
         newly = self.was_active & ~active
         if newly.any():
-            qpos = self.worlds.qpos()
+            qpos = self.worlds.state()[0]
             for w, i in zip(*np.nonzero(newly)):
                 phys = self.worlds.physics[w]
                 self.hold_qpos[w, i] = qpos[w, i]
@@ -236,10 +236,10 @@ class Quadrotor:
         ticks = 0
         pins = self._freeze(active)
         self._pin(pins)
-        self.ctrl.outer(accel, active, worlds.qpos(), worlds.qvel())
+        self.ctrl.outer(accel, active, *worlds.state())
         for _ in range(0, self.substeps, self.ctrl_every):
             self._pin(pins)
-            rotors, tau_z = self.ctrl.inner(worlds.qpos(), worlds.qvel())
+            rotors, tau_z = self.ctrl.inner(*worlds.state())
             rotors[~active] = 0.0
             tau_z[~active] = 0.0
             worlds.set_controls(rotors, tau_z)
@@ -248,5 +248,5 @@ class Quadrotor:
             hits |= worlds.contacts()
             ticks += 1
         self._pin(pins)
-        worlds.forward()
+        worlds.pose()
         return thrust_sum / (ticks * self.ctrl.mass), hits

@@ -65,7 +65,7 @@ class BatchSimulator:
         self.target_velocity[w] = velocity_xy
 
     def _read_state(self) -> None:
-        qpos, qvel = self.worlds.qpos(), self.worlds.qvel()
+        qpos, qvel = self.worlds.state()
         self.positions, self.velocities = qpos[..., :3], qvel[..., :3]
         w, x, y, z = qpos[..., 3], qpos[..., 4], qpos[..., 5], qpos[..., 6]
         self.yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

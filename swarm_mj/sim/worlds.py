@@ -22,19 +22,17 @@ class Worlds:
         self.physics = [first] + [first.with_data(d) for d in self.datas[1:]]
         self.index = first  # the index arrays, the same for every world
         self._ctrl = np.zeros((num_worlds, model.nu))
+        self._qpos, self._qvel = np.zeros((num_worlds, model.nq)), np.zeros((num_worlds, model.nv))
 
     # --- drones, all worlds -----------------------------------------------------------------------
-    def qpos(self) -> np.ndarray:
-        """(B, N, 7) position and quaternion (w x y z) of every drone."""
-        if self.b == 1:  # no stack: the single env's every substep
-            return self.datas[0].qpos[self.index.qpos_adr][None]
-        return np.stack([d.qpos for d in self.datas])[:, self.index.qpos_adr]
-
-    def qvel(self) -> np.ndarray:
-        """(B, N, 6) world linear and body angular velocity of every drone."""
-        if self.b == 1:
-            return self.datas[0].qvel[self.index.qvel_adr][None]
-        return np.stack([d.qvel for d in self.datas])[:, self.index.qvel_adr]
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(B, N, 7) position and quaternion (w x y z) and (B, N, 6) world linear and body angular
+        velocity of every drone, gathered in one pass over the worlds."""
+        qpos, qvel = self._qpos, self._qvel
+        for w, data in enumerate(self.datas):
+            qpos[w] = data.qpos
+            qvel[w] = data.qvel
+        return qpos[:, self.index.qpos_adr], qvel[:, self.index.qvel_adr]
 
     def set_controls(self, rotors: np.ndarray, yaw_torque: np.ndarray) -> None:
         """(B, N, 4) rotor thrusts and (B, N) yaw torques into every world's data.ctrl."""
@@ -51,6 +49,14 @@ class Worlds:
     def forward(self) -> None:
         for data in self.datas:
             mujoco.mj_forward(self.model, data)
+
+    def pose(self) -> None:
+        """Bodies, geoms, cameras and lights where qpos puts them: all that rendering and readers of
+        data.xpos need after mj_step, without mj_forward's collision and dynamics (the next mj_step
+        computes those itself)."""
+        for data in self.datas:
+            mujoco.mj_kinematics(self.model, data)
+            mujoco.mj_camlight(self.model, data)
 
     def contacts(self) -> np.ndarray:
         """(3, B, N) bool: each drone touching (another drone, an obstacle, the floor) in data.contact."""

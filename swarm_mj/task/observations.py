@@ -23,6 +23,8 @@ the far corner (OBS_LIMIT, OBS_LIMIT): out of reach, never "here".
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from swarm_mj.config import EnvConfig
@@ -51,21 +53,27 @@ def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.nd
              ) -> tuple[np.ndarray, np.ndarray]:
     """(..., N, k, 2) offsets from each origin to its k nearest points not `hidden` ((..., N, M) bool),
     nearest first, padded with far values, and (..., N, k) indices of those points (-1 for padding)."""
-    lead = origin_xy.shape[:-1]
-    out = np.full((*lead, k, 2), FAR)
-    index = np.full((*lead, k), -1)
-    take = min(k, others_xy.shape[-2])
+    lead, m = origin_xy.shape[:-1], others_xy.shape[-2]
+    rows = math.prod(lead)
+    out = np.full((rows, k, 2), FAR)
+    index = np.full((rows, k), -1)
+    take = min(k, m)
     if take == 0:
-        return out, index
-    offsets = others_xy[..., None, :, :] - origin_xy[..., :, None, :]
+        return out.reshape(*lead, k, 2), index.reshape(*lead, k)
+    # One row per origin (every drone of every world), so plain fancy indexing picks the nearest.
+    offsets = (others_xy[..., None, :, :] - origin_xy[..., :, None, :]).reshape(rows, m, 2)
     dist = np.linalg.norm(offsets, axis=-1)
     if hidden is not None:
-        dist = np.where(hidden, np.inf, dist)
-    order = np.argsort(dist, axis=-1)[..., :take]
-    found = np.isfinite(np.take_along_axis(dist, order, axis=-1))
-    index[..., :take] = np.where(found, order, -1)
-    out[..., :take, :] = np.where(found[..., None], np.take_along_axis(offsets, order[..., None], axis=-2), FAR)
-    return out, index
+        dist = np.where(hidden.reshape(rows, m), np.inf, dist)
+    order = np.argsort(dist, axis=-1)[:, :take]
+    row = np.arange(rows)[:, None]
+    index[:, :take], out[:, :take] = order, offsets[row, order]
+    if hidden is not None:  # a hidden point sorts last, at inf: never listed
+        found = np.isfinite(dist[row, order])
+        if not found.all():
+            index[:, :take] = np.where(found, order, -1)
+            out[:, :take] = np.where(found[..., None], out[:, :take], FAR)
+    return out.reshape(*lead, k, 2), index.reshape(*lead, k)
 
 
 def hidden_neighbours(cfg: EnvConfig, drone_xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray:
