@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
-from references import physics_rate, references  # noqa: E402
+from references import references  # noqa: E402
 
 import swarm_mj  # noqa: E402
 

@@ -33,7 +33,7 @@ from swarm_mj.rl.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeS
 from swarm_mj.rl.train_config import TrainConfig
 
 # A resume may change these.
-RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "save_pool", "resume", "out", "workers", "ray_address",
+RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "num_worlds", "save_pool", "resume", "out", "workers", "ray_address",
                   "push_every", "worker_steps")
 
 
@@ -47,6 +47,11 @@ def make_env(env_id: str, kwargs: dict) -> gym.Env:
 
 
 def make_envs(cfg: TrainConfig) -> gym.vector.VectorEnv:
+    if cfg.num_worlds > 1:  # B worlds in this process: the env id's own batched vector env
+        import swarm_mj  # noqa: F401
+
+        return gym.make_vec(cfg.env_id, num_envs=cfg.num_worlds, vectorization_mode="vector_entry_point",
+                            autoreset_mode=AutoresetMode.SAME_STEP, **cfg.env_kwargs())
     fns = [functools.partial(make_env, cfg.env_id, cfg.env_kwargs()) for _ in range(cfg.num_envs)]
     # SAME_STEP: a finished env is reset inside step() and its true last obs arrives in info["final_obs"],
     # so no transition ever spans two episodes.
@@ -223,7 +228,7 @@ def run_loop(cfg: TrainConfig) -> Path:
     counters = restore(out, cfg, envs, learner, np_rng, device) if cfg.resume else Counters()
     rows = read_metrics(out / "metrics.csv", counters.episodes)
     writer = SummaryWriter(str(out / "tb"))
-    k_envs = cfg.num_envs
+    k_envs = cfg.worlds
     learner.reseed(int(np_rng.integers(2**31)))
 
     obs, _ = envs.reset(seed=[int(s) for s in np_rng.integers(0, 2**31, k_envs)])

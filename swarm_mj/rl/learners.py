@@ -142,14 +142,14 @@ def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.space
     (a rollout worker's outbox)."""
     seed = cfg.seed if seed is None else seed
     if cfg.algo == "ppo":
-        return PPOTrainLearner(PPOAgent(obs_space, act_space, cfg.ppo, device), cfg.num_envs)
+        return PPOTrainLearner(PPOAgent(obs_space, act_space, cfg.ppo, device), cfg.worlds)
     if cfg.algo in ("sac", "ddpg"):
         agent = OffPolicyAgent(obs_space, act_space, cfg.agent_config(), device)
         a = cfg.agent
         capacity = max(a.batch_size, cfg.pool_capacity // share)
         if pool is None:
             pool = make_pool(obs_space, act_space, capacity, device, seed=seed, n_step=a.n_step)
-        return OffPolicyLearner(agent, pool, cfg.num_envs, int(act_space.shape[0]),
+        return OffPolicyLearner(agent, pool, cfg.worlds, int(act_space.shape[0]),
                                 learning_starts=math.ceil(a.learning_starts / share), batch_size=a.batch_size,
                                 updates_per_step=a.updates_per_step, reward_scale=a.reward_scale,
                                 crash_penalty=a.crash_penalty, action_repeat=a.action_repeat)

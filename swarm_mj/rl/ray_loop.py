@@ -1,6 +1,6 @@
 """Training with Ray rollout workers: `train.py --workers K [--ray-address ADDR]`.
 
-K Ray actors (swarm_mj.rl.workers.RolloutWorker) each fly their own `num_envs` worlds with a copy of
+K Ray actors (swarm_mj.rl.workers.RolloutWorker) each fly their own `num_envs x num_worlds` worlds with a copy of
 the learner's actor and return chunks of `worker_steps` env steps per world, two queued on each. The learner stays in
 this process (on the GPU when there is one) with the one shared experience pool: it replays each
 chunk's transitions into the pool, makes the updates those env steps are owed (the in-process
@@ -76,7 +76,7 @@ class Fleet:
 
         remote = ray.remote(RolloutWorker).options(num_cpus=1, max_restarts=MAX_RESTARTS, max_task_retries=-1)
         self.workers = [remote.remote(cfg.to_dict(), i) for i in range(cfg.workers)]
-        self.steps_per_chunk = cfg.worker_steps * cfg.num_envs
+        self.steps_per_chunk = cfg.worker_steps * cfg.worlds
         self.worker_steps = cfg.worker_steps
         self.queues: list[deque] = [deque() for _ in range(cfg.workers)]  # each worker's chunks in flight, oldest first
         self.incarnations: list[str | None] = [None] * cfg.workers

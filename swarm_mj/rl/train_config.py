@@ -81,7 +81,10 @@ class TrainConfig:
     device: Device = "auto"
     out: str | None = None  # run directory; default runs/<timestamp>
     resume: str | None = None  # run directory to continue (its saved config rules; runtime flags may change)
-    num_envs: int = 1  # parallel envs (AsyncVectorEnv when > 1)
+    num_envs: int = 1  # parallel env processes (AsyncVectorEnv when > 1)
+    num_worlds: int = 1
+    """worlds stepped together in this process by the batched vector env (swarm_mj.envs.vector), arrays
+    over all of them at once: the cheap way to fly many episodes on one core. With workers, each has its own."""
     save_pool: bool = False  # also checkpoint the experience pool (so a resume need not refill it)
     env_id: str = "swarm_mj/RoundUp-v0"
     checkpoint_every: int = 10_000  # env steps
@@ -107,9 +110,12 @@ class TrainConfig:
                               ("dagger", DaggerConfig)):
             if not isinstance(getattr(self, name), section):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be a {section.__name__}")
-        for name in ("total_steps", "num_envs", "checkpoint_every", "eval_episodes", "log_every", "torch_threads",
+        for name in ("total_steps", "num_envs", "num_worlds", "checkpoint_every", "eval_episodes", "log_every", "torch_threads",
                      "push_every", "worker_steps"):
             check_positive(name, getattr(self, name), integer=True)
+        if self.num_envs > 1 and self.num_worlds > 1:
+            raise ValueError(f"num_envs={self.num_envs!r} with num_worlds={self.num_worlds!r} is not allowed; choose "
+                             "one: num_worlds batches worlds in one process, num_envs runs one per process")
         if not isinstance(self.eval_every, int) or self.eval_every < 0:
             raise ValueError(f"eval_every={self.eval_every!r} is not allowed; it must be a non-negative integer")
         if not isinstance(self.workers, int) or isinstance(self.workers, bool) or self.workers < 0:
@@ -142,6 +148,11 @@ class TrainConfig:
     @property
     def obs(self) -> str:
         return self.env.observation
+
+    @property
+    def worlds(self) -> int:
+        """The vector env's width: worlds flown side by side in one loop (or one worker)."""
+        return self.num_envs * self.num_worlds
 
     @property
     def off_policy(self) -> bool:

@@ -1,4 +1,4 @@
-"""A rollout worker: its own worlds (a vector env of TrainConfig.num_envs, cameras included) flown with a
+"""A rollout worker: its own worlds (a vector env of TrainConfig.worlds, cameras included) flown with a
 copy of the learner's actor, returning what the learner's pool would have been written in chunks.
 
 The worker runs the same acting code as the in-process loop (an OffPolicyLearner's `explore`: uniform
@@ -63,7 +63,7 @@ class RolloutWorker:
         self.index = index
         self.incarnation = uuid.uuid4().hex
         self.envs = make_envs(cfg)
-        k, n = cfg.num_envs, int(self.envs.single_action_space.shape[0])
+        k, n = cfg.worlds, int(self.envs.single_action_space.shape[0])
         self.streams = index * k * n + np.arange(k * n)
         self.outbox = Outbox(int(self.streams[0]))
         self.learner = build_one(cfg, self.envs.single_observation_space, self.envs.single_action_space,
