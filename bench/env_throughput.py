@@ -77,21 +77,20 @@ BATCHED = [
 ]
 
 
-def bare_physics(observation: str, dynamics: str, extra: dict | None, steps: int) -> float:
-    env = gym.make(swarm_mj.ENV_ID, observation="state", dynamics=dynamics, **_no_cameras(extra))
+def reference_rates(observation: str, dynamics: str, extra: dict | None, steps: int) -> dict[str, float]:
+    """bench/references.py's bare limits for one world of this env: physics, and with cameras the
+    render loops of the same frames on the env's model and on the plain scene."""
+    env = gym.make(swarm_mj.ENV_ID, observation=observation, dynamics=dynamics, **(extra or {}))
     env.reset(seed=0)
-    rate = references(env, steps // 10)["bare_physics_steps_per_s"]
+    refs = references(env, max(50, steps // 10))
     env.close()
-    return rate
-
-
-def _no_cameras(extra: dict | None) -> dict:
-    return {k: v for k, v in (extra or {}).items() if k not in ("camera_size", "num_cameras", "camera_fovy_deg")}
+    return refs
 
 
 def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, worlds: int, steps: int) -> dict:
-    """Random actions in B worlds, SAME_STEP autoreset (as train.py --num-worlds), beside bare physics."""
-    before = bare_physics(observation, dynamics, extra, steps)
+    """Random actions in B worlds, SAME_STEP autoreset (as train.py --num-worlds), beside the bare limits
+    measured right before and after (their mean)."""
+    before = reference_rates(observation, dynamics, extra, steps)
     envs = gym.make_vec(swarm_mj.ENV_ID, num_envs=worlds, vectorization_mode="vector_entry_point",
                         autoreset_mode=AutoresetMode.SAME_STEP, observation=observation, dynamics=dynamics,
                         **(extra or {}))
@@ -106,9 +105,13 @@ def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, 
         envs.step(actions[i % 64])
     rate = calls * worlds / (time.perf_counter() - start)
     envs.close()
-    bare = 0.5 * (before + bare_physics(observation, dynamics, extra, steps))
-    out = {"observation": observation, "dynamics": dynamics, "worlds": worlds, "world_steps_per_s": round(rate, 1),
-           "bare_physics_steps_per_s": round(bare, 1), "cost_vs_bare_physics": round(bare / rate, 2)}
+    after = reference_rates(observation, dynamics, extra, steps)
+    out = {"observation": observation, "dynamics": dynamics, "worlds": worlds, "world_steps_per_s": round(rate, 1)}
+    for name in before:
+        ref = 0.5 * (before[name] + after[name])
+        out[name] = round(ref, 1)
+        out[name.replace("_steps_per_s", "_ratio")] = round(rate / ref, 3)  # 1.0: the bare limit itself
+    out["cost_vs_bare_physics"] = round(out["bare_physics_steps_per_s"] / rate, 2)  # per world-step
     out.update({k: list(v) if isinstance(v, tuple) else v for k, v in (extra or {}).items()})
     return out
 
