@@ -36,8 +36,9 @@ def pool_rows(pool) -> dict[str, np.ndarray]:
     return {k: v[: len(pool)] for k, v in pool.state_dict().items() if k != "_meta"}
 
 
-def test_a_workers_chunk_is_what_the_in_process_loop_writes_to_its_pool():
-    cfg = small(num_envs=2)
+@pytest.mark.parametrize("width", [dict(num_envs=2), dict(num_worlds=2)])
+def test_a_workers_chunk_is_what_the_in_process_loop_writes_to_its_pool(width):
+    cfg = small(**width)
     worker = RolloutWorker(cfg.to_dict(), index=0)
     worker.start(123)
     chunk = worker.collect(60)
