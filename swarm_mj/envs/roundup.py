@@ -61,7 +61,7 @@ class RoundUpEnv(gym.Env):
 
     @property
     def target_velocity(self) -> np.ndarray:
-        return self.sim.target_velocity.copy()
+        return self.sim.target_velocity
 
     @property
     def crashed(self) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""MuJoCo simulator layer: scene composition, dynamics, physics accessors, cameras.
+"""MuJoCo simulator layer: scene composition, dynamics, physics accessors, batched worlds, cameras.
 
 MUJOCO_GL must be chosen before mujoco/dm_control open a GL backend. On a Linux machine without a
 display, headless EGL is the default; a caller that exported another backend keeps it, and machines
@@ -17,6 +17,6 @@ from swarm_mj.sim.gl import load_llvm_bundlers  # noqa: E402
 load_llvm_bundlers()
 
 from swarm_mj.sim.arena import build_mjcf, build_model  # noqa: E402
-from swarm_mj.sim.simulator import Simulator  # noqa: E402
+from swarm_mj.sim.simulator import BatchSimulator, Simulator  # noqa: E402
 
-__all__ = ["Simulator", "build_mjcf", "build_model"]
+__all__ = ["BatchSimulator", "Simulator", "build_mjcf", "build_model"]

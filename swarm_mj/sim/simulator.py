@@ -97,17 +97,18 @@ class Simulator:
     def set_target(self, xy, velocity_xy=(0.0, 0.0)) -> None:
         self.batch.set_target(0, xy, velocity_xy)
 
+    # Copies, as before the batch: a caller may keep or change what it reads.
     @property
     def positions(self) -> np.ndarray:
-        return self.batch.positions[0]
+        return self.batch.positions[0].copy()
 
     @property
     def velocities(self) -> np.ndarray:
-        return self.batch.velocities[0]
+        return self.batch.velocities[0].copy()
 
     @property
     def yaw(self) -> np.ndarray:
-        return self.batch.yaw[0]
+        return self.batch.yaw[0].copy()
 
     @property
     def specific_thrust(self) -> np.ndarray:
@@ -129,7 +130,7 @@ class Simulator:
 
     @property
     def target_velocity(self) -> np.ndarray:
-        return self.batch.target_velocity[0]
+        return self.batch.target_velocity[0].copy()
 
     @property
     def time(self) -> float:
