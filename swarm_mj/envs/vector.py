@@ -106,12 +106,12 @@ class RoundUpVectorEnv(gym.vector.VectorEnv):
 
     def _reset_into(self, obs: dict, info: dict, worlds: np.ndarray) -> tuple[dict, dict]:
         """Reset the listed worlds on their own generators (without options, as SyncVectorEnv's autoreset)
-        and write their first obs and info in place."""
+        and write their first obs and info over their rows. The step's arrays are fresh ones (final_obs
+        and final_info hold copies), so they are written in place."""
         new_obs, new_info = self.batch.reset(worlds, self._rngs)
-        obs = {key: value.copy() for key, value in obs.items()}
-        for key in obs:
-            obs[key][worlds] = new_obs[key]
-        return obs, _write_rows(info, new_info, worlds)
+        _write_rows(obs, new_obs, worlds)
+        _write_rows(info, new_info, worlds)
+        return obs, info
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -129,12 +129,9 @@ class RoundUpVectorEnv(gym.vector.VectorEnv):
         self._overview = None
 
 
-def _write_rows(info: dict, rows: dict, worlds: np.ndarray) -> dict:
-    out = {}
-    for key, value in info.items():
+def _write_rows(batched: dict, rows: dict, worlds: np.ndarray) -> None:
+    for key, value in batched.items():
         if isinstance(value, dict):
-            out[key] = _write_rows(value, rows[key], worlds)
+            _write_rows(value, rows[key], worlds)
         else:
-            out[key] = value.copy()
-            out[key][worlds] = rows[key]
-    return out
+            value[worlds] = rows[key]

@@ -48,7 +48,7 @@ class BatchSimulator:
         self.obstacle_xy[w] = phys.obstacle_xy()
         self.set_target(w, target_xy, np.zeros(2))
         self.dynamics.reset(w, drone_xy, heading)  # ends with mj_forward: contacts of the start pose
-        self.contacts[:, w] = self.worlds.contacts()[:, w]
+        self.contacts[:, w] = phys.contacts()  # this world's only
         self.specific_thrust[w] = GRAVITY
         self._read_state()
 

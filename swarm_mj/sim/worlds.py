@@ -46,10 +46,6 @@ class Worlds:
         for data in self.datas:
             mujoco.mj_step(self.model, data, nstep)
 
-    def forward(self) -> None:
-        for data in self.datas:
-            mujoco.mj_forward(self.model, data)
-
     def pose(self) -> None:
         """Bodies, geoms, cameras and lights where qpos puts them: all that rendering and readers of
         data.xpos need after mj_step, without mj_forward's collision and dynamics (the next mj_step
