@@ -15,7 +15,7 @@ import time
 import mujoco
 import numpy as np
 
-from swarm_mj.sim.cameras import DroneCameras, drone_camera_ids
+from swarm_mj.sim.cameras import DroneCameras, drone_camera_ids, drone_view_option
 from swarm_mj.sim.gl import gl_context
 
 
@@ -42,8 +42,7 @@ def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray,
     bw, bh = (ring * w, rows * h) if tiled else (w, h)
     context = gl_context(bw, bh)
     con = DroneCameras._context(model, bw, bh)  # an off-screen buffer of just this size, as the env's
-    scene, option = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom)), mujoco.MjvOption()
-    option.geomgroup[:] = (1, 1, 0, 0, 0, 0)
+    scene, option = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom)), drone_view_option()
     cams = []
     for cid in np.ravel(cam_ids):
         cam = mujoco.MjvCamera()

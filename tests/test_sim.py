@@ -10,7 +10,7 @@ import pytest  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.constants import GRAVITY  # noqa: E402
 from swarm_mj.sim import Simulator  # noqa: E402
-from swarm_mj.sim.cameras import DroneCameras, OverviewRenderer  # noqa: E402
+from swarm_mj.sim.cameras import DroneCameras, OverviewRenderer, drone_view_option  # noqa: E402
 
 FAR_OBSTACLES = np.array([[-18.0, 8.0], [-18.0, -18.0], [8.0, -18.0], [8.0, 8.0]])
 SPREAD = np.array([[0.0, 0.0], [0.0, 4.0], [0.0, -4.0], [-4.0, 4.0], [-4.0, -4.0]])
@@ -261,8 +261,7 @@ def test_depth_conversion_matches_mujoco_renderer(point):
     renderer = mujoco.Renderer(point.model, 64, 64)
     try:
         ours = cams.render_metric_depth(point.data)[0]
-        option = mujoco.MjvOption()
-        option.geomgroup[:] = (1, 1, 0, 0, 0, 0)  # what the drone cameras draw
+        option = drone_view_option()  # what the drone cameras draw
         renderer.enable_depth_rendering()
         renderer.update_scene(point.data, camera="uav_0/eye", scene_option=option)
         reference = renderer.render()
@@ -286,8 +285,7 @@ def test_every_drone_and_ring_camera_tile_matches_mujoco_renderer():
     renderer = mujoco.Renderer(sim.model, 40, 40)
     try:
         ours = cams.render_metric_depth(sim.data)
-        option = mujoco.MjvOption()
-        option.geomgroup[:] = (1, 1, 0, 0, 0, 0)
+        option = drone_view_option()
         renderer.enable_depth_rendering()
         for i, row in enumerate(cams.cam_ids):
             for k, cam in enumerate(row):

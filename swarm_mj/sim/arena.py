@@ -76,6 +76,10 @@ def _attach_drones(root: mjcf.RootElement, cfg: EnvConfig) -> None:
         if cfg.visible_hulls:  # group 1: drawn by the drones' cameras and the overview alike
             hull = drone.find("geom", "hull")
             hull.group, hull.rgba = 1, HULL_RGBA
+            # The opaque 0.25 m sphere hides the airframe (its farthest vertex is 0.24 m out; a rotor tip
+            # grazes the tessellated sphere's edge in about one pixel of a million): the mesh would cost
+            # every camera a draw call for nothing.
+            drone.find("geom", "airframe").remove()
         # MuJoCo allows a free joint only on a top-level body, and attach() nests the drone's root
         # body under an attachment frame; so the joint moves from the airframe onto that frame.
         drone.find("joint", "root").remove()

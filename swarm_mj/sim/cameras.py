@@ -35,6 +35,16 @@ def drone_camera_ids(model: mujoco.MjModel) -> np.ndarray:
     return np.array(ids, dtype=int).reshape(len(ids), ring)
 
 
+def drone_view_option() -> mujoco.MjvOption:
+    """What the drones' cameras draw: geom groups 0 and 1 (group 2 is the overview's: borders, pole) and
+    no sites. Sites are invisible specks (5 mm) at these image sizes, yet each is a tessellated sphere:
+    five per drone doubled the render loop's cost."""
+    option = mujoco.MjvOption()
+    option.geomgroup[:] = (1, 1, 0, 0, 0, 0)
+    option.sitegroup[:] = 0
+    return option
+
+
 def depth_to_metres(buffer: np.ndarray, model: mujoco.MjModel) -> np.ndarray:
     """Metric distance along the optical axis from MuJoCo's reversed-Z depth buffer (mjDEPTH_ZEROFAR).
 
@@ -73,8 +83,7 @@ class DroneCameras:
         self._con = self._context(model, width, height)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reversed Z: precise far away
         self._scene = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom))
-        self._option = mujoco.MjvOption()
-        self._option.geomgroup[:] = (1, 1, 0, 0, 0, 0)  # group 2: overview-only (borders, pole)
+        self._option = drone_view_option()
         self._cams = []
         for cid in self.cam_ids.ravel():  # drone-major, strip order within a drone
             cam = mujoco.MjvCamera()
