@@ -1,67 +1,145 @@
-"""What the drones' cameras would gain from coarser tessellation: the bare render loop of
-bench/references.py (the `pixels` preset's ring of three 40 x 40 cameras, every drone, colour + depth
-read back) on the env's model with `<quality numslices numstacks>` set for the rendering context only,
-rounds in alternating order, and the depth error each setting makes on a cylinder seen face-on.
-Writes JSON. Nothing here changes what the env renders.
+"""What the drones' cameras cost to draw, scene choice by scene choice: the `pixels` preset's ring of
+three 40 x 40 cameras on 5 drones, colour + depth of every camera each step, drawn by the env's own
+DroneCameras, in alternating rounds. Beside each rate, how many pixels it changes against what the env
+draws now, and the bare render loop of the plain scene (bench/references.py) in the same run. Writes JSON.
 
-    MUJOCO_GL=egl python bench/camera_quality.py [--rounds 2] [--steps 300]
+    MUJOCO_GL=egl python bench/camera_quality.py [--rounds 2] [--steps 200]
+
+Cases: `before` is what the cameras drew until sites were hidden (every drone's five 5 mm site spheres,
+and the airframe mesh inside the opaque hull); `sites_hidden` keeps the airframe; `now` is the env;
+`untextured_floor` (the checker's mean colour) and `stacks_4` (spheres of 4 stacks, cylinders keep their
+24 slices) are candidates measured, not adopted (BENCHMARKS.md says why).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import contextlib
 import os
 import statistics
 import sys
+import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
-from references import render_rate  # noqa: E402
+from references import plain_scene, render_rate  # noqa: E402
 
 import swarm_mj  # noqa: E402
 from swarm_mj.rl.presets import pixels  # noqa: E402
-from swarm_mj.sim.cameras import drone_camera_ids  # noqa: E402
+from swarm_mj.sim import arena  # noqa: E402
+from swarm_mj.sim.cameras import DroneCameras, drone_camera_ids  # noqa: E402
 
-CANDIDATES = [(24, 8), (24, 4), (16, 8), (16, 4), (12, 4)]  # (numslices, numstacks); (24, 8) is the arena's
+FLOOR_MEAN_RGB = (0.36, 0.39, 0.345)  # the mean of arena.xml's checker colours
+
+
+def model_with_airframe(cfg) -> mujoco.MjModel:
+    """The env's model as it was built before: hulls visible AND the airframe mesh kept inside them."""
+    model = arena.build_model(cfg.replace(visible_hulls=False))
+    for i in range(cfg.num_drones):
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{arena.drone_name(i)}/hull")
+        model.geom_group[g], model.geom_rgba[g] = 1, arena.HULL_RGBA
+    return model
+
+
+@contextlib.contextmanager
+def stacks(model: mujoco.MjModel, numstacks: int):
+    """The rendering context reads the quality when it is made: set it for that moment only."""
+    quality = model.vis.quality
+    saved = quality.numstacks
+    quality.numstacks = numstacks
+    try:
+        yield
+    finally:
+        quality.numstacks = saved
+
+
+def cameras_for(case: str, env_model: mujoco.MjModel, old_model: mujoco.MjModel, cfg) -> DroneCameras:
+    model = old_model if case in ("before", "sites_hidden") else env_model
+    with stacks(model, 4 if case == "stacks_4" else model.vis.quality.numstacks):
+        cams = DroneCameras(model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max)
+    if case == "before":
+        cams._option.sitegroup[:] = (1, 1, 1, 0, 0, 0)  # MjvOption's default
+    if case == "untextured_floor":
+        cams._option.flags[mujoco.mjtVisFlag.mjVIS_TEXTURE] = 0
+        draw = cams._draw
+
+        def draw_untextured(data):  # the floor, scene geom 0, in the checker's mean colour
+            update = mujoco.mjv_updateScene
+
+            def update_then_colour(*args):
+                update(*args)
+                args[-1].geoms[0].rgba[:3] = FLOOR_MEAN_RGB
+            mujoco.mjv_updateScene = update_then_colour
+            try:
+                draw(data)
+            finally:
+                mujoco.mjv_updateScene = update
+        cams._draw = draw_untextured
+    return cams
+
+
+def rate_and_frames(cams: DroneCameras, data: mujoco.MjData, steps: int):
+    gray, depth = cams.render(data)
+    cams._gl.make_current()
+    start = time.perf_counter()
+    for _ in range(steps):
+        cams._draw(data)
+    return steps / (time.perf_counter() - start), gray, depth
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=2)
-    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--steps", type=int, default=200)
     args = parser.parse_args()
-    cfg = pixels().env_kwargs()
-    env = gym.make(swarm_mj.ENV_ID, **cfg)
+    env_kwargs = pixels().env_kwargs()
+    env = gym.make(swarm_mj.ENV_ID, **env_kwargs)
     env.reset(seed=0)
     for _ in range(10):
         env.step(np.zeros(env.action_space.shape, np.float32))
-    model, data = env.unwrapped.model, env.unwrapped.data
-    quality, ids = model.vis.quality, drone_camera_ids(model)
-    arena = (quality.numslices, quality.numstacks)
-    hw = tuple(cfg["camera_size"])
-    rates: dict[tuple[int, int], list[float]] = {c: [] for c in CANDIDATES}
+    u = env.unwrapped
+    cfg, model, data = u.config, u.model, u.data
+    old_model = model_with_airframe(cfg)
+    old_data = mujoco.MjData(old_model)
+    old_data.qpos[:], old_data.mocap_pos[:] = data.qpos, data.mocap_pos
+    mujoco.mj_forward(old_model, old_data)
+    ids = drone_camera_ids(model)
+    plain = mujoco.MjModel.from_xml_string(plain_scene(model, data, ids, u.obstacle_xy, cfg.obstacle_radius,
+                                                       cfg.obstacle_height))
+    plain_data = mujoco.MjData(plain)
+    mujoco.mj_forward(plain, plain_data)
+    cases = ["before", "sites_hidden", "now", "untextured_floor", "stacks_4"]
+    rates: dict[str, list[float]] = {c: [] for c in [*cases, "plain_scene"]}
+    frames = {}
     for r in range(args.rounds):
-        for cand in CANDIDATES if r % 2 == 0 else CANDIDATES[::-1]:
-            quality.numslices, quality.numstacks = cand
-            try:  # the context reads the quality when it is made, as DroneCameras' would
-                rates[cand].append(render_rate(model, data, ids, hw, args.steps))
-            finally:
-                quality.numslices, quality.numstacks = arena
-    base = statistics.median(rates[arena])
-    radius = env.unwrapped.config.obstacle_radius
-    results = [{"numslices": s, "numstacks": k, "env_steps_per_s": round(statistics.median(v), 1),
-                "runs": [round(x, 1) for x in v], "ratio_to_arena": round(statistics.median(v) / base, 3),
-                # a flat face of an s-gon lies inside the cylinder by up to r (1 - cos(pi / s))
-                "cylinder_depth_error_m": round(radius * (1 - math.cos(math.pi / s)), 4)}
-               for (s, k), v in rates.items()]
+        for case in cases if r % 2 == 0 else cases[::-1]:
+            cams = cameras_for(case, model, old_model, cfg)
+            rate, gray, depth = rate_and_frames(cams, old_data if case in ("before", "sites_hidden") else data, args.steps)
+            cams.close()
+            rates[case].append(rate)
+            frames[case] = gray, depth
+        rates["plain_scene"].append(render_rate(plain, plain_data, np.arange(plain.ncam).reshape(ids.shape),
+                                                cfg.gray_hw, args.steps))
+    now = statistics.median(rates["now"])
+    gray_now, depth_now = frames["now"]
+    results = []
+    for case, runs in rates.items():
+        row = {"case": case, "render_steps_per_s": round(statistics.median(runs), 1), "runs": [round(x, 1) for x in runs],
+               "ratio_to_now": round(statistics.median(runs) / now, 3)}
+        if case in frames:
+            gray, depth = frames[case]
+            row |= {"gray_pixels_changed": round(float(np.mean(gray != gray_now)), 5),
+                    "depth_pixels_changed": round(float(np.mean(depth != depth_now)), 5)}
+        results.append(row)
     env.close()
-    emit({"benchmark": "camera_quality", "cameras": "ring of 3, 40 x 40, 5 drones", "results": results})
+    emit({"benchmark": "camera_quality", "cameras": "ring of 3, 40 x 40, 5 drones, hulls visible",
+          "now_of_plain_scene": round(now / statistics.median(rates["plain_scene"]), 3), "results": results})
 
 
 if __name__ == "__main__":

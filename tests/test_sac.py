@@ -121,12 +121,18 @@ def test_eval_mode_is_deterministic_and_sampling_is_not():
     assert not np.array_equal(agent.act(obs), agent.act(obs))
 
 
-def test_random_shift_is_an_integer_crop_of_the_replicate_padded_image():
-    x = torch.randint(0, 255, (8, 2, 20, 20), dtype=torch.uint8)
-    y = random_shift(x, pad=4)
-    padded = torch.nn.functional.pad(x.float(), (4, 4, 4, 4), mode="replicate")
-    for i in range(8):
-        assert any(torch.equal(y[i].float(), padded[i, :, a:a + 20, b:b + 20]) for a in range(9) for b in range(9))
+@pytest.mark.parametrize("channels, dtype", [(2, torch.uint8), (3, torch.uint8), (2, torch.float32)])
+def test_random_shift_is_an_integer_crop_of_the_replicate_padded_image(channels, dtype):
+    """Every image is one crop of its padded self, whichever way its channels pack (2 bytes as one
+    int16, 3 bytes gathered as a trailing axis, 2 floats as one int64), from either memory layout."""
+    x = (torch.rand(8, 20, 24, channels) * 255).to(dtype).permute(0, 3, 1, 2)  # channels-last, as the encoder's
+    for images in (x, x.contiguous()):
+        y = random_shift(images, pad=4)
+        assert y.shape == images.shape and y.dtype == dtype
+        padded = torch.nn.functional.pad(images.float(), (4, 4, 4, 4), mode="replicate")
+        crops = [[padded[i, :, a:a + 20, b:b + 24] for a in range(9) for b in range(9)] for i in range(8)]
+        shifts = [next(k for k, crop in enumerate(crops[i]) if torch.equal(y[i].float(), crop)) for i in range(8)]
+        assert len(set(shifts)) > 1  # a shift of its own per image, not one for the batch
 
 
 def test_action_space_other_than_unit_box_is_refused():

@@ -78,16 +78,25 @@ class Critic(nn.Module):
         return x.squeeze(-1)
 
 
+_PACKED = {2: torch.int16, 4: torch.int32, 8: torch.int64}  # a pixel's channels, by bytes, as one integer
+
+
 def random_shift(x: torch.Tensor, pad: int = 4) -> torch.Tensor:
     """DrQ augmentation: replicate-pad by `pad`, crop back at a random integer offset per image.
-    Written as two gathers with clamped row and column indices (clamping IS replicate padding):
-    ~10x cheaper on CPU than F.pad + grid_sample or advanced indexing, and it works on uint8."""
+    One gather of whole pixels with clamped row and column indices (clamping IS replicate padding):
+    a pixel's channels (gray+depth, 2 bytes) move as one int16, so the gather moves n h w elements
+    rather than n c h w, about 2x cheaper on CPU than gathering per channel and ~10x than grid_sample.
+    Returns (n, c, h, w), channels-last in memory."""
     n, c, h, w = x.shape
     shift = torch.randint(-pad, pad + 1, (n, 2), device=x.device)
     rows = (torch.arange(h, device=x.device) + shift[:, :1]).clamp_(0, h - 1)  # (n, h)
     cols = (torch.arange(w, device=x.device) + shift[:, 1:]).clamp_(0, w - 1)  # (n, w)
-    x = x.gather(2, rows[:, None, :, None].expand(n, c, h, w))
-    return x.gather(3, cols[:, None, None, :].expand(n, c, h, w))
+    flat = (torch.arange(n, device=x.device)[:, None, None] * (h * w) + rows[:, :, None] * w + cols[:, None, :])
+    pixels = x.permute(0, 2, 3, 1).contiguous()  # (n, h, w, c): free for the encoder's channels-last stack
+    packed = _PACKED.get(c * x.element_size())
+    if packed is None:  # channels that do not fill one integer: gather them as a trailing axis
+        return pixels.view(n * h * w, c)[flat].permute(0, 3, 1, 2)
+    return pixels.view(packed).view(-1)[flat].unsqueeze(-1).view(x.dtype).permute(0, 3, 1, 2)
 
 
 class PixelEncoder(nn.Module):

@@ -237,11 +237,12 @@ class Quadrotor:
         pins = self._freeze(active)
         self._pin(pins)
         self.ctrl.outer(accel, active, *worlds.state())
+        on = active.astype(float)  # a held drone's rotors are off
         for _ in range(0, self.substeps, self.ctrl_every):
             self._pin(pins)
             rotors, tau_z = self.ctrl.inner(*worlds.state())
-            rotors[~active] = 0.0
-            tau_z[~active] = 0.0
+            rotors *= on[..., None]
+            tau_z *= on
             worlds.set_controls(rotors, tau_z)
             worlds.step(self.ctrl_every)
             thrust_sum += rotors.sum(axis=-1)  # parallel rotor axes: ||sum of vectors|| = sum

@@ -141,11 +141,16 @@ class Physics:
     # --- contacts --------------------------------------------------------------------------------
     def contacts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per drone: touching (another drone, an obstacle, the floor) in the current data.contact."""
-        hit = np.zeros((4, self.n), dtype=bool)  # rows: drone, obstacle, floor, anything else (dropped)
         ncon = self.data.ncon
-        if ncon:
-            pairs = self.data.contact.geom[:ncon]  # (ncon,2)
+        hit = self.classify(self.data.contact.geom[:ncon], np.zeros(ncon, dtype=np.int64), 1)[:, 0]
+        return hit[0], hit[1], hit[2]
+
+    def classify(self, pairs: np.ndarray, world: np.ndarray, num_worlds: int) -> np.ndarray:
+        """(3, B, N) bool from contact geom pairs (K, 2) of any worlds of this model, `world` (K,) saying
+        whose: each drone touching (another drone, an obstacle, the floor)."""
+        hit = np.zeros((4, num_worlds, self.n), dtype=bool)  # rows: drone, obstacle, floor, anything else (dropped)
+        if len(pairs):
             drone, row = self.geom_drone[pairs], self.geom_row[pairs[:, ::-1]]  # each side's drone, other's kind
             mine = drone >= 0
-            hit[row[mine], drone[mine]] = True
-        return hit[0], hit[1], hit[2]
+            hit[row[mine], np.broadcast_to(world[:, None], drone.shape)[mine], drone[mine]] = True
+        return hit[:3]

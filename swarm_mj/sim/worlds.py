@@ -23,15 +23,18 @@ class Worlds:
         self.index = first  # the index arrays, the same for every world
         self._ctrl = np.zeros((num_worlds, model.nu))
         self._qpos, self._qvel = np.zeros((num_worlds, model.nq)), np.zeros((num_worlds, model.nv))
+        # Each MjData's arrays are views of memory it keeps for life: fetched once, they spare every
+        # step an attribute lookup per world and array (the bindings build a new view each time).
+        self._views = [(d.qpos, d.qvel, d.ctrl) for d in self.datas]
 
     # --- drones, all worlds -----------------------------------------------------------------------
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(B, N, 7) position and quaternion (w x y z) and (B, N, 6) world linear and body angular
         velocity of every drone, gathered in one pass over the worlds."""
         qpos, qvel = self._qpos, self._qvel
-        for w, data in enumerate(self.datas):
-            qpos[w] = data.qpos
-            qvel[w] = data.qvel
+        for w, (q, v, _) in enumerate(self._views):
+            qpos[w] = q
+            qvel[w] = v
         return qpos[:, self.index.qpos_adr], qvel[:, self.index.qvel_adr]
 
     def set_controls(self, rotors: np.ndarray, yaw_torque: np.ndarray) -> None:
@@ -39,8 +42,8 @@ class Worlds:
         ctrl = self._ctrl
         ctrl[:, self.index.rotor_ctrl] = rotors
         ctrl[:, self.index.yaw_ctrl] = yaw_torque
-        for data, row in zip(self.datas, ctrl):
-            data.ctrl[:] = row
+        for (_, _, data_ctrl), row in zip(self._views, ctrl):
+            data_ctrl[:] = row
 
     def step(self, nstep: int = 1) -> None:
         for data in self.datas:
@@ -55,9 +58,13 @@ class Worlds:
             mujoco.mj_camlight(self.model, data)
 
     def contacts(self) -> np.ndarray:
-        """(3, B, N) bool: each drone touching (another drone, an obstacle, the floor) in data.contact."""
-        hit = np.zeros((3, self.b, self.n), dtype=bool)
-        for w, (data, phys) in enumerate(zip(self.datas, self.physics)):
-            if data.ncon:  # most steps touch nothing: skip the classification
-                hit[:, w] = phys.contacts()
-        return hit
+        """(3, B, N) bool: each drone touching (another drone, an obstacle, the floor) in data.contact.
+        The contact pairs of every world are classified together, in one pass."""
+        pairs, world = [], []
+        for w, data in enumerate(self.datas):
+            if data.ncon:  # most steps touch nothing: nothing to read
+                pairs.append(data.contact.geom[:data.ncon])
+                world.append(np.full(data.ncon, w))
+        if not pairs:
+            return np.zeros((3, self.b, self.n), dtype=bool)
+        return self.index.classify(np.concatenate(pairs), np.concatenate(world), self.b)
