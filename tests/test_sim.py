@@ -323,6 +323,34 @@ def test_a_level_neighbour_is_seen_only_with_visible_hulls(visible_hulls, seen):
     assert (alone[0][:19] == 255).all()  # above the horizon nothing but sky: no own hull in view
 
 
+def test_drone_cameras_draw_no_sites():
+    """A site is no obstacle: blown up to a 1 m sphere on the drone ahead, it leaves the drones' depth
+    unchanged (it would cover the middle of the image if sites were drawn)."""
+    import mujoco
+
+    sim = make("point_mass", num_obstacles=0)
+    cams = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max)
+    far = np.array([[-15.0, 8.0], [-15.0, -8.0], [8.0, -15.0]])
+    imu = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_SITE, "uav_1/imu")
+    try:
+        sim.reset(np.vstack([[0.0, 0.0], [3.0, 0.0], far]), np.zeros((0, 2)), [8.0, 8.0], np.zeros(5))
+        _, small = cams.render(sim.data)
+        sim.model.site_size[imu] = 1.0
+        _, large = cams.render(sim.data)
+    finally:
+        cams.close()
+    np.testing.assert_array_equal(large, small)
+
+
+@pytest.mark.parametrize("visible_hulls", [False, True])
+def test_the_airframe_mesh_is_built_only_where_the_hull_does_not_hide_it(visible_hulls):
+
+    model = make("point_mass", visible_hulls=visible_hulls).model
+    names = {model.geom(g).name for g in range(model.ngeom)}
+    assert ("uav_0/airframe" in names) != visible_hulls
+    assert "uav_0/hull" in names
+
+
 def test_cameras_at_paper_sizes(point):
     point.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
     cams = DroneCameras(point.model, (540, 720), (224, 224), point.cfg.depth_max)
