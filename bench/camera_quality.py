@@ -59,28 +59,19 @@ def stacks(model: mujoco.MjModel, numstacks: int):
         quality.numstacks = saved
 
 
-def cameras_for(case: str, env_model: mujoco.MjModel, old_model: mujoco.MjModel, cfg) -> DroneCameras:
-    model = old_model if case in ("before", "sites_hidden") else env_model
+def untextured(model: mujoco.MjModel) -> None:
+    """The floor's material without its checker texture, in the checker's mean colour."""
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, "floor")
+    model.mat_texid[floor] = -1
+    model.mat_rgba[floor, :3] = FLOOR_MEAN_RGB
+
+
+def cameras_for(case: str, models: dict[str, mujoco.MjModel], cfg) -> DroneCameras:
+    model = models.get(case, models["now"])
     with stacks(model, 4 if case == "stacks_4" else model.vis.quality.numstacks):
         cams = DroneCameras(model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max)
     if case == "before":
         cams._option.sitegroup[:] = (1, 1, 1, 0, 0, 0)  # MjvOption's default
-    if case == "untextured_floor":
-        cams._option.flags[mujoco.mjtVisFlag.mjVIS_TEXTURE] = 0
-        draw = cams._draw
-
-        def draw_untextured(data):  # the floor, scene geom 0, in the checker's mean colour
-            update = mujoco.mjv_updateScene
-
-            def update_then_colour(*args):
-                update(*args)
-                args[-1].geoms[0].rgba[:3] = FLOOR_MEAN_RGB
-            mujoco.mjv_updateScene = update_then_colour
-            try:
-                draw(data)
-            finally:
-                mujoco.mjv_updateScene = update
-        cams._draw = draw_untextured
     return cams
 
 
@@ -105,10 +96,13 @@ def main() -> None:
         env.step(np.zeros(env.action_space.shape, np.float32))
     u = env.unwrapped
     cfg, model, data = u.config, u.model, u.data
-    old_model = model_with_airframe(cfg)
-    old_data = mujoco.MjData(old_model)
-    old_data.qpos[:], old_data.mocap_pos[:] = data.qpos, data.mocap_pos
-    mujoco.mj_forward(old_model, old_data)
+    old_model, plain_floor = model_with_airframe(cfg), arena.build_model(cfg)
+    untextured(plain_floor)
+    models = {"before": old_model, "sites_hidden": old_model, "now": model, "untextured_floor": plain_floor}
+    datas = {m: mujoco.MjData(m) for m in (old_model, plain_floor)} | {model: data}
+    for m, d in datas.items():  # every model in the env's state
+        d.qpos[:], d.mocap_pos[:] = data.qpos, data.mocap_pos
+        mujoco.mj_forward(m, d)
     ids = drone_camera_ids(model)
     plain = mujoco.MjModel.from_xml_string(plain_scene(model, data, ids, u.obstacle_xy, cfg.obstacle_radius,
                                                        cfg.obstacle_height))
@@ -119,8 +113,8 @@ def main() -> None:
     frames = {}
     for r in range(args.rounds):
         for case in cases if r % 2 == 0 else cases[::-1]:
-            cams = cameras_for(case, model, old_model, cfg)
-            rate, gray, depth = rate_and_frames(cams, old_data if case in ("before", "sites_hidden") else data, args.steps)
+            cams = cameras_for(case, models, cfg)
+            rate, gray, depth = rate_and_frames(cams, datas[cams.model], args.steps)
             cams.close()
             rates[case].append(rate)
             frames[case] = gray, depth
