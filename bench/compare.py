@@ -21,6 +21,7 @@ refilled), and an evaluation whose report.json is newer than all its policies is
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -38,8 +39,10 @@ sys.path.insert(0, os.path.dirname(__file__))
 from compare_report import write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
-from swarm_mj.config import LAYOUTS, check_positive  # noqa: E402
+from swarm_mj.config import LAYOUTS, EnvConfig, check_positive  # noqa: E402
+from swarm_mj.rl import presets  # noqa: E402
 from swarm_mj.rl.legacy import nest_flat_config  # noqa: E402
+from swarm_mj.rl.offpolicy import OffPolicyConfig  # noqa: E402
 from swarm_mj.rl.sweep import pending, train_on_ray  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
@@ -70,6 +73,9 @@ class CompareConfig:
     gamma: float | None = None
     lr: float | None = None  # actor, critic and (SAC) alpha learning rates
     batch_size: int | None = None  # SAC/DDPG batch, PPO minibatch
+    recipe: bool = False
+    """the `state` preset's knobs where they apply (recipe_sections) instead of the paper's: its env (near
+    starts, neighbour velocities) for every method, its learner for SAC and DDPG, its discount for PPO."""
 
     def __post_init__(self) -> None:
         check_positive("jobs", self.jobs, integer=True)
@@ -108,6 +114,21 @@ def plan(cfg: CompareConfig) -> list[Method]:
     return methods
 
 
+def changed(config, default) -> dict:
+    """The fields of a config dataclass that differ from its defaults."""
+    return {f.name: getattr(config, f.name) for f in dataclasses.fields(config)
+            if getattr(config, f.name) != getattr(default, f.name)}
+
+
+def recipe_sections(algo: str) -> dict:
+    """The state preset's knobs, by the section they apply to. PPO takes its discount only: the learning
+    rates and batch were tuned for the off-policy critic, and warm-up and mirrored replay are replay-pool
+    knobs (a mirrored sample would be off-policy for PPO's ratio)."""
+    recipe = presets.state()
+    learner = {"ppo": {"gamma": recipe.agent.gamma}} if algo == "ppo" else {"agent": changed(recipe.agent, OffPolicyConfig())}
+    return {"env": changed(recipe.env, EnvConfig()), **learner, "torch_threads": recipe.torch_threads}
+
+
 def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
     extra = {} if cfg.learning_starts is None else {"learning_starts": cfg.learning_starts}
     if cfg.gamma is not None:
@@ -120,7 +141,11 @@ def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
     flat = dict(algo=m.algo, pool=m.pool, scenario=m.scenario, obs=m.obs, dynamics=cfg.dynamics,
                 total_steps=cfg.total_steps, seed=seed, max_steps=cfg.max_steps, num_envs=cfg.num_envs,
                 checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
-    return TrainConfig.from_dict(nest_flat_config(flat, defaults={}))
+    nested = nest_flat_config(flat, defaults={})
+    if cfg.recipe:  # the recipe under the flags: --gamma, --lr and --batch-size still override it
+        recipe = recipe_sections(m.algo)
+        nested = recipe | {k: recipe[k] | v if isinstance(v, dict) and k in recipe else v for k, v in nested.items()}
+    return TrainConfig.from_dict(nested)
 
 
 def pending_runs(cfg: CompareConfig, methods: list[Method]) -> list[TrainConfig]:

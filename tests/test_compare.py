@@ -37,3 +37,20 @@ def test_with_jobs_the_runs_train_as_ray_tasks(tmp_path):
     for seed in (0, 1):
         assert trained_steps(methods[0].run_dir(tmp_path, seed)) == 200
     assert compare.pending_runs(cfg, methods) == []
+
+
+def test_the_recipe_trains_each_method_with_the_state_presets_knobs_that_apply_to_it():
+    from swarm_mj.rl import presets
+
+    recipe = presets.state()
+    cfg = compare.CompareConfig(recipe=True, dynamics="quadrotor")
+    sac, ppo = (compare.train_config(cfg, compare.Method(algo, "dynamic"), 0) for algo in ("sac", "ppo"))
+    assert sac.agent == recipe.agent and sac.env.scenario == "dynamic" and sac.env.dynamics == "quadrotor"
+    for run in (sac, ppo):
+        assert run.env.approach_range == recipe.env.approach_range and run.env.neighbour_velocities
+    assert ppo.ppo.gamma == recipe.agent.gamma and ppo.ppo.actor_lr == compare.TrainConfig().ppo.actor_lr
+    assert not ppo.agent.mirror  # mirrored replay is an off-policy knob
+    paper = compare.train_config(compare.CompareConfig(), compare.Method("sac", "static"), 0)
+    assert not paper.agent.mirror and paper.env.approach_range != recipe.env.approach_range
+    overridden = compare.train_config(compare.CompareConfig(recipe=True, gamma=0.95), compare.Method("sac", "static"), 0)
+    assert overridden.agent.gamma == 0.95 and overridden.agent.mirror  # a flag still wins over the recipe
