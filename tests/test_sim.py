@@ -155,6 +155,18 @@ def test_frozen_drone_stays_put(dynamics):
     assert np.all(np.linalg.norm(sim.positions[active] - held[active], axis=1) > 0.5)
 
 
+@pytest.mark.parametrize("dynamics", ["quadrotor", "point_mass"])
+def test_a_reset_releases_the_drones_held_in_the_last_episode(dynamics):
+    sim, fresh = make(dynamics), make(dynamics)
+    sim.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    run(sim, [1.0, 0.5], 10, np.array([True, False, True, True, False]))  # drones 1 and 4 held
+    start = SPREAD + [2.0, -1.0]
+    for s in (sim, fresh):
+        s.reset(start, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+        run(s, [1.0, 0.5], 20, np.ones(5, dtype=bool))
+    np.testing.assert_allclose(sim.positions, fresh.positions, atol=1e-9)  # flown like any new episode
+
+
 def test_obstacles_and_target_placement(point):
     obstacles = np.array([[-10.0, -3.0], [2.0, 2.0], [-15.0, 5.0], [5.0, -15.0]])
     point.reset(SPREAD, obstacles, [1.0, -2.0], np.zeros(5))

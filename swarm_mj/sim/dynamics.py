@@ -191,6 +191,7 @@ class Quadrotor:
         self.hold_qpos = np.zeros((worlds.b, worlds.n, 7))
         self.was_active = np.ones((worlds.b, worlds.n), dtype=bool)
         self.hover_force = worlds.index.mass * GRAVITY  # gravity compensation of a held drone
+        self._pins: list[tuple] | None = None  # _freeze's last answer, kept while `active` stays the same
 
     def reset(self, w: int, drone_xy: np.ndarray, heading: np.ndarray) -> None:
         phys = self.worlds.physics[w]
@@ -201,12 +202,15 @@ class Quadrotor:
         phys.data.ctrl[phys.yaw_ctrl] = 0.0
         self.ctrl.reset(w, heading)
         self.was_active[w] = True
+        self._pins = None  # world w holds nobody any more
         mujoco.mj_forward(phys.model, phys.data)
 
     def _freeze(self, active: np.ndarray) -> list[tuple]:
         """Crashed drones: snapshot where they stopped (once, at the crash), and make them weightless.
-        Returns what `_pin` writes back every substep: (physics, qpos addresses, qvel addresses, pose)
+        Returns what `_pin` writes back every substep: (qpos, qvel, their addresses, the pose)
         of each world with a held drone; nothing at all while every drone flies."""
+        if self._pins is not None and np.array_equal(active, self.was_active):
+            return self._pins  # nobody crashed or restarted since the last step
         newly = self.was_active & ~active
         if newly.any():
             qpos = self.worlds.state()[0]
@@ -216,38 +220,40 @@ class Quadrotor:
                 phys.data.xfrc_applied[phys.drone_core[i], 2] = self.hover_force[i]
         self.was_active = active.copy()
         frozen = ~active
-        pins = []
+        self._pins = []
         for w in np.flatnonzero(frozen.any(axis=1)):
-            phys, held = self.worlds.physics[w], frozen[w]
-            pins.append((phys.data, phys.qpos_adr[held], phys.qvel_adr[held], self.hold_qpos[w, held]))
-        return pins
+            (qpos, qvel, _), phys, held = self.worlds.views[w], self.worlds.physics[w], frozen[w]
+            self._pins.append((qpos, qvel, phys.qpos_adr[held], phys.qvel_adr[held], self.hold_qpos[w, held]))
+        return self._pins
 
     @staticmethod
     def _pin(pins: list[tuple]) -> None:
-        for data, qpos_adr, qvel_adr, pose in pins:
-            data.qpos[qpos_adr] = pose
-            data.qvel[qvel_adr] = 0.0
+        for qpos, qvel, qpos_adr, qvel_adr, pose in pins:
+            qpos[qpos_adr] = pose
+            qvel[qvel_adr] = 0.0
 
     def step(self, accel: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         worlds = self.worlds
         active = np.asarray(active, dtype=bool)
         thrust_sum = np.zeros(active.shape)
-        hits = np.zeros((3, *active.shape), dtype=bool)
+        touching = []  # every substep's contacts, classified once at the end
         ticks = 0
         pins = self._freeze(active)
         self._pin(pins)
-        self.ctrl.outer(accel, active, *worlds.state())
+        state = worlds.state()
+        self.ctrl.outer(accel, active, *state)
         on = active.astype(float)  # a held drone's rotors are off
-        for _ in range(0, self.substeps, self.ctrl_every):
-            self._pin(pins)
-            rotors, tau_z = self.ctrl.inner(*worlds.state())
+        for k in range(0, self.substeps, self.ctrl_every):
+            if k:  # held drones are pinned after every step: the state the next substep reads
+                state = worlds.state()
+            rotors, tau_z = self.ctrl.inner(*state)
             rotors *= on[..., None]
             tau_z *= on
             worlds.set_controls(rotors, tau_z)
             worlds.step(self.ctrl_every)
+            self._pin(pins)
             thrust_sum += rotors.sum(axis=-1)  # parallel rotor axes: ||sum of vectors|| = sum
-            hits |= worlds.contacts()
+            touching += worlds.touching()
             ticks += 1
-        self._pin(pins)
         worlds.pose()
-        return thrust_sum / (ticks * self.ctrl.mass), hits
+        return thrust_sum / (ticks * self.ctrl.mass), worlds.classify(touching)

@@ -148,9 +148,11 @@ class Physics:
     def classify(self, pairs: np.ndarray, world: np.ndarray, num_worlds: int) -> np.ndarray:
         """(3, B, N) bool from contact geom pairs (K, 2) of any worlds of this model, `world` (K,) saying
         whose: each drone touching (another drone, an obstacle, the floor)."""
-        hit = np.zeros((4, num_worlds, self.n), dtype=bool)  # rows: drone, obstacle, floor, anything else (dropped)
+        # Rows: drone, obstacle, floor, anything else (dropped). Each side of a pair is a drone (or not)
+        # touching the other side's kind: one flat index per side into (4, B, N).
+        hit = np.zeros(4 * num_worlds * self.n, dtype=bool)
         if len(pairs):
-            drone, row = self.geom_drone[pairs], self.geom_row[pairs[:, ::-1]]  # each side's drone, other's kind
-            mine = drone >= 0
-            hit[row[mine], np.broadcast_to(world[:, None], drone.shape)[mine], drone[mine]] = True
-        return hit[:3]
+            drone, row = self.geom_drone[pairs], self.geom_row[pairs[:, ::-1]]
+            flat = (row * num_worlds + world[:, None]) * self.n + drone
+            hit[flat[drone >= 0]] = True
+        return hit.reshape(4, num_worlds, self.n)[:3]

@@ -25,14 +25,14 @@ class Worlds:
         self._qpos, self._qvel = np.zeros((num_worlds, model.nq)), np.zeros((num_worlds, model.nv))
         # Each MjData's arrays are views of memory it keeps for life: fetched once, they spare every
         # step an attribute lookup per world and array (the bindings build a new view each time).
-        self._views = [(d.qpos, d.qvel, d.ctrl) for d in self.datas]
+        self.views = [(d.qpos, d.qvel, d.ctrl) for d in self.datas]
 
     # --- drones, all worlds -----------------------------------------------------------------------
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(B, N, 7) position and quaternion (w x y z) and (B, N, 6) world linear and body angular
         velocity of every drone, gathered in one pass over the worlds."""
         qpos, qvel = self._qpos, self._qvel
-        for w, (q, v, _) in enumerate(self._views):
+        for w, (q, v, _) in enumerate(self.views):
             qpos[w] = q
             qvel[w] = v
         return qpos[:, self.index.qpos_adr], qvel[:, self.index.qvel_adr]
@@ -42,7 +42,7 @@ class Worlds:
         ctrl = self._ctrl
         ctrl[:, self.index.rotor_ctrl] = rotors
         ctrl[:, self.index.yaw_ctrl] = yaw_torque
-        for (_, _, data_ctrl), row in zip(self._views, ctrl):
+        for (_, _, data_ctrl), row in zip(self.views, ctrl):
             data_ctrl[:] = row
 
     def step(self, nstep: int = 1) -> None:
@@ -57,14 +57,19 @@ class Worlds:
             mujoco.mj_kinematics(self.model, data)
             mujoco.mj_camlight(self.model, data)
 
-    def contacts(self) -> np.ndarray:
-        """(3, B, N) bool: each drone touching (another drone, an obstacle, the floor) in data.contact.
-        The contact pairs of every world are classified together, in one pass."""
-        pairs, world = [], []
-        for w, data in enumerate(self.datas):
-            if data.ncon:  # most steps touch nothing: nothing to read
-                pairs.append(data.contact.geom[:data.ncon])
-                world.append(np.full(data.ncon, w))
-        if not pairs:
+    def touching(self) -> list[tuple[int, np.ndarray]]:
+        """(world, a copy of its contact geom pairs (K, 2)) of every world touching anything now; most
+        steps touch nothing, so most worlds cost one read of ncon."""
+        return [(w, data.contact.geom[:data.ncon].copy()) for w, data in enumerate(self.datas) if data.ncon]
+
+    def classify(self, touching: list[tuple[int, np.ndarray]]) -> np.ndarray:
+        """(3, B, N) bool: each drone touching (another drone, an obstacle, the floor) in any of the
+        `touching()` lists given, all classified together in one pass."""
+        if not touching:
             return np.zeros((3, self.b, self.n), dtype=bool)
-        return self.index.classify(np.concatenate(pairs), np.concatenate(world), self.b)
+        world = np.repeat([w for w, _ in touching], [len(pairs) for _, pairs in touching])
+        return self.index.classify(np.concatenate([pairs for _, pairs in touching]), world, self.b)
+
+    def contacts(self) -> np.ndarray:
+        """classify() of the contacts now."""
+        return self.classify(self.touching())

@@ -111,12 +111,12 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
 
 
 def _obstacle_fits(p, placed, cfg: EnvConfig, drones, path) -> bool:
+    # Cheapest test first: most candidates fail one, and the rest need not be computed.
     r = cfg.obstacle_radius
-    gap_ok = all(np.linalg.norm(p - q) >= 2 * r + OBSTACLE_GAP for q in placed)
-    drones_ok = np.linalg.norm(drones - p, axis=1).min() >= r + DRONE_KEEPOUT + cfg.drone_radius
-    target_ok = np.linalg.norm(path - p, axis=1).min() >= r + cfg.d_goal + TARGET_KEEPOUT
-    inside = np.all(np.abs(p - cfg.region_center) <= cfg.region_half - r)
-    return bool(gap_ok and drones_ok and target_ok and inside)
+    return bool(np.all(np.abs(p - cfg.region_center) <= cfg.region_half - r)
+                and np.linalg.norm(drones - p, axis=1).min() >= r + DRONE_KEEPOUT + cfg.drone_radius
+                and np.linalg.norm(path - p, axis=1).min() >= r + cfg.d_goal + TARGET_KEEPOUT
+                and all(np.linalg.norm(p - q) >= 2 * r + OBSTACLE_GAP for q in placed))
 
 
 def _as_points(name: str, value, count: int | None) -> np.ndarray:

@@ -31,19 +31,19 @@ def angle_reward(heading_deg: np.ndarray, distance_to_target: np.ndarray, d_goal
 def avoid_reward(obstacle_clearance: np.ndarray) -> np.ndarray:
     """Eq. (15) over d_o, the clearance from the drone centre to the nearest cylinder surface."""
     d = np.asarray(obstacle_clearance, dtype=np.float64)
-    return np.select([d <= 1.2, d <= 1.5, d <= 2.2], [-100.0, -30.0, -20.0], 0.0)
+    return np.where(d <= 1.2, -100.0, np.where(d <= 1.5, -30.0, np.where(d <= 2.2, -20.0, 0.0)))
 
 
 def formation_reward(neighbor_distance: np.ndarray) -> np.ndarray:
     """Eq. (16) over d_u, the centre-to-centre distance to the nearest other drone."""
     d = np.asarray(neighbor_distance, dtype=np.float64)
-    return np.select([d <= 0.5, d <= 1.3, d <= 2.2], [-50.0, -8.0, -4.0], 0.0)
+    return np.where(d <= 0.5, -50.0, np.where(d <= 1.3, -8.0, np.where(d <= 2.2, -4.0, 0.0)))
 
 
 def speed_reward(speed: np.ndarray) -> np.ndarray:
     """Eq. (17) over the horizontal speed v_u; a hovering drone (v_u = 0) gets 0 like 0 < v_u <= 1.8."""
     v = np.asarray(speed, dtype=np.float64)
-    return np.select([v <= 1.8, v <= 2.2], [0.0, -2.0], -6.5)
+    return np.where(v <= 1.8, 0.0, np.where(v <= 2.2, -2.0, -6.5))
 
 
 def reward_terms(
