@@ -15,6 +15,7 @@ import sys
 import time
 
 import gymnasium as gym
+import numpy as np
 from gymnasium.vector import AutoresetMode
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -87,10 +88,12 @@ def reference_rates(observation: str, dynamics: str, extra: dict | None, steps: 
     return refs
 
 
-def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, worlds: int, steps: int) -> dict:
-    """Random actions in B worlds, SAME_STEP autoreset (as train.py --num-worlds), beside the bare limits
-    measured right before and after (their mean)."""
-    before = reference_rates(observation, dynamics, extra, steps)
+def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, worlds: int, steps: int,
+                           rounds: int = 4) -> dict:
+    """Random actions in B worlds, SAME_STEP autoreset (as train.py --num-worlds), in `rounds` chunks
+    with the bare limits measured before each chunk and after the last: these VMs' speed drifts within
+    a run, and the drift falls on the env and its references alike. Each limit is the mean of its
+    measurements."""
     envs = gym.make_vec(swarm_mj.ENV_ID, num_envs=worlds, vectorization_mode="vector_entry_point",
                         autoreset_mode=AutoresetMode.SAME_STEP, observation=observation, dynamics=dynamics,
                         **(extra or {}))
@@ -99,16 +102,20 @@ def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, 
     actions = [envs.action_space.sample() for _ in range(64)]
     for i in range(10):
         envs.step(actions[i])
-    calls = max(10, steps // worlds)
-    start = time.perf_counter()
-    for i in range(calls):
-        envs.step(actions[i % 64])
-    rate = calls * worlds / (time.perf_counter() - start)
+    chunk = max(10, steps // worlds // rounds)
+    refs, elapsed = [], 0.0
+    for r in range(rounds):
+        refs.append(reference_rates(observation, dynamics, extra, steps // rounds))
+        start = time.perf_counter()
+        for i in range(r * chunk, (r + 1) * chunk):
+            envs.step(actions[i % 64])
+        elapsed += time.perf_counter() - start
+    refs.append(reference_rates(observation, dynamics, extra, steps // rounds))
     envs.close()
-    after = reference_rates(observation, dynamics, extra, steps)
+    rate = rounds * chunk * worlds / elapsed
     out = {"observation": observation, "dynamics": dynamics, "worlds": worlds, "world_steps_per_s": round(rate, 1)}
-    for name in before:
-        ref = 0.5 * (before[name] + after[name])
+    for name in refs[0]:
+        ref = float(np.mean([r[name] for r in refs]))
         out[name] = round(ref, 1)
         out[name.replace("_steps_per_s", "_ratio")] = round(rate / ref, 3)  # 1.0: the bare limit itself
     out["cost_vs_bare_physics"] = round(out["bare_physics_steps_per_s"] / rate, 2)  # per world-step

@@ -149,8 +149,8 @@ class RoundUpBatch:
         cfg = self.config
         out = geometry.outside_region(self.sim.positions[..., :2], cfg.region_low, cfg.region_high)
         # One kind per crash, most specific first: an obstacle hit that also grazes a drone is an obstacle crash.
-        kind = np.select([obstacle_hit, drone_hit, floor_hit, out],
-                         [CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION], CRASH_NONE)
+        kind = np.where(obstacle_hit, CRASH_OBSTACLE, np.where(drone_hit, CRASH_DRONE, np.where(
+            floor_hit, CRASH_FLOOR, np.where(out, CRASH_REGION, CRASH_NONE))))
         new = was_active & (kind != CRASH_NONE)
         self.crash_kind[new] = kind[new]
         self.crashed |= new
@@ -165,7 +165,7 @@ class RoundUpBatch:
             "heading_deg": geometry.heading_angle_deg(vel, xy, target),
             "obstacle_clearance": geometry.obstacle_clearance(xy, sim.obstacle_xy[worlds], cfg.obstacle_radius),
             "neighbor_distance": geometry.neighbor_distance(xy),
-            "speed": np.linalg.norm(vel, axis=-1),
+            "speed": geometry.norm(vel),
         }
 
     def observe(self, worlds: np.ndarray, m: dict, rewards: np.ndarray, terms: dict, rounded_up: np.ndarray,

@@ -121,6 +121,8 @@ class QuadrotorController:
         self.accel = np.zeros((*shape, 2))  # outer-loop output: world horizontal m/s^2
         self.up = np.full(shape, GRAVITY)  # outer-loop output: vertical specific force
         self._err = np.zeros((*shape, 2))
+        self._ax, self._ay = np.zeros(shape), np.zeros(shape)
+        self._tilt_up, self._mass_up = self.tan_tilt * self.up, self.mass * self.up
 
     def reset(self, w: int, heading: np.ndarray) -> None:
         self.yaw_ref[w] = heading
@@ -148,6 +150,9 @@ class QuadrotorController:
         self.accel = a - excess[..., None] * vhat
         up = GRAVITY + self.W_ALT ** 2 * (cfg.altitude - qpos[..., 2]) - 2 * self.Z_ALT * self.W_ALT * qvel[..., 2]
         self.up = np.maximum(up, 0.2 * GRAVITY)
+        # What the inner loop reads of these every substep, computed once here.
+        self._ax, self._ay = self.accel[..., 0].copy(), self.accel[..., 1].copy()
+        self._tilt_up, self._mass_up = self.tan_tilt * self.up, self.mass * self.up
         self.yaw_ref = np.where(speed > TRAVEL_SPEED, np.arctan2(vel[..., 1], vel[..., 0]), self.yaw_ref)
 
     def inner(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -161,10 +166,10 @@ class QuadrotorController:
         pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
         yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
         # Command in the heading frame; tilt-limited so a sustained push never tips the airframe.
-        a, up = self.accel, self.up
+        ax, ay = self._ax, self._ay
         c, s = np.cos(yaw), np.sin(yaw)
-        fwd, left = c * a[..., 0] + s * a[..., 1], c * a[..., 1] - s * a[..., 0]
-        scale = np.minimum(1.0, self.tan_tilt * up / np.maximum(np.hypot(fwd, left), 1e-9)) / up
+        fwd, left = c * ax + s * ay, c * ay - s * ax
+        scale = np.minimum(1.0, self._tilt_up / np.maximum(np.hypot(fwd, left), 1e-9)) / self.up
         pitch_d = np.arctan(fwd * scale)
         err = self._err
         err[..., 0] = np.arctan(-left * scale * np.cos(pitch_d)) - roll  # exact for R = Rz Ry Rx
@@ -172,7 +177,7 @@ class QuadrotorController:
         tau = self.k_att * err - self.d_att * rates[..., :2]
         tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * rates[..., 2]
         m = self.mixer_t
-        rotors = ((self.mass * up / r_zz)[..., None] * m[0] + tau[..., 0, None] * m[1]
+        rotors = ((self._mass_up / r_zz)[..., None] * m[0] + tau[..., 0, None] * m[1]
                   + tau[..., 1, None] * m[2])
         # minimum/maximum rather than np.clip: same result, a third of the call overhead.
         rotors = np.minimum(np.maximum(rotors, self.rotor_lo), self.rotor_hi)

@@ -74,6 +74,11 @@ class Physics:
             self.geom_kind[_id(model, geom, obstacle_name(j))] = OBSTACLE
         self.geom_kind[_id(model, geom, "floor")] = FLOOR
         self.geom_row = np.array([3, 0, 1, 2])[self.geom_kind]  # kind -> row of contacts(): OTHER is row 3
+        # Contact pair (g1, g2) -> for each side, the flat index into (4, N) of "this side's drone touches
+        # the other side's kind", or 4N (a spare column) where this side is no drone.
+        code = np.where(self.geom_drone[:, None] >= 0, self.geom_row[None, :] * self.n + self.geom_drone[:, None],
+                        4 * self.n)  # [g, h]: g's drone touching h
+        self.pair_code = np.stack([code, code.T], axis=-1)  # (ngeom, ngeom, 2)
 
     # --- drones -----------------------------------------------------------------------------------
     @property
@@ -148,11 +153,6 @@ class Physics:
     def classify(self, pairs: np.ndarray, world: np.ndarray, num_worlds: int) -> np.ndarray:
         """(3, B, N) bool from contact geom pairs (K, 2) of any worlds of this model, `world` (K,) saying
         whose: each drone touching (another drone, an obstacle, the floor)."""
-        # Rows: drone, obstacle, floor, anything else (dropped). Each side of a pair is a drone (or not)
-        # touching the other side's kind: one flat index per side into (4, B, N).
-        hit = np.zeros(4 * num_worlds * self.n, dtype=bool)
-        if len(pairs):
-            drone, row = self.geom_drone[pairs], self.geom_row[pairs[:, ::-1]]
-            flat = (row * num_worlds + world[:, None]) * self.n + drone
-            hit[flat[drone >= 0]] = True
-        return hit.reshape(4, num_worlds, self.n)[:3]
+        hit = np.zeros((num_worlds, 4 * self.n + 1), dtype=bool)  # rows drone, obstacle, floor, other; spare
+        hit[world[:, None], self.pair_code[pairs[:, 0], pairs[:, 1]]] = True
+        return hit[:, :-1].reshape(num_worlds, 4, self.n).transpose(1, 0, 2)[:3]

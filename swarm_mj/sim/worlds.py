@@ -21,27 +21,33 @@ class Worlds:
         first = Physics(model, self.datas[0], num_drones, num_obstacles)
         self.physics = [first] + [first.with_data(d) for d in self.datas[1:]]
         self.index = first  # the index arrays, the same for every world
-        self._ctrl = np.zeros((num_worlds, model.nu))
-        self._qpos, self._qvel = np.zeros((num_worlds, model.nq)), np.zeros((num_worlds, model.nv))
+        self._check_packed(first)
         # Each MjData's arrays are views of memory it keeps for life: fetched once, they spare every
         # step an attribute lookup per world and array (the bindings build a new view each time).
         self.views = [(d.qpos, d.qvel, d.ctrl) for d in self.datas]
+        self._qpos_views, self._qvel_views = [d.qpos for d in self.datas], [d.qvel for d in self.datas]
+
+    def _check_packed(self, index: Physics) -> None:
+        """The arena gives every drone a free joint and its five actuators, drone after drone, and
+        nothing else a joint or an actuator (obstacles and the target are mocap bodies): a world's qpos,
+        qvel and ctrl are its drones' rows back to back, read and written by reshaping, not gathering."""
+        model, rows = self.model, np.column_stack([index.rotor_ctrl, index.yaw_ctrl])
+        for name, adr, size in (("qpos", index.qpos_adr, model.nq), ("qvel", index.qvel_adr, model.nv),
+                                ("ctrl", rows, model.nu)):
+            if not np.array_equal(adr.ravel(), np.arange(size)):
+                raise ValueError(f"the model's {name} is not the drones' rows back to back ({adr.tolist()} of "
+                                 f"{size}); swarm_mj.sim.worlds reads it by reshaping")
 
     # --- drones, all worlds -----------------------------------------------------------------------
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(B, N, 7) position and quaternion (w x y z) and (B, N, 6) world linear and body angular
-        velocity of every drone, gathered in one pass over the worlds."""
-        qpos, qvel = self._qpos, self._qvel
-        for w, (q, v, _) in enumerate(self.views):
-            qpos[w] = q
-            qvel[w] = v
-        return qpos[:, self.index.qpos_adr], qvel[:, self.index.qvel_adr]
+        velocity of every drone: fresh arrays, each gathered from every world in one call."""
+        return (np.concatenate(self._qpos_views).reshape(self.b, self.n, 7),
+                np.concatenate(self._qvel_views).reshape(self.b, self.n, 6))
 
     def set_controls(self, rotors: np.ndarray, yaw_torque: np.ndarray) -> None:
         """(B, N, 4) rotor thrusts and (B, N) yaw torques into every world's data.ctrl."""
-        ctrl = self._ctrl
-        ctrl[:, self.index.rotor_ctrl] = rotors
-        ctrl[:, self.index.yaw_ctrl] = yaw_torque
+        ctrl = np.concatenate([rotors, yaw_torque[..., None]], axis=-1).reshape(self.b, -1)
         for (_, _, data_ctrl), row in zip(self.views, ctrl):
             data_ctrl[:] = row
 

@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from swarm_mj.config import EnvConfig
+from swarm_mj.task.geometry import norm
 
 STATE_DIM = 18
 PROPRIO_DIM = 8
@@ -62,7 +63,7 @@ def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.nd
         return out.reshape(*lead, k, 2), index.reshape(*lead, k)
     # One row per origin (every drone of every world), so plain fancy indexing picks the nearest.
     offsets = (others_xy[..., None, :, :] - origin_xy[..., :, None, :]).reshape(rows, m, 2)
-    dist = np.linalg.norm(offsets, axis=-1)
+    dist = norm(offsets)
     if hidden is not None:
         dist = np.where(hidden.reshape(rows, m), np.inf, dist)
     order = np.argsort(dist, axis=-1)[:, :take]
@@ -88,7 +89,7 @@ def hidden_neighbours(cfg: EnvConfig, drone_xy: np.ndarray, yaw: np.ndarray | No
     bearing = np.arctan2(offsets[..., 1], offsets[..., 0]) - np.asarray(yaw)[..., :, None]
     axes = np.radians(cfg.camera_yaws_deg)
     off_axis = np.abs(np.angle(np.exp(1j * (bearing[..., None] - axes)))).min(axis=-1)  # wrapped to [0, pi]
-    return hidden | (off_axis > cfg.camera_half_width) | (np.linalg.norm(offsets, axis=-1) >= cfg.depth_max)
+    return hidden | (off_axis > cfg.camera_half_width) | (norm(offsets) >= cfg.depth_max)
 
 
 def _neighbour_velocities(drone_vel_xy: np.ndarray, index: np.ndarray) -> np.ndarray:
