@@ -9,6 +9,9 @@ fixed layouts on static) next to the APF controller, and writes --results: the T
 numbers (mean ± std over seeds of each seed's episode means) beside the paper's, learning curves (mean
 over seeds), shared vs independent curves, trajectory figures, and a reading generated from the numbers.
 
+--recipe trains each method with the `state` preset's knobs that apply to it (recipe_sections);
+--policies NAME=PATH evaluates policy files (the shipped camera-only policy) beside the runs, a row each.
+
 Resumable: a run directory whose policy.pt reached --total-steps is not retrained, any other holding
 checkpoints/latest.pt is resumed (a larger --total-steps continues finished runs, their pools
 refilled), and an evaluation whose report.json is newer than all its policies is not rerun.
@@ -73,12 +76,23 @@ class CompareConfig:
     gamma: float | None = None
     lr: float | None = None  # actor, critic and (SAC) alpha learning rates
     batch_size: int | None = None  # SAC/DDPG batch, PPO minibatch
+    policies: tuple[str, ...] = ()
+    """policy files evaluated beside the runs, each its own row: NAME=PATH, or PATH (named by its file),
+    e.g. 'SAC camera-only (pixels preset)=results/pixels_quadrotor.pt'."""
     recipe: bool = False
     """the `state` preset's knobs where they apply (recipe_sections) instead of the paper's: its env (near
     starts, neighbour velocities) for every method, its learner for SAC and DDPG, its discount for PPO."""
 
     def __post_init__(self) -> None:
         check_positive("jobs", self.jobs, integer=True)
+        for name, path in self.extra_policies().items():
+            if not Path(path).is_file():
+                raise ValueError(f"policies: {name}={path!r} is not a policy file")
+
+    def extra_policies(self) -> dict[str, str]:
+        """--policies as {row name: path}."""
+        pairs = (p.split("=", 1) if "=" in p else (Path(p).stem, p) for p in self.policies)
+        return {name.strip(): path.strip() for name, path in pairs}
 
 
 @dataclass(frozen=True)
@@ -188,20 +202,24 @@ def groups(methods: list[Method]) -> list[Group]:
 def evaluate_group(cfg: CompareConfig, g: Group) -> Path | None:
     """Run evaluate.py over the group's existing runs and APF; skip if its report is newer than all of them."""
     runs = [r for m in g.methods for s in cfg.seeds if policy_file(r := m.run_dir(Path(cfg.out), s))]
+    extra = list(cfg.extra_policies().values())
     out = Path(cfg.out) / "eval" / g.name
     report = out / "report.json"
     if report.is_file():
-        done = {str(run_of(Path(e["source"]))) for e in json.loads(report.read_text())["results"]}
-        newest = max((policy_file(r).stat().st_mtime for r in runs), default=0.0)
-        if {str(r) for r in runs} <= done and report.stat().st_mtime > newest:
+        sources = [Path(e["source"]) for e in json.loads(report.read_text())["results"]]
+        done = {str(run_of(p)) for p in sources} | {str(p.resolve()) for p in sources}
+        newest = max([policy_file(r).stat().st_mtime for r in runs] + [Path(p).stat().st_mtime for p in extra], default=0.0)
+        wanted = {str(r) for r in runs} | {str(Path(p).resolve()) for p in extra}
+        if wanted <= done and report.stat().st_mtime > newest:
             print(f"[compare] eval {g.name}: up to date, skipped", flush=True)
             return out
-    argv = [*map(str, runs), "apf", "--scenario", g.scenario, "--dynamics", cfg.dynamics, "--seed", str(cfg.eval_seed),
-            "--out", str(out), "--no-progress"]
+    # Every policy is flown on the compared dynamics (a shipped policy keeps its own observations).
+    argv = [*map(str, runs), *extra, "apf", "--scenario", g.scenario, "--dynamics", cfg.dynamics,
+            "--seed", str(cfg.eval_seed), "--out", str(out), "--no-progress"]
     argv += ["--layouts", ",".join(LAYOUTS)] if g.layouts else ["--episodes", str(cfg.episodes)]
     if cfg.eval_max_steps is not None:
         argv += ["--max-steps", str(cfg.eval_max_steps)]
-    print(f"[compare] eval {g.name}: {len(runs)} runs + apf", flush=True)
+    print(f"[compare] eval {g.name}: {len(runs)} runs + {len(extra)} policies + apf", flush=True)
     if eval_cli.main(argv) != 0:
         raise SystemExit(f"compare: evaluate.py failed on group {g.name} (argv: {' '.join(argv)})")
     return out

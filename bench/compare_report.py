@@ -55,7 +55,8 @@ def load_entries(evals: dict, runs: dict) -> dict[str, dict[str, list[dict]]]:
         for e in json.loads((Path(path) / "report.json").read_text())["results"]:
             src = Path(e["source"])
             run = src.parent.parent if src.parent.name == "checkpoints" else src.parent
-            name = "APF" if e["policy"] == "apf" else runs.get(str(run), (None,))[0]
+            # A run is known by its directory, a --policies file by its own (resolved) path.
+            name = "APF" if e["policy"] == "apf" else runs.get(str(run), runs.get(str(src.resolve()), (None,)))[0]
             if name:
                 table.setdefault(name, []).append(e)
         out[group] = table
@@ -258,9 +259,11 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float) -> Path:
     fig_dir = Path(cfg.figures)
     fig_dir.mkdir(parents=True, exist_ok=True)
     runs = {str(m.run_dir(out, s)): (m.name, s) for m in methods for s in cfg.seeds}
+    extra = cfg.extra_policies() if hasattr(cfg, "extra_policies") else {}
+    runs.update({str(Path(path).resolve()): (name, 0) for name, path in extra.items()})
     entries = load_entries(evals, runs)
     summaries = {g: {n: summarise(es) for n, es in entries[g].items()} for g in ("static", "dynamic")}
-    names = {sc: [m.name for m in methods if m.scenario == sc] + ["APF"] for sc in ("static", "dynamic")}
+    names = {sc: [m.name for m in methods if m.scenario == sc] + list(extra) + ["APF"] for sc in ("static", "dynamic")}
     link = lambda p: os.path.relpath(p, results.parent)  # noqa: E731
     dirs = {m: [m.run_dir(out, s) for s in cfg.seeds if (m.run_dir(out, s) / "metrics.csv").is_file()] for m in methods}
     curve_files = []
@@ -290,7 +293,8 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float) -> Path:
         f"this invocation {wall_seconds:,.0f} s.\n",
         "## Table 5\n",
         "Ours: each seed's mean over its evaluation episodes, then mean ± std over seeds (APF: one controller, "
-        "mean ± std over episodes). Efficiency counts steps to the round-up over successful episodes only; "
+        "mean ± std over episodes; so is each --policies file). Efficiency counts steps to the round-up over "
+        "successful episodes only; "
         "\"/\" = no episode rounded up. Safety in m, consumption as mean specific thrust in m/s² (hover 9.81).\n",
         table5(summaries, names),
         "## Fixed layouts (static)\n",

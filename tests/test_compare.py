@@ -8,6 +8,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import compare  # noqa: E402
+import compare_report  # noqa: E402
 
 from swarm_mj.rl.sweep import trained_steps  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
@@ -54,3 +55,21 @@ def test_the_recipe_trains_each_method_with_the_state_presets_knobs_that_apply_t
     assert not paper.agent.mirror and paper.env.approach_range != recipe.env.approach_range
     overridden = compare.train_config(compare.CompareConfig(recipe=True, gamma=0.95), compare.Method("sac", "static"), 0)
     assert overridden.agent.gamma == 0.95 and overridden.agent.mirror  # a flag still wins over the recipe
+
+
+def test_a_policy_file_is_evaluated_beside_the_runs_as_its_own_row(tmp_path):
+    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
+    cfg = compare.CompareConfig(out=str(tmp_path), episodes=1, eval_max_steps=20, dynamics="quadrotor",
+                                policies=(f"state preset={shipped}",))
+    assert cfg.extra_policies() == {"state preset": str(shipped)}
+    assert compare.CompareConfig(policies=(str(shipped),)).extra_policies() == {"state_quadrotor": str(shipped)}
+    group = compare.Group("static", "static", False, [])
+    out = compare.evaluate_group(cfg, group)
+    runs = {str(shipped.resolve()): ("state preset", 0)}
+    entries = compare_report.load_entries({"static": out}, runs)["static"]
+    assert set(entries) == {"state preset", "APF"} and entries["state preset"][0]["episodes"] == 1
+
+
+def test_a_missing_policy_file_is_refused_by_name(tmp_path):
+    with pytest.raises(ValueError, match="nope.pt"):
+        compare.CompareConfig(policies=(f"x={tmp_path / 'nope.pt'}",))
