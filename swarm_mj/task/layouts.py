@@ -7,6 +7,7 @@ layouts (paper Fig. 7) are one canonical "up" layout rotated about the region ce
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -96,6 +97,7 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
     along = goal - start
     side = np.array([-along[1], along[0]]) / max(np.linalg.norm(along), 1e-9)
     corridor = np.linalg.norm(along) >= MIN_CORRIDOR
+    keepouts = _Keepouts(cfg, drones, path)
     for _ in range(400):
         if len(placed) == cfg.num_obstacles:
             return np.array(placed).reshape(-1, 2)
@@ -105,18 +107,33 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
             p = start + along * rng.uniform(0.1, 0.9) + side * rng.uniform(-lateral, lateral)
         else:
             p = rng.uniform(cfg.region_low, cfg.region_high, 2)
-        if _obstacle_fits(p, placed, cfg, drones, path):
+        if keepouts.fits(float(p[0]), float(p[1])):
+            keepouts.placed.append((float(p[0]), float(p[1])))
             placed.append(p)
     return np.array(placed).reshape(-1, 2) if len(placed) == cfg.num_obstacles else None
 
 
-def _obstacle_fits(p, placed, cfg: EnvConfig, drones, path) -> bool:
-    # Cheapest test first: most candidates fail one, and the rest need not be computed.
-    r = cfg.obstacle_radius
-    return bool(np.all(np.abs(p - cfg.region_center) <= cfg.region_half - r)
-                and np.linalg.norm(drones - p, axis=1).min() >= r + DRONE_KEEPOUT + cfg.drone_radius
-                and np.linalg.norm(path - p, axis=1).min() >= r + cfg.d_goal + TARGET_KEEPOUT
-                and all(np.linalg.norm(p - q) >= 2 * r + OBSTACLE_GAP for q in placed))
+class _Keepouts:
+    """Where an obstacle of the layout may go: inside the region, clear of the starting drones, the
+    target's path and the obstacles placed so far. Plain float arithmetic (the same sums and square
+    roots as np.linalg.norm): a layout tries ~50 candidates, and numpy's per-call cost dwarfed each."""
+
+    def __init__(self, cfg: EnvConfig, drones: np.ndarray, path: np.ndarray):
+        r = cfg.obstacle_radius
+        self.centre, self.half = cfg.region_center, cfg.region_half - r
+        self.drones, self.path = np.asarray(drones).tolist(), np.asarray(path).tolist()
+        self.drone_gap, self.target_gap = r + DRONE_KEEPOUT + cfg.drone_radius, r + cfg.d_goal + TARGET_KEEPOUT
+        self.obstacle_gap = 2 * r + OBSTACLE_GAP
+        self.placed: list[tuple[float, float]] = []
+
+    @staticmethod
+    def _clear(x: float, y: float, points, gap: float) -> bool:
+        return all(math.sqrt((px - x) * (px - x) + (py - y) * (py - y)) >= gap for px, py in points)
+
+    def fits(self, x: float, y: float) -> bool:
+        return (abs(x - self.centre) <= self.half and abs(y - self.centre) <= self.half
+                and self._clear(x, y, self.drones, self.drone_gap) and self._clear(x, y, self.path, self.target_gap)
+                and self._clear(x, y, self.placed, self.obstacle_gap))
 
 
 def _as_points(name: str, value, count: int | None) -> np.ndarray:
