@@ -1,21 +1,26 @@
 """Env steps/s for the whole 5-drone swarm: {state, pixels} x {point_mass, quadrotor}, at 64 x 64, at
 the paper's camera sizes, with a ring of 3 cameras and rendering every 4th step, plus camera frames/s.
-One process, random actions. Beside each case, measured in the same run, the bare-MuJoCo references
-of bench/references.py (physics of the env's model; the same frames rendered from the env's model and
-from a plain scene) and the case's rate as a fraction of each. Prints JSON.
+One process, random actions (the batched cases also a trained policy's: --policies). Beside each case,
+measured in the same run, the bare-MuJoCo references of bench/references.py (physics of the env's
+model; the same frames rendered from the env's model and from a plain scene) and the case's rate as a
+fraction of each. Prints JSON.
 
     MUJOCO_GL=egl python bench/env_throughput.py [--steps 2000]
+    MUJOCO_GL=egl python bench/env_throughput.py --batched-only --steps 20000 --worlds 16 \
+        --policies results/state_quadrotor.pt results/pixels_quadrotor.pt
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium.vector import AutoresetMode
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -23,6 +28,7 @@ from common import emit  # noqa: E402
 from references import references  # noqa: E402
 
 import swarm_mj  # noqa: E402
+from swarm_mj.config import EnvConfig  # noqa: E402
 
 CASES = [
     ("state", "point_mass", None),
@@ -88,32 +94,68 @@ def reference_rates(observation: str, dynamics: str, extra: dict | None, steps: 
     return refs
 
 
+def policy_actions(envs, policy: str, calls: int) -> list[np.ndarray]:
+    """The actions a trained policy takes in these worlds over `calls` batch steps from reset(seed=0),
+    recorded untimed: replayed from the same reset, they fly the same episodes (the env is
+    deterministic), so the timed loop is the policy's flight without the policy's inference."""
+    from swarm_mj.rl.checkpoint import build_policy, load_checkpoint, resolve_checkpoint
+    from swarm_mj.rl.train_config import saved_action_repeat
+
+    ckpt = load_checkpoint(resolve_checkpoint(policy), map_location="cpu")
+    act, repeat = build_policy(ckpt, torch.device("cpu")).act, saved_action_repeat(ckpt["train_config"])
+    obs, _ = envs.reset(seed=0)
+    actions = []
+    with torch.inference_mode():
+        for i in range(calls):
+            if i % repeat == 0:  # decisions every `repeat` steps, as the policy trained (held across resets)
+                held = np.asarray(act(obs, eval_mode=True), dtype=np.float32)
+            actions.append(held)
+            obs = envs.step(held)[0]
+    return actions
+
+
+def policy_case(policy: str) -> tuple[str, str, dict]:
+    """(observation, dynamics, env keywords) a policy was trained with, as the batched cases take them."""
+    from swarm_mj.rl.checkpoint import load_checkpoint, resolve_checkpoint
+
+    kwargs = dict(load_checkpoint(resolve_checkpoint(policy), map_location="cpu")["env_kwargs"])
+    kwargs.pop("render_mode", None)
+    defaults = dataclasses.asdict(EnvConfig())
+    changed = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()
+               if k in defaults and (tuple(v) if isinstance(v, list) else v) != defaults[k]}
+    return kwargs["observation"], kwargs["dynamics"], {k: v for k, v in changed.items() if k not in ("observation", "dynamics")}
+
+
 def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, worlds: int, steps: int,
-                           rounds: int = 4) -> dict:
-    """Random actions in B worlds, SAME_STEP autoreset (as train.py --num-worlds), in `rounds` chunks
-    with the bare limits measured before each chunk and after the last: these VMs' speed drifts within
-    a run, and the drift falls on the env and its references alike. Each limit is the mean of its
-    measurements."""
+                           rounds: int = 4, policy: str | None = None) -> dict:
+    """B worlds, SAME_STEP autoreset (as train.py --num-worlds), flown by random actions or by a trained
+    policy's (policy_actions), in `rounds` chunks with the bare limits measured before each chunk and
+    after the last: these VMs' speed drifts within a run, and the drift falls on the env and its
+    references alike. Each limit is the mean of its measurements."""
     envs = gym.make_vec(swarm_mj.ENV_ID, num_envs=worlds, vectorization_mode="vector_entry_point",
                         autoreset_mode=AutoresetMode.SAME_STEP, observation=observation, dynamics=dynamics,
                         **(extra or {}))
+    chunk = max(10, steps // worlds // rounds)
+    if policy:
+        actions = policy_actions(envs, policy, 10 + rounds * chunk)
+    else:
+        envs.action_space.seed(0)
+        actions = [envs.action_space.sample() for _ in range(64)]
     envs.reset(seed=0)
-    envs.action_space.seed(0)
-    actions = [envs.action_space.sample() for _ in range(64)]
     for i in range(10):
         envs.step(actions[i])
-    chunk = max(10, steps // worlds // rounds)
     refs, elapsed = [], 0.0
     for r in range(rounds):
         refs.append(reference_rates(observation, dynamics, extra, steps // rounds))
         start = time.perf_counter()
-        for i in range(r * chunk, (r + 1) * chunk):
-            envs.step(actions[i % 64])
+        for i in range(10 + r * chunk, 10 + (r + 1) * chunk):
+            envs.step(actions[i % len(actions)])
         elapsed += time.perf_counter() - start
     refs.append(reference_rates(observation, dynamics, extra, steps // rounds))
     envs.close()
     rate = rounds * chunk * worlds / elapsed
-    out = {"observation": observation, "dynamics": dynamics, "worlds": worlds, "world_steps_per_s": round(rate, 1)}
+    out = {"observation": observation, "dynamics": dynamics, "worlds": worlds, "world_steps_per_s": round(rate, 1),
+           "actions": policy or "random", "timed_steps": rounds * chunk * worlds}
     for name in refs[0]:
         ref = float(np.mean([r[name] for r in refs]))
         out[name] = round(ref, 1)
@@ -128,6 +170,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--worlds", type=int, nargs="+", default=[1, 4, 16])
     parser.add_argument("--batched-only", action="store_true", help="skip the single-env cases")
+    parser.add_argument("--policies", nargs="*", default=[],
+                        help="also fly the batched worlds by these trained policies' actions, each in its own env")
     args = parser.parse_args()
     results = []
     for observation, dynamics, extra in [] if args.batched_only else CASES:
@@ -138,6 +182,11 @@ def main() -> None:
         n = args.steps if observation == "state" else max(100, args.steps // 5)
         for worlds in args.worlds:
             batched.append(world_steps_per_second(observation, dynamics, extra, worlds, n))
+    for policy in args.policies:
+        observation, dynamics, extra = policy_case(policy)
+        n = args.steps if observation == "state" else max(100, args.steps // 5)
+        for worlds in args.worlds:
+            batched.append(world_steps_per_second(observation, dynamics, extra, worlds, n, policy=policy))
     emit({"benchmark": "env_throughput", "num_drones": 5, "results": results, "batched": batched})
 
 

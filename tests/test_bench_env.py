@@ -24,3 +24,33 @@ def test_batched_camera_case_reports_the_render_loops_too():
     for name in ("bare_render", "plain_render"):
         ratio = out["world_steps_per_s"] / out[f"{name}_steps_per_s"]
         assert out[f"{name}_ratio"] > 0 and out[f"{name}_ratio"] == pytest.approx(ratio, rel=0.01, abs=0.002)
+
+
+SHIPPED_STATE = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
+
+
+def test_a_policys_recorded_actions_replay_its_own_flight():
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from env_throughput import policy_actions, policy_case
+
+    import swarm_mj
+    from swarm_mj.rl.checkpoint import build_policy, load_checkpoint
+    from swarm_mj.rl.train_config import saved_action_repeat
+
+    observation, dynamics, extra = policy_case(str(SHIPPED_STATE))
+    assert (observation, dynamics) == ("state", "quadrotor") and extra["neighbour_velocities"]
+    envs = gym.make_vec(swarm_mj.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                        observation=observation, dynamics=dynamics, **extra)
+    actions = policy_actions(envs, str(SHIPPED_STATE), 12)
+    ckpt = load_checkpoint(SHIPPED_STATE, map_location="cpu")
+    act, repeat = build_policy(ckpt, torch.device("cpu")).act, saved_action_repeat(ckpt["train_config"])
+    obs, _ = envs.reset(seed=0)
+    for i, action in enumerate(actions):  # replayed from the same reset, each decision is the policy's own
+        if i % repeat == 0:
+            np.testing.assert_array_equal(np.asarray(act(obs, eval_mode=True), dtype=np.float32), action)
+        obs = envs.step(action)[0]
+    envs.close()
+    out = world_steps_per_second(observation, dynamics, extra, worlds=2, steps=40, policy=str(SHIPPED_STATE))
+    assert out["actions"] == str(SHIPPED_STATE) and out["cost_vs_bare_physics"] > 0
