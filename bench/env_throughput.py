@@ -104,11 +104,13 @@ def policy_actions(envs, policy: str, calls: int) -> list[np.ndarray]:
     ckpt = load_checkpoint(resolve_checkpoint(policy), map_location="cpu")
     act, repeat = build_policy(ckpt, torch.device("cpu")).act, saved_action_repeat(ckpt["train_config"])
     obs, _ = envs.reset(seed=0)
+    shape = envs.action_space.shape  # (B, N, 2)
     actions = []
     with torch.inference_mode():
         for i in range(calls):
             if i % repeat == 0:  # decisions every `repeat` steps, as the policy trained (held across resets)
-                held = np.asarray(act(obs, eval_mode=True), dtype=np.float32)
+                rows = {k: v.reshape(-1, *v.shape[2:]) for k, v in obs.items()}  # every world's drones: one swarm's rows
+                held = np.asarray(act(rows, eval_mode=True), dtype=np.float32).reshape(shape)
             actions.append(held)
             obs = envs.step(held)[0]
     return actions

@@ -49,7 +49,9 @@ def test_a_policys_recorded_actions_replay_its_own_flight():
     obs, _ = envs.reset(seed=0)
     for i, action in enumerate(actions):  # replayed from the same reset, each decision is the policy's own
         if i % repeat == 0:
-            np.testing.assert_array_equal(np.asarray(act(obs, eval_mode=True), dtype=np.float32), action)
+            rows = {k: v.reshape(-1, *v.shape[2:]) for k, v in obs.items()}
+            np.testing.assert_array_equal(np.asarray(act(rows, eval_mode=True), dtype=np.float32).reshape(action.shape),
+                                          action)
         obs = envs.step(action)[0]
     envs.close()
     out = world_steps_per_second(observation, dynamics, extra, worlds=2, steps=40, policy=str(SHIPPED_STATE))
