@@ -6,11 +6,26 @@ import json
 import os
 import platform
 import sys
+from pathlib import Path
+
+
+def cpu_model() -> str | None:
+    """The CPU's model name and its vector extensions (Linux): VMs of one kind differ here, and so do
+    the rates (AVX-512 and AMX speed torch's kernels several times over)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    fields = {k.strip(): v.strip() for k, v in (line.split(":", 1) for line in text.splitlines() if ":" in line)}
+    name = fields.get("model name") or None
+    flags = set(fields.get("flags", "").split())
+    vector = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_tile") if f in flags]
+    return f"{name} ({', '.join(vector) or 'no AVX2'})" if name else None
 
 
 def machine() -> dict:
     info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(), "python": sys.version.split()[0]}
+            "cpu": cpu_model(), "cpu_count": os.cpu_count(), "python": sys.version.split()[0]}
     try:
         import torch
 
