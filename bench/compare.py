@@ -46,7 +46,7 @@ from swarm_mj.config import LAYOUTS, EnvConfig, check_positive  # noqa: E402
 from swarm_mj.rl import presets  # noqa: E402
 from swarm_mj.rl.legacy import nest_flat_config  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyConfig  # noqa: E402
-from swarm_mj.rl.sweep import pending, train_on_ray  # noqa: E402
+from swarm_mj.rl.sweep import pending, train_on_ray, trained_steps  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
@@ -174,7 +174,10 @@ def train_all(cfg: CompareConfig, methods: list[Method]) -> None:
     todo = pending_runs(cfg, methods)
     if cfg.jobs == 1 and cfg.ray_address is None:
         for tc in todo:
-            train(tc)
+            out = train(tc)
+            if trained_steps(out) < tc.total_steps:  # Ctrl-C or SIGTERM stopped it (checkpointed): stop here too
+                raise SystemExit(f"compare: {out} stopped before its {tc.total_steps:,} env steps; "
+                                 "the same command resumes it and the runs after it")
         return
     # Ray tasks with one CPU and one torch thread each: `jobs` at once here, or the cluster's CPUs.
     for out in train_on_ray(todo, cfg.jobs, cfg.ray_address):

@@ -73,3 +73,18 @@ def test_a_policy_file_is_evaluated_beside_the_runs_as_its_own_row(tmp_path):
 def test_a_missing_policy_file_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="nope.pt"):
         compare.CompareConfig(policies=(f"x={tmp_path / 'nope.pt'}",))
+
+
+def test_a_run_stopped_early_stops_the_comparison_before_the_next_run(tmp_path, monkeypatch):
+    cfg = compare.CompareConfig(total_steps=200, seeds=(0, 1), out=str(tmp_path), max_steps=50)
+    methods = [compare.Method("sac", "static")]
+    started = []
+
+    def stopped_at_once(tc):  # what train() returns after a SIGTERM: a checkpoint, no finished policy
+        started.append(tc.seed)
+        return Path(tc.out)
+
+    monkeypatch.setattr(compare, "train", stopped_at_once)
+    with pytest.raises(SystemExit, match="stopped before its 200 env steps"):
+        compare.train_all(cfg, methods)
+    assert started == [0]
