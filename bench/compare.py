@@ -143,6 +143,16 @@ def recipe_sections(algo: str) -> dict:
     return {"env": changed(recipe.env, EnvConfig()), **learner, "torch_threads": recipe.torch_threads}
 
 
+def recipe_line(cfg: CompareConfig) -> str:
+    """With --recipe, RESULTS.md's words for the state preset's knobs each method was trained with."""
+    if not cfg.recipe:
+        return ""
+    sac, ppo = recipe_sections("sac"), recipe_sections("ppo")
+    return (f"the `state` preset's recipe where it applies (env {sac['env']} for all; SAC and DDPG {sac['agent']}; "
+            f"PPO {ppo['ppo']}: its learning rates and batch are its own, warm-up and mirrored replay are replay-pool "
+            "knobs); otherwise ")
+
+
 def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
     extra = {} if cfg.learning_starts is None else {"learning_starts": cfg.learning_starts}
     if cfg.gamma is not None:
@@ -234,7 +244,7 @@ def main(cfg: CompareConfig) -> Path:
     if not cfg.skip_train:
         train_all(cfg, methods)
     evals = {g.name: evaluate_group(cfg, g) for g in groups(methods)}
-    path = write_results(cfg, methods, evals, wall_seconds=time.time() - t0)
+    path = write_results(cfg, methods, evals, wall_seconds=time.time() - t0, recipe=recipe_line(cfg))
     print(f"[compare] wrote {path}", flush=True)
     return path
 

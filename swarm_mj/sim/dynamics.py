@@ -227,8 +227,9 @@ class Quadrotor:
         frozen = ~active
         self._pins = []
         for w in np.flatnonzero(frozen.any(axis=1)):
-            (qpos, qvel, _), phys, held = self.worlds.views[w], self.worlds.physics[w], frozen[w]
-            self._pins.append((qpos, qvel, phys.qpos_adr[held], phys.qvel_adr[held], self.hold_qpos[w, held]))
+            phys, held = self.worlds.physics[w], frozen[w]
+            self._pins.append((self.worlds.qpos_views[w], self.worlds.qvel_views[w], phys.qpos_adr[held],
+                               phys.qvel_adr[held], self.hold_qpos[w, held]))
         return self._pins
 
     @staticmethod

@@ -24,8 +24,8 @@ class Worlds:
         self._check_packed(first)
         # Each MjData's arrays are views of memory it keeps for life: fetched once, they spare every
         # step an attribute lookup per world and array (the bindings build a new view each time).
-        self.views = [(d.qpos, d.qvel, d.ctrl) for d in self.datas]
-        self._qpos_views, self._qvel_views = [d.qpos for d in self.datas], [d.qvel for d in self.datas]
+        self.qpos_views, self.qvel_views = [d.qpos for d in self.datas], [d.qvel for d in self.datas]
+        self.ctrl_views = [d.ctrl for d in self.datas]
 
     def _check_packed(self, index: Physics) -> None:
         """The arena gives every drone a free joint and its five actuators, drone after drone, and
@@ -42,13 +42,13 @@ class Worlds:
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(B, N, 7) position and quaternion (w x y z) and (B, N, 6) world linear and body angular
         velocity of every drone: fresh arrays, each gathered from every world in one call."""
-        return (np.concatenate(self._qpos_views).reshape(self.b, self.n, 7),
-                np.concatenate(self._qvel_views).reshape(self.b, self.n, 6))
+        return (np.concatenate(self.qpos_views).reshape(self.b, self.n, 7),
+                np.concatenate(self.qvel_views).reshape(self.b, self.n, 6))
 
     def set_controls(self, rotors: np.ndarray, yaw_torque: np.ndarray) -> None:
         """(B, N, 4) rotor thrusts and (B, N) yaw torques into every world's data.ctrl."""
         ctrl = np.concatenate([rotors, yaw_torque[..., None]], axis=-1).reshape(self.b, -1)
-        for (_, _, data_ctrl), row in zip(self.views, ctrl):
+        for data_ctrl, row in zip(self.ctrl_views, ctrl):
             data_ctrl[:] = row
 
     def step(self, nstep: int = 1) -> None:

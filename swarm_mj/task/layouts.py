@@ -93,11 +93,11 @@ def random_layout(rng: np.random.Generator, cfg: EnvConfig, target_path: np.ndar
 
 
 def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.ndarray | None:
-    placed: list[np.ndarray] = []
+    keepouts = _Keepouts(cfg, drones, path)
+    placed = keepouts.placed
     along = goal - start
     side = np.array([-along[1], along[0]]) / max(np.linalg.norm(along), 1e-9)
     corridor = np.linalg.norm(along) >= MIN_CORRIDOR
-    keepouts = _Keepouts(cfg, drones, path)
     for _ in range(400):
         if len(placed) == cfg.num_obstacles:
             return np.array(placed).reshape(-1, 2)
@@ -108,8 +108,7 @@ def _scatter_obstacles(rng, cfg: EnvConfig, start, goal, drones, path) -> np.nda
         else:
             p = rng.uniform(cfg.region_low, cfg.region_high, 2)
         if keepouts.fits(float(p[0]), float(p[1])):
-            keepouts.placed.append((float(p[0]), float(p[1])))
-            placed.append(p)
+            placed.append((float(p[0]), float(p[1])))
     return np.array(placed).reshape(-1, 2) if len(placed) == cfg.num_obstacles else None
 
 
