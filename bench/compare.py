@@ -79,12 +79,19 @@ class CompareConfig:
     policies: tuple[str, ...] = ()
     """policy files evaluated beside the runs, each its own row: NAME=PATH, or PATH (named by its file),
     e.g. 'SAC camera-only (pixels preset)=results/pixels_quadrotor.pt'."""
+    methods: tuple[str, ...] = ()
+    """only these rows, trained and evaluated (names as in RESULTS.md: SAC, DDPG, PPO, 'SAC independent',
+    'SAC pixels'); empty: all. Two commands with disjoint --methods can share one --out on two machines."""
     recipe: bool = False
     """the `state` preset's knobs where they apply (recipe_sections) instead of the paper's: its env (near
     starts, neighbour velocities) for every method, its learner for SAC and DDPG, its discount for PPO."""
 
     def __post_init__(self) -> None:
         check_positive("jobs", self.jobs, integer=True)
+        allowed = [m.name for m in full_plan(self)]
+        unknown = [m for m in self.methods if m not in allowed]
+        if unknown:
+            raise ValueError(f"methods={unknown!r} are not rows of this comparison; choose from {sorted(set(allowed))}")
         for name, path in self.extra_policies().items():
             if not Path(path).is_file():
                 raise ValueError(f"policies: {name}={path!r} is not a policy file")
@@ -120,12 +127,17 @@ class Group:
     methods: list[Method] = field(default_factory=list)
 
 
-def plan(cfg: CompareConfig) -> list[Method]:
+def full_plan(cfg: CompareConfig) -> list[Method]:
     methods = [Method(algo, sc) for sc in ("static", "dynamic") for algo in ("sac", "ddpg", "ppo")]
     methods.append(Method("sac", "static", pool="independent"))
     if cfg.obs == "pixels":
         methods.append(Method("sac", "static", obs="pixels"))
     return methods
+
+
+def plan(cfg: CompareConfig) -> list[Method]:
+    """The comparison's methods, or the --methods among them."""
+    return [m for m in full_plan(cfg) if not cfg.methods or m.name in cfg.methods]
 
 
 def changed(config, default) -> dict:

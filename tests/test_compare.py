@@ -88,3 +88,12 @@ def test_a_run_stopped_early_stops_the_comparison_before_the_next_run(tmp_path, 
     with pytest.raises(SystemExit, match="stopped before its 200 env steps"):
         compare.train_all(cfg, methods)
     assert started == [0]
+
+
+def test_methods_picks_the_rows_to_train_and_refuses_a_name_that_is_not_one():
+    cfg = compare.CompareConfig(methods=("SAC independent", "PPO"))
+    assert [(m.name, m.scenario) for m in compare.plan(cfg)] == [("PPO", "static"), ("PPO", "dynamic"),
+                                                                  ("SAC independent", "static")]
+    assert len(compare.plan(compare.CompareConfig())) == 7
+    with pytest.raises(ValueError, match=r"\['TD3'\].*'SAC independent'"):
+        compare.CompareConfig(methods=("SAC", "TD3"))
