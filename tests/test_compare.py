@@ -10,7 +10,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import compare  # noqa: E402
 import compare_report  # noqa: E402
 
-from swarm_mj.rl.sweep import trained_steps  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
 
@@ -30,14 +29,21 @@ def test_a_finished_run_is_skipped_and_a_larger_budget_continues_it(tmp_path):
     assert more.resume == str(method.run_dir(tmp_path, 0)) and more.total_steps == 300
 
 
-def test_with_jobs_the_runs_train_as_ray_tasks(tmp_path):
-    cfg = compare.CompareConfig(total_steps=200, seeds=(0, 1), out=str(tmp_path), max_steps=50, learning_starts=100,
-                                batch_size=32, checkpoint_every=100, jobs=2)
+def test_with_jobs_the_pending_runs_go_to_ray_as_tasks(tmp_path, monkeypatch):
+    # train_on_ray itself trains through a real local Ray in tests/test_sweep.py; here, what compare hands it.
+    cfg = compare.CompareConfig(total_steps=200, seeds=(0, 1), out=str(tmp_path), jobs=2, ray_address="auto")
     methods = [compare.Method("ddpg", "static")]
+    handed = []
+
+    def on_ray(configs, jobs, address):
+        handed.append(([(c.algo, c.seed, c.out) for c in configs], jobs, address))
+        yield from (c.out for c in configs)
+
+    monkeypatch.setattr(compare, "train_on_ray", on_ray)
+    monkeypatch.setattr(compare, "train", lambda tc: pytest.fail("a run trained in this process"))
     compare.train_all(cfg, methods)
-    for seed in (0, 1):
-        assert trained_steps(methods[0].run_dir(tmp_path, seed)) == 200
-    assert compare.pending_runs(cfg, methods) == []
+    runs = [("ddpg", seed, str(methods[0].run_dir(tmp_path, seed))) for seed in (0, 1)]
+    assert handed == [(runs, 2, "auto")]
 
 
 def test_the_recipe_trains_each_method_with_the_state_presets_knobs_that_apply_to_it():

@@ -4,6 +4,7 @@ a finished run is skipped, an unfinished one resumes from its checkpoint."""
 import sys
 from pathlib import Path
 
+import pytest
 from configs import flat_config
 
 from swarm_mj.rl.checkpoint import load_checkpoint
@@ -29,6 +30,7 @@ def test_pending_skips_finished_runs_and_resumes_the_rest(tmp_path):
         ("done", 120, str(tmp_path / "done")), ("new", 80, None)]
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray at a time (tests/conftest.py)
 def test_a_seed_sweep_trains_each_seed_as_a_ray_task_then_skips_them(tmp_path):
     flags = ["--", "state", "--total-steps", "300", "--env.max-steps", "50", "--agent.learning-starts", "200",
              "--agent.batch-size", "32"]

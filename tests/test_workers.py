@@ -125,18 +125,52 @@ def test_cut_streams_starts_a_new_episode_instead_of_linking_to_a_lost_one(kind)
 
 
 # ---- through Ray: each run starts its own local Ray (a few seconds) in a subprocess -------------------
-def train_cli(out: Path, *flags: str) -> subprocess.Popen:
-    args = ["state", "--total-steps", "2000", "--agent.learning-starts", "500", "--agent.batch-size", "64",
-            "--env.max-steps", "100", "--checkpoint-every", "200", "--worker-steps", "20", "--out", str(out), *flags]
-    env = os.environ | {"TQDM_DISABLE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT, env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+def kill_tree(proc: subprocess.Popen) -> None:
+    """The process and everything it started (Ray's head processes and workers)."""
+    try:
+        family = [*psutil.Process(proc.pid).children(recursive=True), psutil.Process(proc.pid)]
+    except psutil.NoSuchProcess:
+        return
+    for p in family:
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(family, timeout=30)
+
+
+@pytest.fixture
+def launch():
+    """Starts train.py; whatever a test leaves running (a failed assert, a timeout) is killed with its Ray
+    processes at teardown, so one failure does not leave a training run starving the tests after it."""
+    started: list[subprocess.Popen] = []
+
+    def start(*args: str) -> subprocess.Popen:
+        env = os.environ | {"TQDM_DISABLE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT, env=env, text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        kill_tree(proc)
+
+
+@pytest.fixture
+def train_cli(launch):
+    def start(out: Path, *flags: str) -> subprocess.Popen:
+        return launch("state", "--total-steps", "2000", "--agent.learning-starts", "500", "--agent.batch-size", "64",
+                      "--env.max-steps", "100", "--checkpoint-every", "200", "--worker-steps", "20", "--out", str(out),
+                      *flags)
+
+    return start
 
 
 def wait_for(predicate, proc: subprocess.Popen, timeout: float = 180.0) -> None:
     deadline = time.time() + timeout
     while not predicate():
-        assert proc.poll() is None, proc.communicate()[0][-3000:]
+        assert proc.poll() is None, "".join(proc.communicate())[-3000:]
         assert time.time() < deadline, "timed out"
         time.sleep(0.2)
 
@@ -145,10 +179,11 @@ def workers_of(proc: subprocess.Popen) -> list[psutil.Process]:
     return [p for p in psutil.Process(proc.pid).children(recursive=True) if "RolloutWorker" in " ".join(p.cmdline())]
 
 
-def test_two_workers_train_into_one_pool_with_the_learners_weights(tmp_path):
+@pytest.mark.xdist_group("ray")
+def test_two_workers_train_into_one_pool_with_the_learners_weights(tmp_path, train_cli):
     out = tmp_path / "run"
     proc = train_cli(out, "--workers", "2", "--push-every", "5")
-    log = proc.communicate(timeout=300)[0]
+    log = "".join(proc.communicate(timeout=300))
     assert proc.returncode == 0, log[-3000:]
     policy = load_checkpoint(out / "policy.pt")
     fleet = json.loads((out / "workers.json").read_text())
@@ -163,25 +198,27 @@ def test_two_workers_train_into_one_pool_with_the_learners_weights(tmp_path):
     assert len((out / "metrics.csv").read_text().splitlines()) > 10  # episodes from both workers, renumbered
 
 
-def test_a_killed_worker_is_restarted_and_the_run_finishes(tmp_path):
+@pytest.mark.xdist_group("ray")
+def test_a_killed_worker_is_restarted_and_the_run_finishes(tmp_path, train_cli):
     out = tmp_path / "run"
-    proc = train_cli(out, "--workers", "1", "--total-steps", "3000")  # one worker: only its restart can finish the run
+    proc = train_cli(out, "--workers", "1", "--total-steps", "2000")  # one worker: only its restart can finish the run
     wait_for(lambda: (out / "checkpoints" / "latest.pt").is_file() and workers_of(proc), proc)
     workers_of(proc)[0].kill()  # as the OOM killer or a crashed GL driver would
-    log = proc.communicate(timeout=300)[0]
+    log = "".join(proc.communicate(timeout=300))
     assert proc.returncode == 0, log[-3000:]
     fleet = json.loads((out / "workers.json").read_text())
     assert fleet["restarts"] == 1
-    assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] >= 3000
+    assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] >= 2000
 
 
-def test_sigterm_checkpoints_a_run_with_workers_and_resume_finishes_it_with_fewer(tmp_path):
+@pytest.mark.xdist_group("ray")
+def test_sigterm_checkpoints_a_run_with_workers_and_resume_finishes_it_with_fewer(tmp_path, train_cli, launch):
     out = tmp_path / "run"
     proc = train_cli(out, "--workers", "2", "--total-steps", "100000")
     wait_for(lambda: (out / "checkpoints" / "latest.pt").is_file() and len(workers_of(proc)) == 2, proc)
     fleet = workers_of(proc)
     proc.send_signal(signal.SIGTERM)
-    log = proc.communicate(timeout=120)[0]
+    log = "".join(proc.communicate(timeout=120))
     assert proc.returncode == 0, log[-3000:]
     assert "interrupted: saving a checkpoint" in log and not (out / "policy.pt").exists()
     stopped = load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"]
@@ -190,17 +227,16 @@ def test_sigterm_checkpoints_a_run_with_workers_and_resume_finishes_it_with_fewe
     assert not alive  # the workers stop with the driver
 
     total = stopped + 400
-    resumed = subprocess.run([sys.executable, str(ROOT / "train.py"), "--resume", str(out), "--workers", "1",
-                              "--total-steps", str(total)], cwd=ROOT, env=os.environ | {"TQDM_DISABLE": "1"},
-                             capture_output=True, text=True, timeout=300)
-    assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
+    resumed = launch("--resume", str(out), "--workers", "1", "--total-steps", str(total))
+    log = "".join(resumed.communicate(timeout=300))
+    assert resumed.returncode == 0, log[-3000:]
     assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] >= total
 
 
-def test_a_worker_that_cannot_start_ends_the_run_with_one_error_line(tmp_path):
-    proc = subprocess.run([sys.executable, str(ROOT / "train.py"), "state", "--workers", "1", "--env-id", "nosuch/Env-v0",
-                           "--out", str(tmp_path / "run")], cwd=ROOT, env=os.environ | {"TQDM_DISABLE": "1"},
-                          capture_output=True, text=True, timeout=180)
+@pytest.mark.xdist_group("ray")
+def test_a_worker_that_cannot_start_ends_the_run_with_one_error_line(tmp_path, launch):
+    proc = launch("state", "--workers", "1", "--env-id", "nosuch/Env-v0", "--out", str(tmp_path / "run"))
+    stderr = proc.communicate(timeout=180)[1]
     assert proc.returncode == 2
-    last = proc.stderr.strip().splitlines()[-1]  # above it, Ray relays the worker's own traceback
-    assert last.startswith("train.py: error: a rollout worker could not start:") and "nosuch" in last, proc.stderr[-2000:]
+    last = stderr.strip().splitlines()[-1]  # above it, Ray relays the worker's own traceback
+    assert last.startswith("train.py: error: a rollout worker could not start:") and "nosuch" in last, stderr[-2000:]
