@@ -128,7 +128,8 @@ def test_cut_streams_starts_a_new_episode_instead_of_linking_to_a_lost_one(kind)
 def kill_tree(proc: subprocess.Popen) -> None:
     """The process and everything it started (Ray's head processes and workers)."""
     try:
-        family = [*psutil.Process(proc.pid).children(recursive=True), psutil.Process(proc.pid)]
+        parent = psutil.Process(proc.pid)
+        family = [*parent.children(recursive=True), parent]
     except psutil.NoSuchProcess:
         return
     for p in family:
