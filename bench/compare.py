@@ -46,7 +46,7 @@ from swarm_mj.config import LAYOUTS, EnvConfig, check_positive  # noqa: E402
 from swarm_mj.rl import presets  # noqa: E402
 from swarm_mj.rl.legacy import nest_flat_config  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyConfig  # noqa: E402
-from swarm_mj.rl.sweep import pending, train_on_ray, trained_steps  # noqa: E402
+from swarm_mj.rl.sweep import pending, run_on_ray, train_on_ray, trained_steps  # noqa: E402
 from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
@@ -67,7 +67,9 @@ class CompareConfig:
     max_steps: int = 600  # training episode limit
     eval_max_steps: int | None = None  # evaluation episode limit; None: the env's 600
     num_envs: int = 1
-    jobs: int = 1  # training runs at once on this machine, each a Ray task with one torch thread (1: in this process)
+    jobs: int = 1
+    """training runs (then evaluation groups) at once on this machine, each a Ray task with one CPU and one
+    torch thread; 1: all in this process"""
     ray_address: str | None = None  # a Ray cluster to run the training runs on ("auto": the one `ray start` made)
     learning_starts: int | None = None  # None: TrainConfig's 10,000 transitions
     checkpoint_every: int = 10_000
@@ -202,8 +204,11 @@ def train_all(cfg: CompareConfig, methods: list[Method]) -> None:
                                  "the same command resumes it and the runs after it")
         return
     # Ray tasks with one CPU and one torch thread each: `jobs` at once here, or the cluster's CPUs.
-    for out in train_on_ray(todo, cfg.jobs, cfg.ray_address):
-        print(f"[compare] {out}: done", flush=True)
+    try:
+        for out in train_on_ray(todo, cfg.jobs, cfg.ray_address):
+            print(f"[compare] {out}: done", flush=True)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the running runs have checkpointed (train_on_ray)
+        raise SystemExit("compare: stopped; the same command resumes every unfinished run") from None
 
 
 def policy_file(run: Path) -> Path | None:
@@ -224,30 +229,44 @@ def groups(methods: list[Method]) -> list[Group]:
             Group("dynamic", "dynamic", False, [m for m in methods if m.scenario == "dynamic"])]
 
 
-def evaluate_group(cfg: CompareConfig, g: Group) -> Path | None:
-    """Run evaluate.py over the group's existing runs and APF; skip if its report is newer than all of them."""
+def group_job(cfg: CompareConfig, g: Group) -> tuple[Path, list[str] | None]:
+    """The group's report folder and the evaluate.py argv over its existing runs, the --policies and APF;
+    None for the argv when the report is newer than all of them (nothing to rerun)."""
     runs = [r for m in g.methods for s in cfg.seeds if policy_file(r := m.run_dir(Path(cfg.out), s))]
     extra = list(cfg.extra_policies().values())
     out = Path(cfg.out) / "eval" / g.name
     report = out / "report.json"
     if report.is_file():
         sources = [Path(e["source"]) for e in json.loads(report.read_text())["results"]]
-        done = {str(run_of(p)) for p in sources} | {str(p.resolve()) for p in sources}
+        done = {str(run_of(p).resolve()) for p in sources} | {str(p.resolve()) for p in sources}
         newest = max([policy_file(r).stat().st_mtime for r in runs] + [Path(p).stat().st_mtime for p in extra], default=0.0)
-        wanted = {str(r) for r in runs} | {str(Path(p).resolve()) for p in extra}
+        wanted = {str(r.resolve()) for r in runs} | {str(Path(p).resolve()) for p in extra}
         if wanted <= done and report.stat().st_mtime > newest:
             print(f"[compare] eval {g.name}: up to date, skipped", flush=True)
-            return out
+            return out, None
     # Every policy is flown on the compared dynamics (a shipped policy keeps its own observations).
-    argv = [*map(str, runs), *extra, "apf", "--scenario", g.scenario, "--dynamics", cfg.dynamics,
-            "--seed", str(cfg.eval_seed), "--out", str(out), "--no-progress"]
+    # Absolute paths: a Ray task's working directory is Ray's, not this shell's.
+    argv = [*(str(r.resolve()) for r in runs), *(str(Path(p).resolve()) for p in extra), "apf",
+            "--scenario", g.scenario, "--dynamics", cfg.dynamics, "--seed", str(cfg.eval_seed),
+            "--out", str(out.resolve()), "--no-progress"]
     argv += ["--layouts", ",".join(LAYOUTS)] if g.layouts else ["--episodes", str(cfg.episodes)]
     if cfg.eval_max_steps is not None:
         argv += ["--max-steps", str(cfg.eval_max_steps)]
     print(f"[compare] eval {g.name}: {len(runs)} runs + {len(extra)} policies + apf", flush=True)
-    if eval_cli.main(argv) != 0:
-        raise SystemExit(f"compare: evaluate.py failed on group {g.name} (argv: {' '.join(argv)})")
-    return out
+    return out, argv
+
+
+def evaluate_groups(cfg: CompareConfig, gs: list[Group]) -> dict[str, Path]:
+    """Each group's evaluate.py call where its report is out of date: in turn here, or with --jobs /
+    --ray-address as Ray tasks of one CPU each (static and dynamic take about as long, so 2 jobs halve it)."""
+    jobs = {g.name: group_job(cfg, g) for g in gs}
+    todo = [argv for _, argv in jobs.values() if argv]
+    if todo:
+        local = cfg.jobs == 1 and cfg.ray_address is None
+        codes = map(eval_cli.main, todo) if local else run_on_ray(eval_cli.main, todo, cfg.jobs, cfg.ray_address, retries=0)
+        if any(code != 0 for code in codes):
+            raise SystemExit("compare: evaluate.py failed on a group (its error is printed above)")
+    return {name: out for name, (out, _) in jobs.items()}
 
 
 def main(cfg: CompareConfig) -> Path:
@@ -255,7 +274,7 @@ def main(cfg: CompareConfig) -> Path:
     methods = plan(cfg)
     if not cfg.skip_train:
         train_all(cfg, methods)
-    evals = {g.name: evaluate_group(cfg, g) for g in groups(methods)}
+    evals = evaluate_groups(cfg, groups(methods))
     path = write_results(cfg, methods, evals, wall_seconds=time.time() - t0, recipe=recipe_line(cfg))
     print(f"[compare] wrote {path}", flush=True)
     return path

@@ -56,7 +56,7 @@ def load_entries(evals: dict, runs: dict) -> dict[str, dict[str, list[dict]]]:
             src = Path(e["source"])
             run = src.parent.parent if src.parent.name == "checkpoints" else src.parent
             # A run is known by its directory, a --policies file by its own (resolved) path.
-            name = "APF" if e["policy"] == "apf" else runs.get(str(run), runs.get(str(src.resolve()), (None,)))[0]
+            name = "APF" if e["policy"] == "apf" else runs.get(str(run.resolve()), runs.get(str(src.resolve()), (None,)))[0]
             if name:
                 table.setdefault(name, []).append(e)
         out[group] = table
@@ -247,7 +247,7 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
     out, results = Path(cfg.out), Path(cfg.results)
     fig_dir = Path(cfg.figures)
     fig_dir.mkdir(parents=True, exist_ok=True)
-    runs = {str(m.run_dir(out, s)): (m.name, s) for m in methods for s in cfg.seeds}
+    runs = {str(m.run_dir(out, s).resolve()): (m.name, s) for m in methods for s in cfg.seeds}
     extra = cfg.extra_policies()
     runs.update({str(Path(path).resolve()): (name, 0) for name, path in extra.items()})
     entries = load_entries(evals, runs)

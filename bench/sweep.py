@@ -47,9 +47,12 @@ def main(argv: list[str]) -> list[str]:
     cfg = tyro.cli(SweepConfig, args=argv[:split])
     todo = pending(configs(cfg, argv[split + 1:]))
     done = []
-    for out in train_on_ray(todo, cfg.jobs, cfg.ray_address) if todo else []:
-        print(f"[sweep] {out}: done", flush=True)
-        done.append(out)
+    try:
+        for out in train_on_ray(todo, cfg.jobs, cfg.ray_address) if todo else []:
+            print(f"[sweep] {out}: done", flush=True)
+            done.append(out)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the running runs have checkpointed (train_on_ray)
+        raise SystemExit("sweep: stopped; the same command resumes every unfinished run") from None
     return done
 
 

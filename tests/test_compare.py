@@ -70,7 +70,7 @@ def test_a_policy_file_is_evaluated_beside_the_runs_as_its_own_row(tmp_path):
     assert cfg.extra_policies() == {"state preset": str(shipped)}
     assert compare.CompareConfig(policies=(str(shipped),)).extra_policies() == {"state_quadrotor": str(shipped)}
     group = compare.Group("static", "static", False, [])
-    out = compare.evaluate_group(cfg, group)
+    out = compare.evaluate_groups(cfg, [group])["static"]
     runs = {str(shipped.resolve()): ("state preset", 0)}
     entries = compare_report.load_entries({"static": out}, runs)["static"]
     assert set(entries) == {"state preset", "APF"} and entries["state preset"][0]["episodes"] == 1
@@ -103,3 +103,27 @@ def test_methods_picks_the_rows_to_train_and_refuses_a_name_that_is_not_one():
     assert len(compare.plan(compare.CompareConfig())) == 7
     with pytest.raises(ValueError, match=r"\['TD3'\].*'SAC independent'"):
         compare.CompareConfig(methods=("SAC", "TD3"))
+
+
+def test_with_jobs_the_groups_are_evaluated_as_ray_tasks_that_may_run_in_any_directory(tmp_path, monkeypatch):
+    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
+    monkeypatch.chdir(tmp_path)
+    cfg = compare.CompareConfig(out="cmp", episodes=1, eval_max_steps=20, dynamics="quadrotor", jobs=2,
+                                policies=(f"state preset={shipped}",))
+    elsewhere = tmp_path / "ray_worker_cwd"
+    elsewhere.mkdir()
+    handed = []
+
+    def on_ray(fn, argvs, jobs, address, retries):  # a Ray task's working directory is not the driver's
+        handed.append((len(argvs), jobs, address))
+        monkeypatch.chdir(elsewhere)
+        yield from (fn(argv) for argv in argvs)
+        monkeypatch.chdir(tmp_path)
+
+    monkeypatch.setattr(compare, "run_on_ray", on_ray)
+    groups = [compare.Group("static", "static", False, []), compare.Group("dynamic", "dynamic", False, [])]
+    evals = compare.evaluate_groups(cfg, groups)
+    assert handed == [(2, 2, None)] and not any(elsewhere.iterdir())
+    entries = compare_report.load_entries(evals, {str(shipped.resolve()): ("state preset", 0)})
+    assert {g: sorted(table) for g, table in entries.items()} == {g: ["APF", "state preset"] for g in ("static", "dynamic")}
+    assert compare.evaluate_groups(cfg, groups) == evals and len(handed) == 1  # up to date: nothing handed to Ray

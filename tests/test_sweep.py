@@ -1,17 +1,23 @@
 """Sweeps as Ray tasks (bench/sweep.py, bench/compare.py --jobs): every seed trains in its own directory,
 a finished run is skipped, an unfinished one resumes from its checkpoint."""
 
+import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 from configs import flat_config
+from procs import kill_tree
 
 from swarm_mj.rl.checkpoint import load_checkpoint
 from swarm_mj.rl.sweep import pending
 from swarm_mj.train import train
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
 import sweep  # noqa: E402
 
 
@@ -40,3 +46,30 @@ def test_a_seed_sweep_trains_each_seed_as_a_ray_task_then_skips_them(tmp_path):
         policy = load_checkpoint(tmp_path / f"seed{seed}" / "policy.pt")
         assert policy["counters"]["env_steps"] == 300 and policy["train_config"]["seed"] == seed
     assert sweep.main(["--seeds", "0", "1", "--jobs", "2", "--out", str(tmp_path), *flags]) == []
+
+
+@pytest.mark.xdist_group("ray")
+def test_a_stopped_sweep_checkpoints_every_running_run_before_it_exits(tmp_path):
+    """SIGTERM to the driver: each running task gets Ray's KeyboardInterrupt and checkpoints where it is
+    (between two periodic checkpoints, which come every 1,000 env steps) before Ray shuts down."""
+    flags = ["state", "--total-steps", "100000", "--env.max-steps", "50", "--agent.learning-starts", "200",
+             "--agent.batch-size", "32", "--checkpoint-every", "1000"]
+    env = os.environ | {"TQDM_DISABLE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "bench" / "sweep.py"), "--seeds", "0", "1", "--jobs", "2",
+                             "--out", str(tmp_path), "--", *flags], cwd=ROOT, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    latest = [tmp_path / f"seed{s}" / "checkpoints" / "latest.pt" for s in (0, 1)]
+    try:
+        deadline = time.time() + 240
+        while not all(p.is_file() for p in latest):  # both runs are past their first periodic checkpoint
+            assert proc.poll() is None and time.time() < deadline, "".join(proc.communicate(timeout=30))[-3000:]
+            time.sleep(0.2)
+        time.sleep(2)  # flying on towards the next one, at 2,000 env steps
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        kill_tree(proc)
+    assert proc.returncode != 0 and "stopped; the same command resumes" in err, err[-3000:]
+    for path in latest:
+        steps = load_checkpoint(path)["counters"]["env_steps"]
+        assert steps > 1000 and steps % 1000 and not (path.parent.parent / "policy.pt").exists()

@@ -16,6 +16,7 @@ import psutil
 import pytest
 import torch
 from configs import flat_config
+from procs import kill_tree
 
 from swarm_mj.rl.buffer import make_pool
 from swarm_mj.rl.checkpoint import load_checkpoint
@@ -125,21 +126,6 @@ def test_cut_streams_starts_a_new_episode_instead_of_linking_to_a_lost_one(kind)
 
 
 # ---- through Ray: each run starts its own local Ray (a few seconds) in a subprocess -------------------
-def kill_tree(proc: subprocess.Popen) -> None:
-    """The process and everything it started (Ray's head processes and workers)."""
-    try:
-        parent = psutil.Process(proc.pid)
-        family = [*parent.children(recursive=True), parent]
-    except psutil.NoSuchProcess:
-        return
-    for p in family:
-        try:
-            p.kill()
-        except psutil.NoSuchProcess:
-            pass
-    psutil.wait_procs(family, timeout=30)
-
-
 @pytest.fixture
 def launch():
     """Starts train.py; whatever a test leaves running (a failed assert, a timeout) is killed with its Ray

@@ -4,20 +4,25 @@ bench/sweep.py's seeds of a preset.
 Each run is one task with one CPU and one torch thread; locally Ray is started with `jobs` CPUs, so
 that many run at once, and on a cluster (`address`) its CPUs decide. A run that already reached its
 budget is skipped (`pending`); one with a checkpoint resumes, also when Ray retries a task whose
-process died, so a retried run continues instead of starting over.
+process died, so a retried run continues instead of starting over. Stopping the caller (Ctrl-C,
+SIGTERM) stops every running run as its own Ctrl-C would: each checkpoints before its task ends, and
+queued runs never start; the same command then resumes them all.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Iterable, Iterator
+import signal
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from swarm_mj.rl.checkpoint import load_checkpoint
 from swarm_mj.rl.train_config import TrainConfig
 
 TASK_RETRIES = 3  # a run whose process dies (OOM, a lost node) is restarted this often, from its checkpoint
+STOP_SECONDS = 300  # how long a stop waits for the running runs' checkpoints before Ray is shut down
 
 
 def trained_steps(run: Path) -> int:
@@ -51,22 +56,43 @@ def _train_task(cfg: TrainConfig) -> str:
     return str(train(with_resume(cfg)))
 
 
-def train_on_ray(configs: list[TrainConfig], jobs: int, address: str | None = None) -> Iterator[str]:
-    """Train every config as a Ray task; yields each run directory as it finishes."""
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run_on_ray(fn: Callable, args: list, jobs: int, address: str | None = None, retries: int = TASK_RETRIES) -> Iterator:
+    """fn(arg) for every arg as a Ray task with one CPU; yields each result as its task finishes. If the
+    caller stops (an exception, Ctrl-C, or SIGTERM, which is turned into Ctrl-C here) the unfinished tasks
+    are cancelled: a running one gets a KeyboardInterrupt (ray.cancel) and is waited for, so that
+    whatever it does on Ctrl-C (train() checkpoints) is done before Ray is shut down."""
     import ray
 
     from swarm_mj.rl.ray_loop import start_ray
 
     started = start_ray(address, jobs)
-    task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_train_task)
+    main_thread = threading.current_thread() is threading.main_thread()
+    on_term = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
+    task = ray.remote(num_cpus=1, max_retries=retries)(fn)
+    refs = []
     try:
-        # Absolute run directories: a task's working directory is Ray's, not this shell's.
-        pending_refs = [task.remote(dataclasses.replace(c, torch_threads=1, out=os.path.abspath(c.default_out()),
-                                                        resume=c.resume and os.path.abspath(c.resume)))
-                        for c in configs]
-        while pending_refs:
-            ready, pending_refs = ray.wait(pending_refs, num_returns=1)
+        refs = [task.remote(a) for a in args]
+        while refs:
+            ready, refs = ray.wait(refs, num_returns=1)
             yield ray.get(ready[0])
     finally:
+        if refs:
+            for ref in refs:
+                ray.cancel(ref)
+            ray.wait(refs, num_returns=len(refs), timeout=STOP_SECONDS)
+        if main_thread:
+            signal.signal(signal.SIGTERM, on_term)
         if started:
             ray.shutdown()
+
+
+def train_on_ray(configs: list[TrainConfig], jobs: int, address: str | None = None) -> Iterator[str]:
+    """Train every config as a Ray task (one torch thread each); yields each run directory as it finishes."""
+    # Absolute run directories: a task's working directory is Ray's, not this shell's.
+    tasks = [dataclasses.replace(c, torch_threads=1, out=os.path.abspath(c.default_out()),
+                                 resume=c.resume and os.path.abspath(c.resume)) for c in configs]
+    yield from run_on_ray(_train_task, tasks, jobs, address)
