@@ -1,6 +1,8 @@
 """Learner throughput: SAC updates per second on the swarm's spaces (5 drones), state mode at batch
 500 (paper) and pixel mode (64 x 64 gray+depth CNN actor, privileged critic) at batch 256, on CPU and,
-when present, CUDA. Sampling from a filled shared pool is included. Prints one JSON line."""
+when present, CUDA. Sampling from a filled shared pool is included. `--compile` also measures each case
+with the actor and critics under torch.compile, alternating with the eager learner in the same run
+(`compiled_ratio`: compiled updates/s over eager). Prints one JSON line."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import os
 import platform
 import time
 from dataclasses import dataclass
+from typing import Literal
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # sleeping, not spinning, OpenMP workers (see train.py)
 
@@ -31,6 +34,9 @@ class Args:
     seconds: float = 10.0  # per measurement, after warm-up
     threads: int = 2
     algo: str = "sac"
+    modes: tuple[Literal["state", "pixels"], ...] = ("state", "pixels")
+    compile: bool = False  # also measure torch.compile'd networks beside the eager ones
+    rounds: int = 2  # with --compile: eager and compiled measured alternately, this many times each
 
 
 def spaces(n: int, pixels: bool, hw: int, cameras: int = 1):
@@ -42,31 +48,54 @@ def spaces(n: int, pixels: bool, hw: int, cameras: int = 1):
     return gym.spaces.Dict(d), gym.spaces.Box(-1, 1, (n, 2), np.float32)
 
 
-def measure(args: Args, pixels: bool, device: str) -> dict:
+def build(args: Args, pixels: bool, device: str, compiled: bool):
     obs_space, act_space = spaces(args.drones, pixels, args.image, args.cameras)
     agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=args.algo), device)
+    if compiled:
+        for net in (agent.actor, agent.critic, agent.critic_target):
+            net.compile()
     pool = make_pool(obs_space, act_space, capacity=20_000, device=device, seed=0)
     for t in range(1000):
         pool.add(obs_space.sample(), act_space.sample(), np.zeros(args.drones, np.float32), obs_space.sample(),
                  np.zeros(args.drones, np.float32), np.full(args.drones, t % 100 == 99), np.arange(args.drones))
     batch = args.pixel_batch if pixels else args.state_batch
-    for _ in range(5):
+    start = time.time()
+    for _ in range(5):  # warm-up (and, compiled, the compilation)
         agent.update(pool.sample(batch))
+    return agent, pool, batch, time.time() - start
+
+
+def rate(args: Args, agent, pool, batch: int, device: str) -> tuple[float, int]:
     n, start = 0, time.time()
     while time.time() - start < args.seconds:
         agent.update(pool.sample(batch))
         n += 1
     if device == "cuda":
         torch.cuda.synchronize()
-    return {"mode": "pixels" if pixels else "state", "device": device, "batch": batch,
-            **({"image": [args.image, args.image * args.cameras]} if pixels else {}),
-            "updates_per_second": round(n / (time.time() - start), 1), "updates": n}
+    return n / (time.time() - start), n
+
+
+def measure(args: Args, pixels: bool, device: str) -> dict:
+    eager = build(args, pixels, device, compiled=False)
+    head = {"mode": "pixels" if pixels else "state", "device": device, "batch": eager[2],
+            **({"image": [args.image, args.image * args.cameras]} if pixels else {})}
+    if not args.compile:
+        ups, n = rate(args, *eager[:3], device)
+        return head | {"updates_per_second": round(ups, 1), "updates": n}
+    compiled = build(args, pixels, device, compiled=True)
+    rates = {"eager": [], "compiled": []}
+    for _ in range(args.rounds):
+        for name, (agent, pool, batch, _) in (("eager", eager), ("compiled", compiled)):
+            rates[name].append(round(rate(args, agent, pool, batch, device)[0], 1))
+    ratio = sum(rates["compiled"]) / sum(rates["eager"])
+    return head | {"updates_per_second": rates["eager"], "compiled_updates_per_second": rates["compiled"],
+                   "compiled_ratio": round(ratio, 2), "compile_seconds": round(compiled[3], 1)}
 
 
 def main(args: Args) -> dict:
     torch.set_num_threads(args.threads)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    results = [measure(args, pixels, d) for d in devices for pixels in (False, True)]
+    results = [measure(args, mode == "pixels", d) for d in devices for mode in args.modes]
     return {"bench": "sac_throughput", "algo": args.algo, "results": results,
             "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "torch": torch.__version__,
                         "threads": args.threads, "load_avg_1m": round(os.getloadavg()[0], 2),
