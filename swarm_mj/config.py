@@ -58,6 +58,9 @@ class EnvConfig:
 
     scenario: Scenario = "static"
     """static (the paper), dynamic (known trajectory, velocity observed; the paper), evasive (flees; not in the paper)"""
+    scenario_mix: tuple[Scenario, ...] = ()
+    """not in the paper, for training one policy on several targets: each episode draws its scenario
+    uniformly from these (e.g. static dynamic evasive); empty: every episode is `scenario`"""
     observation: Observation = "state"
     """state: 18 entries per drone (24 with neighbour_velocities); pixels: gray + depth cameras + proprio
     for a CNN actor, with the state kept for the critic (asymmetric actor-critic)"""
@@ -120,6 +123,10 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         _choice("scenario", self.scenario, SCENARIOS)
+        mix = self.scenario_mix
+        if isinstance(mix, str) or not all(sc in SCENARIOS for sc in mix):
+            raise ValueError(f"scenario_mix={mix!r} is not allowed; it must be a list of scenarios from {list(SCENARIOS)}")
+        object.__setattr__(self, "scenario_mix", tuple(mix))
         _choice("observation", self.observation, OBSERVATIONS)
         _choice("dynamics", self.dynamics, DYNAMICS)
         _choice("trajectory", self.trajectory, TRAJECTORIES)

@@ -130,6 +130,7 @@ def env_kwargs_for(spec: PolicySpec, scenario: str, max_steps: int | None) -> di
     """Keywords for gymnasium.make: the policy's trained config with the evaluation choices on top."""
     kw = {k: v for k, v in spec.env_kwargs.items() if k != "render_mode"}
     kw["scenario"] = scenario
+    kw.pop("scenario_mix", None)  # a policy trained on a mix is judged on each scenario alone
     # Every method is judged over the same episode limit (the env default, 600), not its training one.
     kw["max_steps"] = max_steps if max_steps is not None else EnvConfig().max_steps
     # ... and from the same start distribution, whatever a policy's training started it from.

@@ -154,6 +154,8 @@ def test_truncated_at_max_steps():
     ({"neighbour_velocities": "yes"}, "neighbour_velocities='yes'"), ({"neighbour_scale": 0.0}, "neighbour_scale=0.0"),
     ({"proprio_neighbours": 1}, "proprio_neighbours=1"), ({"camera_fovy_deg": 180.0}, "camera_fovy_deg=180.0"),
     ({"visible_neighbours": "yes"}, "visible_neighbours='yes'"), ({"num_cameras": 2}, "num_cameras=2"),
+    ({"scenario_mix": "static"}, "scenario_mix='static'"),
+    ({"scenario_mix": ("static", "chase")}, "scenario_mix=('static', 'chase')"),
 ])
 def test_bad_constructor_keywords(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -180,6 +182,29 @@ def test_dynamic_target_moves_and_its_velocity_is_observed():
     speed = np.linalg.norm(info["target_velocity"])
     assert speed == pytest.approx(env.unwrapped.config.target_speed, rel=0.02)
     np.testing.assert_allclose(obs["state"][0, 6:8], info["target_velocity"] / 2.0, atol=1e-6)
+
+
+def test_a_scenario_mix_gives_each_episode_one_of_its_targets():
+    env = make(scenario_mix=("static", "dynamic", "evasive"), max_steps=300)
+    drawn = {}
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        start = info["target_position"].copy()
+        scenario = env.unwrapped.batch.scenario[0]
+        for t in range(240):  # straight at the target: an evasive one flees once a drone is within 6 m
+            to_target = info["target_position"][:2] - info["positions"][:, :2]
+            action = to_target / np.linalg.norm(to_target, axis=1, keepdims=True)
+            _, _, terminated, truncated, info = env.step(action.astype(np.float32))
+            if t == 20:  # the drones start 16-21 m away: only the dynamic target has moved yet
+                early = np.linalg.norm(info["target_position"] - start) > 0.5
+            if terminated or truncated:
+                break
+        moved = np.linalg.norm(info["target_position"] - start) > 0.5
+        drawn.setdefault(scenario, set()).add((bool(early), bool(moved)))
+    assert drawn == {"static": {(False, False)}, "dynamic": {(True, True)}, "evasive": {(False, True)}}
+    plain = make(scenario="dynamic")
+    plain.reset(seed=0)
+    assert plain.unwrapped.batch.scenario == ["dynamic"]
 
 
 def test_rgb_array_render_gives_an_overview_frame():

@@ -195,6 +195,8 @@ def test_every_policy_is_judged_from_the_default_start_distance_and_episode_limi
     from swarm_mj.evaluate import PolicySpec, env_kwargs_for
 
     trained = PolicySpec("sac:x", "x.pt", "sac", {"observation": "state", "dynamics": "point_mass",
-                                                   "approach_range": [4.0, 21.0], "max_steps": 100})
-    kw = env_kwargs_for(trained, "static", None)
+                                                   "approach_range": [4.0, 21.0], "max_steps": 100,
+                                                   "scenario_mix": ["static", "evasive"]})
+    kw = env_kwargs_for(trained, "dynamic", None)
     assert kw["approach_range"] == [16.0, 21.0] and kw["max_steps"] == 600
+    assert kw["scenario"] == "dynamic" and "scenario_mix" not in kw  # each scenario alone, not the training mix

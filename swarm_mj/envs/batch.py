@@ -56,6 +56,7 @@ class RoundUpBatch:
         self.crash_kind = np.zeros((b, n), dtype=np.int64)
         self.trajectory: list[target_motion.KnownTrajectory | None] = [None] * b
         self.trajectory_kind: list[str | None] = [None] * b
+        self.scenario: list[str] = [cfg.scenario] * b  # each world's current episode's (scenario_mix draws it)
         self.steps = np.zeros(b, dtype=np.int64)
 
     # -- reset ------------------------------------------------------------------------------------------
@@ -70,7 +71,9 @@ class RoundUpBatch:
 
     def _reset_world(self, w: int, rng: np.random.Generator, options: dict | None) -> None:
         cfg = self.config
-        kind = self.trajectory_kind[w] = self._pick_trajectory(rng)
+        if cfg.scenario_mix:  # drawn only with a mix, so a plain scenario's episodes stay as they were
+            self.scenario[w] = cfg.scenario_mix[rng.integers(len(cfg.scenario_mix))]
+        kind = self.trajectory_kind[w] = self._pick_trajectory(rng, self.scenario[w])
         path = target_motion.trajectory_path(kind, cfg) if kind else None
         layout = layout_from_options(options, rng, cfg, path) if options else random_layout(rng, cfg, path)
         to_target = layout.target[None, :] - layout.drones
@@ -87,8 +90,8 @@ class RoundUpBatch:
         self.tracker.reset(w)
         self.steps[w] = 0
 
-    def _pick_trajectory(self, rng: np.random.Generator) -> str | None:
-        if self.config.scenario != "dynamic":
+    def _pick_trajectory(self, rng: np.random.Generator, scenario: str) -> str | None:
+        if scenario != "dynamic":
             return None
         if self.config.trajectory == "random":
             return KNOWN_TRAJECTORIES[rng.integers(len(KNOWN_TRAJECTORIES))]
@@ -138,7 +141,7 @@ class RoundUpBatch:
         for w, trajectory in enumerate(self.trajectory):
             if trajectory is not None:
                 sim.set_target(w, *trajectory.state(int(self.steps[w]) + 1))
-            elif cfg.scenario == "evasive":
+            elif self.scenario[w] == "evasive":
                 velocity = target_motion.evasive_velocity(sim.target_xy[w], sim.positions[w, :, :2], ~self.crashed[w],
                                                           sim.obstacle_xy[w], cfg)
                 xy = np.clip(sim.target_xy[w] + velocity * cfg.dt, cfg.region_low, cfg.region_high)
