@@ -1,12 +1,13 @@
 """The shared experience pool: next-frame alignment, discounts, n-step returns, memory bound, refusal;
-and the decision writer that fills it (held actions, crashed drones)."""
+and the decision writer that fills it (held actions, crashed drones, the learner's term weights)."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from swarm_mj.rl.buffer import FramePool, StatePool, make_pool
-from swarm_mj.rl.decisions import DecisionWriter
+from swarm_mj.rl.decisions import DecisionWriter, bearing_crowding
+from swarm_mj.rl.offpolicy import OffPolicyConfig
 
 HW = (8, 8)
 GAMMA = 0.9
@@ -202,3 +203,42 @@ def test_a_saved_pool_round_trips_and_an_older_one_is_refused_by_name():
         older = {k: v for k, v in state.items() if k != "discount"} | {"done": np.zeros(len(pool))}
         with pytest.raises(ValueError, match=r"lacks arrays \['discount'\].*without --save-pool"):
             clone.load_state_dict(older)
+
+
+def test_bearing_crowding_is_zero_on_an_even_ring_and_one_on_a_shared_bearing():
+    angles = np.linspace(0, 2 * np.pi, 5, endpoint=False)
+    ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(5, 2.0)], axis=1)
+    flying = np.ones(5, bool)
+    np.testing.assert_allclose(bearing_crowding(ring, np.zeros(3), flying), 0.0, atol=1e-12)
+    clump = ring.copy()
+    clump[1] = 1.5 * ring[0] / 2.0  # on drone 0's bearing, nearer the target
+    clump[4] = [30.0, 0.0, 2.0]  # beyond the 4 m radius: neither crowded nor crowding
+    got = bearing_crowding(clump, np.zeros(3), flying)
+    np.testing.assert_allclose(got, [1.0, 1.0, 0.0, 0.0, 0.0], atol=1e-12)  # drones 2 and 3 still 72 degrees apart
+    flying[1] = False  # a crashed drone no longer counts
+    np.testing.assert_allclose(bearing_crowding(clump, np.zeros(3), flying)[0], 0.0, atol=1e-12)
+    clump[2] = 2.0 * np.array([np.cos(0.6), np.sin(0.6), 1.0])  # 0.6 rad from drone 0: 1 - 0.6 / 1.257 short
+    np.testing.assert_allclose(bearing_crowding(clump, np.zeros(3), flying)[2], 1 - 0.6 / (2 * np.pi / 5))
+
+
+def test_the_learners_term_weights_change_what_it_stores_and_nothing_else():
+    n, w_avoid, w_form, w_ring = 2, 3.0, 2.0, 50.0
+    pool = state_pool(n)
+    writer = DecisionWriter(pool, 1, n, gamma=GAMMA, reward_scale=0.1, term_weights=(w_avoid, w_form, w_ring))
+    obs = frame(0, 0, 0, rows=n)["state"][None]
+    same_bearing = np.array([[[1.0, 0.0, 2.0], [3.0, 0.0, 2.0]]])  # both on the +x side of the target at 0
+    info = {"agent_rewards": np.array([[100.0, -4.0]]), "crashed": np.zeros((1, n), bool),
+            "reward_terms": {"avoid": np.array([[0.0, -20.0]]), "formation": np.array([[-4.0, -4.0]])},
+            "positions": same_bearing, "target_position": np.zeros((1, 3))}
+    writer.hold(np.zeros((1, n, 2), np.float32), {"state": obs})
+    writer.write({"state": obs}, np.array([False]), np.array([False]), info)
+    extra = (w_avoid - 1) * np.array([0.0, -20.0]) + (w_form - 1) * np.array([-4.0, -4.0]) - w_ring * np.ones(n)
+    np.testing.assert_allclose(pool.reward[:n], 0.1 * (info["agent_rewards"][0] + extra))
+
+
+@pytest.mark.parametrize("kw", [dict(algo="ppo"), dict(pool="independent")])
+def test_term_weights_are_refused_where_no_shared_off_policy_pool_stores_them(kw):
+    from swarm_mj.rl.train_config import TrainConfig
+
+    with pytest.raises(ValueError, match="agent.encircle_weight=5.0 is not allowed"):
+        TrainConfig(agent=OffPolicyConfig(encircle_weight=5.0), **kw)

@@ -23,17 +23,47 @@ from swarm_mj.rl.buffer import FramePool, StatePool
 from swarm_mj.rl.loop_parts import step_info
 
 
+ENCIRCLE_RADIUS = 4.0  # m from the target (twice the paper's d_goal) within which bearings count
+
+
 def shaped_reward(agent_rewards, crashed, reward_scale: float, crash_penalty: float) -> np.ndarray:
     """What a learner stores: (agent reward + crash_penalty if the drone crashed) * reward_scale.
     The env's own reward (and so metrics.csv) is never changed."""
     return (np.asarray(agent_rewards, np.float64) + crash_penalty * np.asarray(crashed, bool)) * reward_scale
 
 
+def bearing_crowding(positions: np.ndarray, target: np.ndarray, flying: np.ndarray,
+                     radius: float = ENCIRCLE_RADIUS) -> np.ndarray:
+    """(N,) for one world: for each flying drone within `radius` of the target, how far the bearing of
+    its nearest angular neighbour (another such drone), seen from the target, is short of an even
+    ring's 2 pi / N: 0 at or beyond it (or with no such neighbour), 1 on the same bearing."""
+    rel = np.asarray(positions, np.float64)[:, :2] - np.asarray(target, np.float64)[:2]
+    near = np.asarray(flying, bool) & (np.hypot(rel[:, 0], rel[:, 1]) <= radius)
+    bearing = np.arctan2(rel[:, 1], rel[:, 0])
+    apart = np.abs((bearing[:, None] - bearing[None, :] + np.pi) % (2 * np.pi) - np.pi)
+    pair = near[:, None] & near[None, :] & ~np.eye(len(rel), dtype=bool)
+    nearest = np.where(pair, apart, np.inf).min(axis=1)
+    return np.where(near, np.clip(1.0 - nearest / (2 * np.pi / len(rel)), 0.0, 1.0), 0.0)
+
+
+def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: float, encircle_weight: float) -> np.ndarray:
+    """(N,) what the learner adds to env k's reward (OffPolicyConfig's term weights): the paper's obstacle
+    and formation terms reweighted, and the encirclement term; `info` is the step's (or final) info."""
+    terms = info["reward_terms"]
+    extra = (avoid_weight - 1.0) * terms["avoid"][k] + (formation_weight - 1.0) * terms["formation"][k]
+    if encircle_weight:
+        flying = ~np.asarray(info["crashed"][k], bool)
+        extra = extra - encircle_weight * bearing_crowding(info["positions"][k], info["target_position"][k], flying)
+    return extra
+
+
 class DecisionWriter:
     def __init__(self, pool: StatePool | FramePool, num_envs: int, num_drones: int, *, gamma: float,
-                 action_repeat: int = 1, reward_scale: float = 1.0, crash_penalty: float = 0.0) -> None:
+                 action_repeat: int = 1, reward_scale: float = 1.0, crash_penalty: float = 0.0,
+                 term_weights: tuple[float, float, float] = (1.0, 1.0, 0.0)) -> None:
         self.pool, self.gamma, self.action_repeat = pool, gamma, action_repeat
         self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
+        self.term_weights = tuple(term_weights)  # avoid, formation, encircle (learner_terms); the default adds nothing
         self.n_envs, self.n_drones = num_envs, num_drones
         self.reset()
 
@@ -70,6 +100,9 @@ class DecisionWriter:
             crashed = np.asarray(info["crashed"], bool)
             flying = self.alive[k]
             reward = shaped_reward(info["agent_rewards"], crashed, self.reward_scale, self.crash_penalty)
+            if self.term_weights != (1.0, 1.0, 0.0):
+                source = infos["final_info"] if ended else infos
+                reward = reward + self.reward_scale * learner_terms(source, k, *self.term_weights)
             self.reward_sum[k, flying] += self.gamma ** self.since[k] * reward[flying]
             self.since[k] += 1
             decided = ended or self.since[k] >= self.action_repeat

@@ -34,12 +34,12 @@ class OffPolicyLearner:
 
     def __init__(self, agent: OffPolicyAgent, pool, num_envs: int, num_drones: int, *, learning_starts: int,
                  batch_size: int, updates_per_step: float, reward_scale: float, crash_penalty: float,
-                 action_repeat: int = 1) -> None:
+                 action_repeat: int = 1, term_weights: tuple[float, float, float] = (1.0, 1.0, 0.0)) -> None:
         self.agent, self.pool = agent, pool
         self.num_envs, self.num_drones = num_envs, num_drones
         self.learning_starts, self.batch_size, self.updates_per_step = learning_starts, batch_size, updates_per_step
         self.writer = DecisionWriter(pool, num_envs, num_drones, gamma=agent.cfg.gamma, action_repeat=action_repeat,
-                                     reward_scale=reward_scale, crash_penalty=crash_penalty)
+                                     reward_scale=reward_scale, crash_penalty=crash_penalty, term_weights=term_weights)
         self.update_debt = 0.0
         self.rng = np.random.default_rng(0)
 
@@ -152,7 +152,8 @@ def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.space
         return OffPolicyLearner(agent, pool, cfg.worlds, int(act_space.shape[0]),
                                 learning_starts=math.ceil(a.learning_starts / share), batch_size=a.batch_size,
                                 updates_per_step=a.updates_per_step, reward_scale=a.reward_scale,
-                                crash_penalty=a.crash_penalty, action_repeat=a.action_repeat)
+                                crash_penalty=a.crash_penalty, action_repeat=a.action_repeat,
+                                term_weights=(a.avoid_weight, a.formation_weight, a.encircle_weight))
     raise ValueError(f"algo={cfg.algo!r} has no learner")
 
 

@@ -62,6 +62,14 @@ class OffPolicyConfig:
     """added on a drone's crash step, which is terminal for it (not in the paper). It must outweigh what
     rushing in earns: inside the ring a drone earns +100 a step, 5,000-10,000 ahead; at -1,000 the swarm
     reached the ring and crashed 3.6 times an episode, at -10,000 0.5-1 times and began to round up."""
+    avoid_weight: float = 1.0
+    """what the learner stores of the paper's obstacle term, eq. (15) (not in the paper; 1: as the env pays it)"""
+    formation_weight: float = 1.0
+    """what the learner stores of the paper's formation term, eq. (16) (not in the paper; 1: as the env pays it)"""
+    encircle_weight: float = 0.0
+    """not in the paper: each drone within 4 m of the target stores -encircle_weight x how far its nearest
+    neighbour's bearing, seen from the target, is short of an even ring's 360/N degrees (0 at or beyond
+    it, 1 on the same bearing), so arriving from one side costs and surrounding does not; 0: off"""
     action_repeat: int = 4
     """env steps each decision is held for (not in the paper): 5 Hz decisions over 20 Hz physics, cameras
     and rewards; one transition per decision with the discounted sum of its rewards. One 50 ms step of
@@ -97,6 +105,10 @@ class OffPolicyConfig:
             raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau={self.tau!r} is not allowed; it must be in (0, 1]")
+        for name in ("avoid_weight", "formation_weight", "encircle_weight"):
+            w = getattr(self, name)
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+                raise ValueError(f"{name}={w!r} is not allowed; it must be a finite number >= 0")
         if not (math.isfinite(self.crash_penalty) and self.crash_penalty <= 0):
             raise ValueError(f"crash_penalty={self.crash_penalty!r} is not allowed; it must be a finite number <= 0")
         if not self.exploration_noise >= 0:
