@@ -51,13 +51,15 @@ def test_a_seed_sweep_trains_each_seed_as_a_ray_task_then_skips_them(tmp_path):
 @pytest.mark.xdist_group("ray")
 def test_a_stopped_sweep_checkpoints_every_running_run_before_it_exits(tmp_path):
     """SIGTERM to the driver: each running task gets Ray's KeyboardInterrupt and checkpoints where it is
-    (between two periodic checkpoints, which come every 1,000 env steps) before Ray shuts down."""
+    (between two periodic checkpoints, which come every 1,000 env steps) before Ray shuts down. The
+    driver runs as a background job does (`nohup ... &`): SIGINT ignored, and so in Ray's workers."""
     flags = ["state", "--total-steps", "100000", "--env.max-steps", "50", "--agent.learning-starts", "200",
              "--agent.batch-size", "32", "--checkpoint-every", "1000"]
     env = os.environ | {"TQDM_DISABLE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.Popen([sys.executable, str(ROOT / "bench" / "sweep.py"), "--seeds", "0", "1", "--jobs", "2",
                              "--out", str(tmp_path), "--", *flags], cwd=ROOT, env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     latest = [tmp_path / f"seed{s}" / "checkpoints" / "latest.pt" for s in (0, 1)]
     try:
         deadline = time.time() + 240

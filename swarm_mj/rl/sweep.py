@@ -53,6 +53,9 @@ def pending(configs: Iterable[TrainConfig]) -> list[TrainConfig]:
 def _train_task(cfg: TrainConfig) -> str:
     from swarm_mj.train import train
 
+    # ray.cancel interrupts a running task as SIGINT would. A driver started as a background job ignores
+    # SIGINT, its Ray workers inherit that, and an ignored SIGINT drops the interrupt: so handle it here.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     return str(train(with_resume(cfg)))
 
 
