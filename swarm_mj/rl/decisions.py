@@ -24,6 +24,7 @@ from swarm_mj.rl.loop_parts import step_info
 
 
 ENCIRCLE_RADIUS = 4.0  # m from the target (twice the paper's d_goal) within which bearings count
+PAPER_TERMS = (1.0, 1.0, 0.0)  # avoid, formation and encircle weights that store the paper's reward as it is
 
 
 def shaped_reward(agent_rewards, crashed, reward_scale: float, crash_penalty: float) -> np.ndarray:
@@ -60,10 +61,10 @@ def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: flo
 class DecisionWriter:
     def __init__(self, pool: StatePool | FramePool, num_envs: int, num_drones: int, *, gamma: float,
                  action_repeat: int = 1, reward_scale: float = 1.0, crash_penalty: float = 0.0,
-                 term_weights: tuple[float, float, float] = (1.0, 1.0, 0.0)) -> None:
+                 term_weights: tuple[float, float, float] = PAPER_TERMS) -> None:
         self.pool, self.gamma, self.action_repeat = pool, gamma, action_repeat
         self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
-        self.term_weights = tuple(term_weights)  # avoid, formation, encircle (learner_terms); the default adds nothing
+        self.term_weights = tuple(term_weights)  # avoid, formation, encircle (learner_terms)
         self.n_envs, self.n_drones = num_envs, num_drones
         self.reset()
 
@@ -100,7 +101,7 @@ class DecisionWriter:
             crashed = np.asarray(info["crashed"], bool)
             flying = self.alive[k]
             reward = shaped_reward(info["agent_rewards"], crashed, self.reward_scale, self.crash_penalty)
-            if self.term_weights != (1.0, 1.0, 0.0):
+            if self.term_weights != PAPER_TERMS:
                 source = infos["final_info"] if ended else infos
                 reward = reward + self.reward_scale * learner_terms(source, k, *self.term_weights)
             self.reward_sum[k, flying] += self.gamma ** self.since[k] * reward[flying]

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from swarm_mj.rl.buffer import make_pool
-from swarm_mj.rl.decisions import DecisionWriter
+from swarm_mj.rl.decisions import PAPER_TERMS, DecisionWriter
 from swarm_mj.rl.offpolicy import OffPolicyAgent
 from swarm_mj.rl.ppo import PPOAgent, PPOLearner
 from swarm_mj.rl.train_config import TrainConfig
@@ -34,7 +34,7 @@ class OffPolicyLearner:
 
     def __init__(self, agent: OffPolicyAgent, pool, num_envs: int, num_drones: int, *, learning_starts: int,
                  batch_size: int, updates_per_step: float, reward_scale: float, crash_penalty: float,
-                 action_repeat: int = 1, term_weights: tuple[float, float, float] = (1.0, 1.0, 0.0)) -> None:
+                 action_repeat: int = 1, term_weights: tuple[float, float, float] = PAPER_TERMS) -> None:
         self.agent, self.pool = agent, pool
         self.num_envs, self.num_drones = num_envs, num_drones
         self.learning_starts, self.batch_size, self.updates_per_step = learning_starts, batch_size, updates_per_step

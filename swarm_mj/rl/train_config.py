@@ -133,9 +133,8 @@ class TrainConfig:
                 if getattr(self.agent, name):
                     raise ValueError(f"agent.{name}={getattr(self.agent, name)!r} is not allowed with algo='ppo'; "
                                      "it needs an off-policy algo (sac or ddpg): PPO learns from its own rollouts only")
-        weights = {"avoid_weight": 1.0, "formation_weight": 1.0, "encircle_weight": 0.0}
-        for name, plain in weights.items():
-            value = getattr(self.agent, name)
+        for name in ("avoid_weight", "formation_weight", "encircle_weight"):
+            value, plain = getattr(self.agent, name), getattr(OffPolicyConfig(), name)
             if value != plain and (self.algo == "ppo" or self.pool != "shared"):
                 raise ValueError(f"agent.{name}={value!r} is not allowed with algo={self.algo!r}, pool={self.pool!r}; "
                                  f"the learner's term weights are the shared off-policy pool's (use {plain})")
