@@ -51,8 +51,10 @@ def test_a_seed_sweep_trains_each_seed_as_a_ray_task_then_skips_them(tmp_path):
 @pytest.mark.xdist_group("ray")
 def test_a_stopped_sweep_checkpoints_every_running_run_before_it_exits(tmp_path):
     """SIGTERM to the driver: each running task gets Ray's KeyboardInterrupt and checkpoints where it is
-    (between two periodic checkpoints, which come every 1,000 env steps) before Ray shuts down. The
-    driver runs as a background job does (`nohup ... &`): SIGINT ignored, and so in Ray's workers."""
+    (a checkpoint written after the signal; periodic ones come every 1,000 env steps) before Ray shuts
+    down. The driver runs as a background job does (`nohup ... &`): SIGINT ignored, and so in Ray's
+    workers. A stop landing in a periodic checkpoint's write is held until the write is done, so the
+    stop's checkpoint may carry that one's step count: the test reads when it was written, not its step."""
     flags = ["state", "--total-steps", "100000", "--env.max-steps", "50", "--agent.learning-starts", "200",
              "--agent.batch-size", "32", "--checkpoint-every", "1000"]
     env = os.environ | {"TQDM_DISABLE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
@@ -67,6 +69,7 @@ def test_a_stopped_sweep_checkpoints_every_running_run_before_it_exits(tmp_path)
             assert proc.poll() is None and time.time() < deadline, "".join(proc.communicate(timeout=30))[-3000:]
             time.sleep(0.2)
         time.sleep(2)  # flying on towards the next one, at 2,000 env steps
+        signalled = time.time()
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
     finally:
@@ -74,4 +77,5 @@ def test_a_stopped_sweep_checkpoints_every_running_run_before_it_exits(tmp_path)
     assert proc.returncode != 0 and "stopped; the same command resumes" in err, err[-3000:]
     for path in latest:
         steps = load_checkpoint(path)["counters"]["env_steps"]
-        assert steps > 1000 and steps % 1000 and not (path.parent.parent / "policy.pt").exists()
+        assert path.stat().st_mtime > signalled and 1000 <= steps < 100_000, (path, steps)
+        assert not (path.parent.parent / "policy.pt").exists()
