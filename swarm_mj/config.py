@@ -67,6 +67,11 @@ class EnvConfig:
     dynamics: Dynamics = "quadrotor"
     """quadrotor: a free-body airframe flown by a cascaded controller; point_mass: the paper's eq. (1)"""
     num_drones: int = 5
+    swarm_size_mix: tuple[int, ...] = ()
+    """not in the paper, for training one policy on several swarm sizes: each episode draws how many of
+    the num_drones fly, uniformly from these (e.g. 3 5 8 with num_drones 8); the others are absent for the
+    episode: parked far outside the field, held still, in no observation, reward, crash or round-up.
+    Empty: all num_drones fly"""
     num_obstacles: int = 4
     camera_size: tuple[int, int] = (64, 64)
     gray_size: tuple[int, int] | None = None  # None: camera_size
@@ -133,6 +138,12 @@ class EnvConfig:
         _choice("render_mode", self.render_mode, RENDER_MODES)
         for name in ("num_drones", "max_steps", "hold_steps", "render_every"):
             check_positive(name, getattr(self, name), integer=True)
+        sizes = self.swarm_size_mix
+        if isinstance(sizes, (str, int)) or not all(
+                isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= self.num_drones for n in sizes):
+            raise ValueError(f"swarm_size_mix={sizes!r} is not allowed; it must be a list of swarm sizes, integers "
+                             f"in [1, num_drones={self.num_drones}]")
+        object.__setattr__(self, "swarm_size_mix", tuple(sizes))
         for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")

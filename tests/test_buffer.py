@@ -149,6 +149,20 @@ def test_crashed_drone_is_terminal_once_and_silent_after_and_truncation_bootstra
     np.testing.assert_allclose(pool.discount[10:13], [GAMMA] * 3)
 
 
+def test_a_drone_absent_from_the_episode_writes_nothing():
+    n = 3
+    pool = state_pool(n)
+    writer = DecisionWriter(pool, 1, n, gamma=GAMMA)
+    obs = frame(0, 0, 0, rows=n)["state"][None]
+    info = {"agent_rewards": np.array([[-1.0, -2.0, 0.0]]), "crashed": np.zeros((1, n), bool),
+            "present": np.array([[True, True, False]])}
+    for _ in range(2):
+        writer.hold(np.zeros((1, n, 2), np.float32), {"state": obs})
+        writer.write({"state": obs}, np.array([False]), np.array([False]), info)
+    assert len(pool) == 2 * 2  # drones 0 and 1, twice
+    np.testing.assert_allclose(pool.reward[:4], [-1.0, -2.0, -1.0, -2.0])
+
+
 def test_held_actions_make_one_transition_per_decision_with_the_discounted_sum():
     n, repeat = 2, 3
     pool = state_pool(n)
@@ -234,6 +248,15 @@ def test_the_learners_term_weights_change_what_it_stores_and_nothing_else():
     writer.write({"state": obs}, np.array([False]), np.array([False]), info)
     extra = (w_avoid - 1) * np.array([0.0, -20.0]) + (w_form - 1) * np.array([-4.0, -4.0]) - w_ring * np.ones(n)
     np.testing.assert_allclose(pool.reward[:n], 0.1 * (info["agent_rewards"][0] + extra))
+
+
+@pytest.mark.parametrize("kw", [dict(algo="ppo"), dict(pool="independent")])
+def test_a_swarm_size_mix_is_refused_where_no_shared_off_policy_pool_trains_it(kw):
+    from swarm_mj.config import EnvConfig
+    from swarm_mj.rl.train_config import TrainConfig
+
+    with pytest.raises(ValueError, match=r"env.swarm_size_mix=\[3, 5\] is not allowed"):
+        TrainConfig(env=EnvConfig(swarm_size_mix=(3, 5)), **kw)
 
 
 @pytest.mark.parametrize("kw", [dict(algo="ppo"), dict(pool="independent")])

@@ -156,6 +156,8 @@ def test_truncated_at_max_steps():
     ({"visible_neighbours": "yes"}, "visible_neighbours='yes'"), ({"num_cameras": 2}, "num_cameras=2"),
     ({"scenario_mix": "static"}, "scenario_mix='static'"),
     ({"scenario_mix": ("static", "chase")}, "scenario_mix=('static', 'chase')"),
+    ({"swarm_size_mix": (0, 5)}, "swarm_size_mix=(0, 5)"), ({"swarm_size_mix": (3, 6)}, "swarm_size_mix=(3, 6)"),
+    ({"swarm_size_mix": 3}, "swarm_size_mix=3"),
 ])
 def test_bad_constructor_keywords(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -205,6 +207,41 @@ def test_a_scenario_mix_gives_each_episode_one_of_its_targets():
     plain = make(scenario="dynamic")
     plain.reset(seed=0)
     assert plain.unwrapped.batch.scenario == ["dynamic"]
+
+
+@pytest.mark.parametrize("dynamics", ["point_mass", "quadrotor"])
+def test_a_swarm_size_mix_flies_the_drawn_number_and_leaves_the_rest_out_of_everything(dynamics):
+    env = make(num_drones=6, swarm_size_mix=(3, 6), dynamics=dynamics, neighbour_velocities=True)
+    plain = make(num_drones=6, dynamics=dynamics)
+    rng, flown = np.random.default_rng(0), set()
+    for seed in range(8):
+        obs, info = env.reset(seed=seed)
+        n = int(info["present"].sum())
+        flown.add(n)
+        assert info["present"].tolist() == [True] * n + [False] * (6 - n)  # the first n fly
+        _, start = plain.reset(seed=seed)
+        np.testing.assert_allclose(info["positions"][:n], start["positions"][:n])  # from the layout's starts
+        parked = info["positions"][n:].copy()
+        for _ in range(30):
+            obs, _, _, _, info = env.step(rng.uniform(-1, 1, (6, 2)).astype(np.float32))
+        np.testing.assert_allclose(info["positions"][n:], parked, atol=1e-6)  # held still, far away
+        assert not info["crashed"][n:].any() and (info["agent_rewards"][n:] == 0).all()
+        assert (info["agent_rewards"][:n] != 0).all()
+        if n == 3:  # 2 others fly: the third neighbour (position state[16:18], velocity [22:24]) is missing
+            np.testing.assert_allclose(obs["state"][:n, 16:18], 5.0)
+            np.testing.assert_allclose(obs["state"][:n, 22:24], 0.0)
+            assert (np.abs(obs["state"][:n, 12:16]) < 5.0).any()
+    assert flown == {3, 6}
+
+
+def test_the_present_drones_alone_round_up():
+    env = make(num_drones=7, swarm_size_mix=(5,), hold_steps=10)
+    _, info = env.reset(seed=0, options={"drones": RING + [[-15, 10], [5, -5]], "obstacles": FAR_OBSTACLES,
+                                         "target": [-5, 3]})
+    assert info["present"].sum() == 5
+    for _ in range(10):
+        _, _, terminated, _, info = env.step(np.zeros((7, 2), np.float32))
+    assert info["rounded_up"] and terminated
 
 
 def test_rgb_array_render_gives_an_overview_frame():

@@ -21,6 +21,7 @@ from swarm_mj.task.success import RoundUpTracker
 # crash_kind codes in info
 CRASH_NONE, CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION = 0, 1, 2, 3, 4
 KNOWN_TRAJECTORIES = ("line", "circle", "figure8")
+PARKING = 1e3  # m: absent drones (EnvConfig.swarm_size_mix) wait here, far beyond every camera and neighbour list
 
 
 def swarm_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
@@ -54,6 +55,7 @@ class RoundUpBatch:
         self.tracker = RoundUpTracker(cfg.d_goal, cfg.hold_steps, (b,))
         self.crashed = np.zeros((b, n), dtype=bool)
         self.crash_kind = np.zeros((b, n), dtype=np.int64)
+        self.present = np.ones((b, n), dtype=bool)  # drones flying this episode (swarm_size_mix draws how many)
         self.trajectory: list[target_motion.KnownTrajectory | None] = [None] * b
         self.trajectory_kind: list[str | None] = [None] * b
         self.scenario: list[str] = [cfg.scenario] * b  # each world's current episode's (scenario_mix draws it)
@@ -78,12 +80,17 @@ class RoundUpBatch:
         layout = layout_from_options(options, rng, cfg, path) if options else random_layout(rng, cfg, path)
         to_target = layout.target[None, :] - layout.drones
         heading = np.arctan2(to_target[:, 1], to_target[:, 0])
+        drones = layout.drones
+        if cfg.swarm_size_mix:  # the first n fly from the layout's starts; the others are parked 3 m apart
+            self.present[w] = np.arange(self.num_drones) < cfg.swarm_size_mix[rng.integers(len(cfg.swarm_size_mix))]
+            drones = np.where(self.present[w][:, None], drones, [[PARKING, PARKING]])
+            drones[:, 0] += np.where(self.present[w], 0.0, 3.0 * np.arange(self.num_drones))
         target_xy, target_velocity = layout.target.astype(np.float64), np.zeros(2)
         self.trajectory[w] = None
         if kind:
             self.trajectory[w] = target_motion.KnownTrajectory(kind, layout.target, layout.approach_angle, cfg)
             target_xy, target_velocity = self.trajectory[w].state(0)
-        self.sim.reset(w, layout.drones, layout.obstacles, target_xy, heading)
+        self.sim.reset(w, drones, layout.obstacles, target_xy, heading)
         self.sim.set_target(w, target_xy, target_velocity)
         self.crashed[w] = False
         self.crash_kind[w] = CRASH_NONE
@@ -103,7 +110,7 @@ class RoundUpBatch:
         team rewards (B,), terminated (B,), truncated (B,) and infos, all batched over the worlds."""
         cfg = self.config
         accel = self._check_actions(actions) * cfg.a_max
-        was_active = ~self.crashed
+        was_active = ~self.crashed & self.present
         accel[~was_active] = 0.0
         self._move_targets()
         self.sim.step(accel, was_active)
@@ -116,8 +123,8 @@ class RoundUpBatch:
         # A drone that crashed on an earlier step is out: it earns nothing any more.
         terms = {name: np.where(was_active, value, 0.0) for name, value in terms.items()}
         rewards = total_reward(terms)
-        rounded_up = self.tracker.update(m["distance_to_target"], self.crashed)
-        terminated = rounded_up | self.crashed.all(axis=-1)
+        rounded_up = self.tracker.update(m["distance_to_target"], self.crashed, self.present)
+        terminated = rounded_up | (self.crashed | ~self.present).all(axis=-1)
         truncated = (self.steps >= cfg.max_steps) & ~terminated
         # The last frame is always fresh: a round-up or truncation bootstraps from it.
         render = terminated | truncated | (self.steps % cfg.render_every == 0)
@@ -142,7 +149,8 @@ class RoundUpBatch:
             if trajectory is not None:
                 sim.set_target(w, *trajectory.state(int(self.steps[w]) + 1))
             elif self.scenario[w] == "evasive":
-                velocity = target_motion.evasive_velocity(sim.target_xy[w], sim.positions[w, :, :2], ~self.crashed[w],
+                velocity = target_motion.evasive_velocity(sim.target_xy[w], sim.positions[w, :, :2],
+                                                          ~self.crashed[w] & self.present[w],
                                                           sim.obstacle_xy[w], cfg)
                 xy = np.clip(sim.target_xy[w] + velocity * cfg.dt, cfg.region_low, cfg.region_high)
                 sim.set_target(w, xy, velocity)
@@ -177,7 +185,7 @@ class RoundUpBatch:
         cfg, sim = self.config, self.sim
         pos, vel = sim.positions[worlds], sim.velocities[worlds]
         state = state_observation(cfg, pos[..., :2], vel[..., :2], sim.target_xy[worlds], sim.target_velocity[worlds],
-                                  sim.obstacle_xy[worlds], sim.yaw[worlds])
+                                  sim.obstacle_xy[worlds], sim.yaw[worlds], absent=~self.present[worlds])
         obs = {"state": state}
         if self.cameras is not None:
             obs["proprio"] = proprio_from_state(state, cfg)
@@ -196,6 +204,7 @@ class RoundUpBatch:
             "target_velocity": sim.target_velocity[worlds].copy(),
             "crashed": self.crashed[worlds],
             "crash_kind": self.crash_kind[worlds],
+            "present": self.present[worlds].copy(),
             "rounded_up": np.asarray(rounded_up, dtype=bool),
             "distance_to_target": m["distance_to_target"],
             "obstacle_clearance": m["obstacle_clearance"],

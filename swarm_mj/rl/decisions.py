@@ -7,7 +7,8 @@ transition per drone and decision goes to the pool:
 
 with discount = gamma^(steps covered), or 0 if the drone crashed (the only terminal). A decision ends
 early when its episode ends (round-up or truncation: it still bootstraps) or for a drone that crashes;
-a crashed drone writes nothing more until its env resets. Stream id = env * N + drone. With
+a crashed drone writes nothing more until its env resets, and a drone absent from the episode
+(`info["present"]`, EnvConfig.swarm_size_mix) writes nothing at all. Stream id = env * N + drone. With
 action_repeat = 1 this is the plain one-transition-per-step writer.
 
 Why hold actions: one 50 ms step of a 2 m/s^2 acceleration moves the velocity by 0.1 m/s, so the
@@ -53,7 +54,8 @@ def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: flo
     terms = info["reward_terms"]
     extra = (avoid_weight - 1.0) * terms["avoid"][k] + (formation_weight - 1.0) * terms["formation"][k]
     if encircle_weight:
-        flying = ~np.asarray(info["crashed"][k], bool)
+        present = np.asarray(info["present"][k], bool) if "present" in info else True
+        flying = ~np.asarray(info["crashed"][k], bool) & present
         extra = extra - encircle_weight * bearing_crowding(info["positions"][k], info["target_position"][k], flying)
     return extra
 
@@ -99,10 +101,10 @@ class DecisionWriter:
             ended = bool(terminated[k] or truncated[k])
             info = step_info(infos, k, ended, ("agent_rewards", "crashed"))
             crashed = np.asarray(info["crashed"], bool)
-            flying = self.alive[k]
+            source = infos["final_info"] if ended else infos
+            flying = self.alive[k] & (np.asarray(source["present"][k], bool) if "present" in source else True)
             reward = shaped_reward(info["agent_rewards"], crashed, self.reward_scale, self.crash_penalty)
             if self.term_weights != PAPER_TERMS:
-                source = infos["final_info"] if ended else infos
                 reward = reward + self.reward_scale * learner_terms(source, k, *self.term_weights)
             self.reward_sum[k, flying] += self.gamma ** self.since[k] * reward[flying]
             self.since[k] += 1

@@ -153,7 +153,7 @@ def collect(env, teacher: OffPolicyAgent, student: OffPolicyAgent, data: Decisio
     done_steps, successes, crashes = 0, [], []
     while done_steps < steps:
         obs, info = env.reset(seed=int(rng.integers(2**31)))
-        crashed = np.zeros(env.unwrapped.num_drones, bool)
+        crashed = ~info["present"]  # a drone absent this episode (swarm_size_mix) flies nothing to label
         age, action, over = 0, None, False
         while not over:
             if age % repeat == 0:
@@ -161,12 +161,12 @@ def collect(env, teacher: OffPolicyAgent, student: OffPolicyAgent, data: Decisio
                 data.add(obs, np.flatnonzero(~crashed), t_mean, t_log_std)
                 action = student.act(obs, eval_mode=True) if fly_student else np.tanh(t_mean)
             obs, _, terminated, truncated, info = env.step(action)
-            crashed = info["crashed"]
+            crashed = info["crashed"] | ~info["present"]
             age, done_steps = age + 1, done_steps + 1
             bar.update(1)
             over = terminated or truncated
         successes.append(float(info["rounded_up"]))
-        crashes.append(float(crashed.sum()))
+        crashes.append(float(info["crashed"].sum()))
     return {"env_steps": done_steps, "episodes": len(successes), "success": float(np.mean(successes)),
             "crashes": float(np.mean(crashes))}
 

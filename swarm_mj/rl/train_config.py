@@ -138,6 +138,10 @@ class TrainConfig:
             if value != plain and (self.algo == "ppo" or self.pool != "shared"):
                 raise ValueError(f"agent.{name}={value!r} is not allowed with algo={self.algo!r}, pool={self.pool!r}; "
                                  f"the learner's term weights are the shared off-policy pool's (use {plain})")
+        if self.env.swarm_size_mix and (self.algo == "ppo" or self.pool != "shared"):
+            raise ValueError(f"env.swarm_size_mix={list(self.env.swarm_size_mix)!r} is not allowed with algo={self.algo!r}, "
+                             f"pool={self.pool!r}; a mix of swarm sizes trains the shared off-policy pool (sac or ddpg), "
+                             "whose one actor flies any drone (use an empty mix)")
         if self.agent.aux_state_weight and self.obs != "pixels":
             raise ValueError(f"agent.aux_state_weight={self.agent.aux_state_weight!r} is not allowed with "
                              f"env.observation={self.obs!r}; it needs pixels (use 0)")

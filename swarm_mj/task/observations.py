@@ -107,13 +107,17 @@ def state_observation(
     target_vel_xy: np.ndarray,
     obstacle_xy: np.ndarray,
     yaw: np.ndarray | None = None,
+    absent: np.ndarray | None = None,
 ) -> np.ndarray:
     """(..., N, state_dim(cfg)) float32 state observation for every drone of one world (drones (N, 2),
     target (2,), obstacles (M, 2)) or of a batch (a leading axis on each); `yaw` (..., N) headings are
-    needed only with cfg.visible_neighbours."""
+    needed only with cfg.visible_neighbours; drones `absent` (..., N) this episode are nobody's neighbour."""
     lead = drone_xy.shape[:-1]  # (..., N)
     half = cfg.region_half
-    neighbours, index = _nearest(drone_xy, drone_xy, NEAREST_DRONES, hidden_neighbours(cfg, drone_xy, yaw))
+    hidden = hidden_neighbours(cfg, drone_xy, yaw)
+    if absent is not None:
+        hidden = hidden | np.asarray(absent, bool)[..., None, :]
+    neighbours, index = _nearest(drone_xy, drone_xy, NEAREST_DRONES, hidden)
     parts = [
         drone_vel_xy / cfg.v_max,
         (drone_xy - cfg.region_center) / half,

@@ -19,9 +19,12 @@ class RoundUpTracker:
         self.held[worlds] = 0
         self.any_crash[worlds] = False
 
-    def update(self, distance_to_target: np.ndarray, crashed: np.ndarray) -> np.ndarray:
-        """Feed one step ((..., N) arrays); True where the capture has been held long enough."""
+    def update(self, distance_to_target: np.ndarray, crashed: np.ndarray, present: np.ndarray | None = None
+               ) -> np.ndarray:
+        """Feed one step ((..., N) arrays); True where the capture has been held long enough. Drones not
+        `present` (absent this episode) are left out of the capture."""
         self.any_crash |= np.any(crashed, axis=-1)
-        inside = np.all(distance_to_target <= self.d_goal, axis=-1) & ~self.any_crash
+        near = distance_to_target <= self.d_goal
+        inside = np.all(near if present is None else near | ~present, axis=-1) & ~self.any_crash
         self.held = np.where(inside, self.held + 1, 0)
         return self.held >= self.hold_steps
