@@ -234,6 +234,17 @@ def test_a_swarm_size_mix_flies_the_drawn_number_and_leaves_the_rest_out_of_ever
     assert flown == {3, 6}
 
 
+def test_absent_drones_cameras_are_not_drawn_and_the_others_see_as_before():
+    env = make(observation="pixels", num_drones=4, swarm_size_mix=(2,), camera_size=(16, 16))
+    obs, _ = env.reset(seed=0)
+    assert not obs["gray"][2:].any() and not obs["depth"][2:].any()
+    gray, depth = env.unwrapped.batch.cameras.render(env.unwrapped.data)  # every camera drawn
+    np.testing.assert_array_equal(obs["gray"][:2], gray[:2])
+    np.testing.assert_array_equal(obs["depth"][:2], depth[:2])
+    assert obs["depth"][:2].std() > 0
+    env.close()
+
+
 def test_the_present_drones_alone_round_up():
     env = make(num_drones=7, swarm_size_mix=(5,), hold_steps=10)
     _, info = env.reset(seed=0, options={"drones": RING + [[-15, 10], [5, -5]], "obstacles": FAR_OBSTACLES,

@@ -119,11 +119,14 @@ class DroneCameras:
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
         return con
 
-    def _draw(self, data: mujoco.MjData) -> None:
-        """Render every camera and read its pixels into the raw (bottom-row-first) buffers."""
+    def _draw(self, data: mujoco.MjData, drones: np.ndarray | None = None) -> None:
+        """Render every camera (of the `drones` (N,) bool listed, if given) and read its pixels into the
+        raw (bottom-row-first) buffers."""
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._cams[0],
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         for i, cam in enumerate(self._cams):
+            if drones is not None and not drones[i // self.ring]:
+                continue
             if i:
                 mujoco.mjv_updateCamera(self.model, data, cam, self._scene)
             if self._one_pass:
@@ -147,12 +150,16 @@ class DroneCameras:
         return images.reshape(self.n, self.ring, h, w, *images.shape[3:]).swapaxes(1, 2).reshape(
             self.n, h, self.ring * w, *images.shape[3:])
 
-    def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    def render(self, data: mujoco.MjData, drones: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(N, H, K*W) uint8 gray and depth of every drone's cameras; with `drones` (N,) bool only the
+        listed drones' are drawn, the others' images are 0 (absent drones: EnvConfig.swarm_size_mix)."""
         self._gl.make_current()
-        self._draw(data)
+        self._draw(data, drones)
         gray = ((self._images(self._rgb).astype(np.uint16) @ LUMA + 128) >> 8).astype(np.uint8)
         metres = depth_to_metres(self._images(self._zbuf), self.model)
         depth = (np.minimum(metres, self.depth_max) * (255.0 / self.depth_max) + 0.5).astype(np.uint8)
+        if drones is not None:
+            gray[~drones], depth[~drones] = 0, 0
         return gray, depth
 
     def render_metric_depth(self, data: mujoco.MjData) -> np.ndarray:
