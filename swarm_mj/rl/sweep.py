@@ -59,10 +59,6 @@ def _train_task(cfg: TrainConfig) -> str:
     return str(train(with_resume(cfg)))
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def run_on_ray(fn: Callable, args: list, jobs: int, address: str | None = None, retries: int = TASK_RETRIES) -> Iterator:
     """fn(arg) for every arg as a Ray task with one CPU; yields each result as its task finishes. If the
     caller stops (an exception, Ctrl-C, or SIGTERM, which is turned into Ctrl-C here) the unfinished tasks
@@ -74,7 +70,8 @@ def run_on_ray(fn: Callable, args: list, jobs: int, address: str | None = None, 
 
     started = start_ray(address, jobs)
     main_thread = threading.current_thread() is threading.main_thread()
-    on_term = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
+    # SIGTERM raises KeyboardInterrupt here, as Ctrl-C does (Python's own SIGINT handler)
+    on_term = signal.signal(signal.SIGTERM, signal.default_int_handler) if main_thread else None
     task = ray.remote(num_cpus=1, max_retries=retries)(fn)
     refs = []
     try:
