@@ -38,14 +38,18 @@ class Args:
     episodes: int = 100
     seed: int = 70_000  # first episode seed; use seeds the policy never trained or was tuned on
     drones: tuple[int, ...] = (3, 4, 5, 6, 8)  # with the trained number of obstacles
-    obstacles: tuple[int, ...] = (0, 2, 6, 8)  # with the trained number of drones
+    obstacles: tuple[int, ...] = (0, 2, 6, 8)  # with field_drones drones
+    field_drones: int | None = None  # drones in the obstacle cases; None: the trained number (a policy
+    # trained on a swarm_size_mix was trained with num_drones, the largest: fly it at 5, the paper's, instead)
     out: str = "runs/swarm_sizes"
 
 
 def cases(args: Args) -> list[tuple[str, list[str]]]:
     """(name, extra evaluate.py flags) for each swarm size, then each field."""
     sizes = [(f"drones_{n}", ["--num-drones", str(n)]) for n in args.drones]
-    fields = [(f"obstacles_{m}", ["--num-obstacles", str(m)]) for m in args.obstacles]
+    swarm = [] if args.field_drones is None else ["--num-drones", str(args.field_drones)]
+    tag = "" if args.field_drones is None else f"_drones_{args.field_drones}"
+    fields = [(f"obstacles_{m}{tag}", ["--num-obstacles", str(m), *swarm]) for m in args.obstacles]
     return sizes + fields
 
 

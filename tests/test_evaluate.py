@@ -2,6 +2,7 @@
 
 import json
 import os
+import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -201,3 +202,14 @@ def test_every_policy_is_judged_from_the_default_start_distance_and_episode_limi
     assert kw["approach_range"] == [16.0, 21.0] and kw["max_steps"] == 600
     assert kw["scenario"] == "dynamic" and "scenario_mix" not in kw  # each scenario alone, not the training mix
     assert "swarm_size_mix" not in kw  # every drone flies
+
+
+def test_swarm_sizes_bench_flies_its_obstacle_cases_at_the_swarm_size_asked_for():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from swarm_sizes import Args, cases
+
+    trained = dict(cases(Args("run", drones=(3,), obstacles=(0,))))
+    assert trained == {"drones_3": ["--num-drones", "3"], "obstacles_0": ["--num-obstacles", "0"]}
+    five = dict(cases(Args("run", drones=(), obstacles=(0, 8), field_drones=5)))
+    assert five == {"obstacles_0_drones_5": ["--num-obstacles", "0", "--num-drones", "5"],
+                    "obstacles_8_drones_5": ["--num-obstacles", "8", "--num-drones", "5"]}
