@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarm_mj.rl.buffer import FramePool, StatePool, make_pool
-from swarm_mj.rl.decisions import DecisionWriter, bearing_crowding
+from swarm_mj.rl.decisions import DecisionWriter, bearing_crowding, ring_depth
 from swarm_mj.rl.offpolicy import OffPolicyConfig
 
 HW = (8, 8)
@@ -219,6 +219,12 @@ def test_a_saved_pool_round_trips_and_an_older_one_is_refused_by_name():
             clone.load_state_dict(older)
 
 
+def test_ring_depth_is_zero_on_and_beyond_the_ring_and_one_on_the_target():
+    positions = np.array([[0.0, 0.0, 2.0], [0.85, 0.0, 2.0], [0.0, 1.7, 2.0], [3.0, 0.0, 2.0], [0.5, 0.0, 2.0]])
+    flying = np.array([True, True, True, True, False])
+    np.testing.assert_allclose(ring_depth(positions, np.zeros(3), flying), [1.0, 0.5, 0.0, 0.0, 0.0])
+
+
 def test_bearing_crowding_is_zero_on_an_even_ring_and_one_on_a_shared_bearing():
     angles = np.linspace(0, 2 * np.pi, 5, endpoint=False)
     ring = np.stack([2 * np.cos(angles), 2 * np.sin(angles), np.full(5, 2.0)], axis=1)
@@ -236,9 +242,10 @@ def test_bearing_crowding_is_zero_on_an_even_ring_and_one_on_a_shared_bearing():
 
 
 def test_the_learners_term_weights_change_what_it_stores_and_nothing_else():
-    n, w_avoid, w_form, w_ring = 2, 3.0, 2.0, 50.0
+    n, w_avoid, w_form, w_encircle, w_ring = 2, 3.0, 2.0, 50.0, 30.0
     pool = state_pool(n)
-    writer = DecisionWriter(pool, 1, n, gamma=GAMMA, reward_scale=0.1, term_weights=(w_avoid, w_form, w_ring))
+    writer = DecisionWriter(pool, 1, n, gamma=GAMMA, reward_scale=0.1,
+                            term_weights=(w_avoid, w_form, w_encircle, w_ring))
     obs = frame(0, 0, 0, rows=n)["state"][None]
     same_bearing = np.array([[[1.0, 0.0, 2.0], [3.0, 0.0, 2.0]]])  # both on the +x side of the target at 0
     info = {"agent_rewards": np.array([[100.0, -4.0]]), "crashed": np.zeros((1, n), bool),
@@ -246,7 +253,8 @@ def test_the_learners_term_weights_change_what_it_stores_and_nothing_else():
             "positions": same_bearing, "target_position": np.zeros((1, 3))}
     writer.hold(np.zeros((1, n, 2), np.float32), {"state": obs})
     writer.write({"state": obs}, np.array([False]), np.array([False]), info)
-    extra = (w_avoid - 1) * np.array([0.0, -20.0]) + (w_form - 1) * np.array([-4.0, -4.0]) - w_ring * np.ones(n)
+    extra = (w_avoid - 1) * np.array([0.0, -20.0]) + (w_form - 1) * np.array([-4.0, -4.0]) - w_encircle * np.ones(n)
+    extra -= w_ring * np.array([1 - 1.0 / 1.7, 0.0])  # drone 0 is 1 m from the target, 0.7 m inside the ring
     np.testing.assert_allclose(pool.reward[:n], 0.1 * (info["agent_rewards"][0] + extra))
 
 

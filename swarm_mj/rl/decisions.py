@@ -25,7 +25,10 @@ from swarm_mj.rl.loop_parts import step_info
 
 
 ENCIRCLE_RADIUS = 4.0  # m from the target (twice the paper's d_goal) within which bearings count
-PAPER_TERMS = (1.0, 1.0, 0.0)  # avoid, formation and encircle weights that store the paper's reward as it is
+# m: an even ring of 5 this far from the target spaces neighbours 2 r sin(36 deg) = 2.0 m apart, and
+# 0.3 m inside the paper's 2 m capture radius leaves room to hold it
+RING_RADIUS = 1.7
+PAPER_TERMS = (1.0, 1.0, 0.0, 0.0)  # avoid, formation, encircle and ring weights: the paper's reward as it is
 
 
 def shaped_reward(agent_rewards, crashed, reward_scale: float, crash_penalty: float) -> np.ndarray:
@@ -48,25 +51,37 @@ def bearing_crowding(positions: np.ndarray, target: np.ndarray, flying: np.ndarr
     return np.where(near, np.clip(1.0 - nearest / (2 * np.pi / len(rel)), 0.0, 1.0), 0.0)
 
 
-def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: float, encircle_weight: float) -> np.ndarray:
+def ring_depth(positions: np.ndarray, target: np.ndarray, flying: np.ndarray, radius: float = RING_RADIUS
+               ) -> np.ndarray:
+    """(N,) for one world: how far each flying drone is inside `radius` of the target, as a fraction of
+    it: 0 on or beyond the ring, 1 on the target."""
+    rel = np.asarray(positions, np.float64)[:, :2] - np.asarray(target, np.float64)[:2]
+    depth = np.clip(1.0 - np.hypot(rel[:, 0], rel[:, 1]) / radius, 0.0, 1.0)
+    return np.where(np.asarray(flying, bool), depth, 0.0)
+
+
+def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: float, encircle_weight: float,
+                  ring_weight: float = 0.0) -> np.ndarray:
     """(N,) what the learner adds to env k's reward (OffPolicyConfig's term weights): the paper's obstacle
-    and formation terms reweighted, and the encirclement term; `info` is the step's (or final) info."""
+    and formation terms reweighted, the encirclement and the ring terms; `info` is the step's (or final)
+    info."""
     terms = info["reward_terms"]
     extra = (avoid_weight - 1.0) * terms["avoid"][k] + (formation_weight - 1.0) * terms["formation"][k]
-    if encircle_weight:
+    if encircle_weight or ring_weight:
         present = np.asarray(info["present"][k], bool) if "present" in info else True
         flying = ~np.asarray(info["crashed"][k], bool) & present
-        extra = extra - encircle_weight * bearing_crowding(info["positions"][k], info["target_position"][k], flying)
+        where = info["positions"][k], info["target_position"][k], flying
+        extra = extra - encircle_weight * bearing_crowding(*where) - ring_weight * ring_depth(*where)
     return extra
 
 
 class DecisionWriter:
     def __init__(self, pool: StatePool | FramePool, num_envs: int, num_drones: int, *, gamma: float,
                  action_repeat: int = 1, reward_scale: float = 1.0, crash_penalty: float = 0.0,
-                 term_weights: tuple[float, float, float] = PAPER_TERMS) -> None:
+                 term_weights: tuple[float, ...] = PAPER_TERMS) -> None:
         self.pool, self.gamma, self.action_repeat = pool, gamma, action_repeat
         self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
-        self.term_weights = tuple(term_weights)  # avoid, formation, encircle (learner_terms)
+        self.term_weights = tuple(term_weights)  # avoid, formation, encircle, ring (learner_terms)
         self.n_envs, self.n_drones = num_envs, num_drones
         self.reset()
 

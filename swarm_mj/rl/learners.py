@@ -21,7 +21,7 @@ import torch
 
 from swarm_mj.rl.buffer import make_pool
 from swarm_mj.rl.decisions import PAPER_TERMS, DecisionWriter
-from swarm_mj.rl.offpolicy import OffPolicyAgent
+from swarm_mj.rl.offpolicy import TERM_WEIGHTS, OffPolicyAgent
 from swarm_mj.rl.ppo import PPOAgent, PPOLearner
 from swarm_mj.rl.train_config import TrainConfig
 
@@ -34,7 +34,7 @@ class OffPolicyLearner:
 
     def __init__(self, agent: OffPolicyAgent, pool, num_envs: int, num_drones: int, *, learning_starts: int,
                  batch_size: int, updates_per_step: float, reward_scale: float, crash_penalty: float,
-                 action_repeat: int = 1, term_weights: tuple[float, float, float] = PAPER_TERMS) -> None:
+                 action_repeat: int = 1, term_weights: tuple[float, ...] = PAPER_TERMS) -> None:
         self.agent, self.pool = agent, pool
         self.num_envs, self.num_drones = num_envs, num_drones
         self.learning_starts, self.batch_size, self.updates_per_step = learning_starts, batch_size, updates_per_step
@@ -153,7 +153,7 @@ def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.space
                                 learning_starts=math.ceil(a.learning_starts / share), batch_size=a.batch_size,
                                 updates_per_step=a.updates_per_step, reward_scale=a.reward_scale,
                                 crash_penalty=a.crash_penalty, action_repeat=a.action_repeat,
-                                term_weights=(a.avoid_weight, a.formation_weight, a.encircle_weight))
+                                term_weights=tuple(getattr(a, name) for name in TERM_WEIGHTS))
     raise ValueError(f"algo={cfg.algo!r} has no learner")
 
 

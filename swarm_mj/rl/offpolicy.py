@@ -29,6 +29,8 @@ from swarm_mj.rl.networks import Actor, Critic, squashed_sample
 from swarm_mj.rl.symmetry import mirror_batch
 
 ALGOS = ("sac", "ddpg")
+# The learner's term weights (OffPolicyConfig), in the order decisions.learner_terms takes them.
+TERM_WEIGHTS = ("avoid_weight", "formation_weight", "encircle_weight", "ring_weight")
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,10 @@ class OffPolicyConfig:
     """not in the paper: each drone within 4 m of the target stores -encircle_weight x how far its nearest
     neighbour's bearing, seen from the target, is short of an even ring's 360/N degrees (0 at or beyond
     it, 1 on the same bearing), so arriving from one side costs and surrounding does not; 0: off"""
+    ring_weight: float = 0.0
+    """not in the paper: each drone nearer the target than 1.7 m stores -ring_weight x how far inside
+    it is, as a fraction of 1.7 m (an even ring of 5 at 1.7 m spaces neighbours 2.0 m apart), so the
+    capture disc's +100 is earned on its rim rather than in a clump at its centre; 0: off"""
     action_repeat: int = 4
     """env steps each decision is held for (not in the paper): 5 Hz decisions over 20 Hz physics, cameras
     and rewards; one transition per decision with the discounted sum of its rewards. One 50 ms step of
@@ -105,7 +111,7 @@ class OffPolicyConfig:
             raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau={self.tau!r} is not allowed; it must be in (0, 1]")
-        for name in ("avoid_weight", "formation_weight", "encircle_weight"):
+        for name in TERM_WEIGHTS:
             w = getattr(self, name)
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
                 raise ValueError(f"{name}={w!r} is not allowed; it must be a finite number >= 0")

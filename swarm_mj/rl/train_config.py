@@ -18,7 +18,7 @@ from typing import Literal, get_args
 import torch
 
 from swarm_mj.config import EnvConfig, check_positive
-from swarm_mj.rl.offpolicy import OffPolicyConfig
+from swarm_mj.rl.offpolicy import TERM_WEIGHTS, OffPolicyConfig
 from swarm_mj.rl.ppo import PPOConfig
 
 Algo = Literal["sac", "ddpg", "ppo"]  # swarm_mj.rl.learners.build_learner is the matching dispatch point
@@ -133,7 +133,7 @@ class TrainConfig:
                 if getattr(self.agent, name):
                     raise ValueError(f"agent.{name}={getattr(self.agent, name)!r} is not allowed with algo='ppo'; "
                                      "it needs an off-policy algo (sac or ddpg): PPO learns from its own rollouts only")
-        for name in ("avoid_weight", "formation_weight", "encircle_weight"):
+        for name in TERM_WEIGHTS:
             value, plain = getattr(self.agent, name), getattr(OffPolicyConfig(), name)
             if value != plain and (self.algo == "ppo" or self.pool != "shared"):
                 raise ValueError(f"agent.{name}={value!r} is not allowed with algo={self.algo!r}, pool={self.pool!r}; "
