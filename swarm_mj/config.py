@@ -73,6 +73,10 @@ class EnvConfig:
     episode: parked far outside the field, held still, in no observation, reward, crash or round-up.
     Empty: all num_drones fly"""
     num_obstacles: int = 4
+    obstacle_count_mix: tuple[int, ...] = ()
+    """not in the paper, for training one policy on several fields: each episode draws how many of the
+    num_obstacles stand, uniformly from these (e.g. 0 2 4 6 8 with num_obstacles 8); the others are
+    parked far outside the field, where they read as missing. Empty: all num_obstacles stand"""
     camera_size: tuple[int, int] = (64, 64)
     gray_size: tuple[int, int] | None = None  # None: camera_size
     depth_size: tuple[int, int] | None = None  # None: camera_size
@@ -154,6 +158,12 @@ class EnvConfig:
             raise ValueError(f"num_drones={self.num_drones!r} is not allowed; it must be in [1, 16]")
         if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:
             raise ValueError(f"num_obstacles={self.num_obstacles!r} is not allowed; it must be an integer in [0, 16]")
+        counts = self.obstacle_count_mix
+        if isinstance(counts, (str, int)) or not all(
+                isinstance(m, int) and not isinstance(m, bool) and 0 <= m <= self.num_obstacles for m in counts):
+            raise ValueError(f"obstacle_count_mix={counts!r} is not allowed; it must be a list of obstacle counts, "
+                             f"integers in [0, num_obstacles={self.num_obstacles}]")
+        object.__setattr__(self, "obstacle_count_mix", tuple(counts))
         for name in ("depth_max", "altitude", "drone_radius", "obstacle_radius", "obstacle_height", "dt",
                      "v_max", "a_max", "target_speed", "evasive_speed", "d_goal", "camera_fovy_deg", "neighbour_scale"):
             check_positive(name, getattr(self, name))

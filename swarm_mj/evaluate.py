@@ -132,6 +132,7 @@ def env_kwargs_for(spec: PolicySpec, scenario: str, max_steps: int | None) -> di
     kw["scenario"] = scenario
     kw.pop("scenario_mix", None)  # a policy trained on a mix is judged on each scenario alone
     kw.pop("swarm_size_mix", None)  # ... and with all its num_drones flying (evaluate.py --num-drones sets them)
+    kw.pop("obstacle_count_mix", None)  # ... and all its num_obstacles standing (--num-obstacles)
     # Every method is judged over the same episode limit (the env default, 600), not its training one.
     kw["max_steps"] = max_steps if max_steps is not None else EnvConfig().max_steps
     # ... and from the same start distribution, whatever a policy's training started it from.

@@ -158,6 +158,7 @@ def test_truncated_at_max_steps():
     ({"scenario_mix": ("static", "chase")}, "scenario_mix=('static', 'chase')"),
     ({"swarm_size_mix": (0, 5)}, "swarm_size_mix=(0, 5)"), ({"swarm_size_mix": (3, 6)}, "swarm_size_mix=(3, 6)"),
     ({"swarm_size_mix": 3}, "swarm_size_mix=3"),
+    ({"obstacle_count_mix": (0, 5)}, "obstacle_count_mix=(0, 5)"), ({"obstacle_count_mix": "2"}, "obstacle_count_mix='2'"),
 ])
 def test_bad_constructor_keywords(kw, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -243,6 +244,23 @@ def test_absent_drones_cameras_are_not_drawn_and_the_others_see_as_before():
     np.testing.assert_array_equal(obs["depth"][:2], depth[:2])
     assert obs["depth"][:2].std() > 0
     env.close()
+
+
+def test_an_obstacle_count_mix_stands_the_drawn_number_and_the_rest_read_as_missing():
+    env, plain = make(num_obstacles=4, obstacle_count_mix=(0, 2)), make(num_obstacles=4)
+    standing = set()
+    for seed in range(8):
+        obs, info = env.reset(seed=seed)
+        _, start = plain.reset(seed=seed)
+        np.testing.assert_allclose(info["positions"], start["positions"])  # the same layout
+        near = np.linalg.norm(env.unwrapped.batch.sim.obstacle_xy[0], axis=1) < 100
+        m = int(near.sum())
+        standing.add(m)
+        np.testing.assert_allclose(env.unwrapped.batch.sim.obstacle_xy[0][:m], plain.unwrapped.batch.sim.obstacle_xy[0][:m])
+        if m == 0:  # both nearest-obstacle entries (state[8:12]) read as missing: the far corner
+            np.testing.assert_allclose(obs["state"][:, 8:12], 5.0)
+            assert (info["obstacle_clearance"] > 900).all()
+    assert standing == {0, 2}
 
 
 def test_the_present_drones_alone_round_up():

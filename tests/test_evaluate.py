@@ -197,11 +197,12 @@ def test_every_policy_is_judged_from_the_default_start_distance_and_episode_limi
 
     trained = PolicySpec("sac:x", "x.pt", "sac", {"observation": "state", "dynamics": "point_mass",
                                                    "approach_range": [4.0, 21.0], "max_steps": 100,
-                                                   "scenario_mix": ["static", "evasive"], "swarm_size_mix": [3, 5]})
+                                                   "scenario_mix": ["static", "evasive"], "swarm_size_mix": [3, 5],
+                                                   "obstacle_count_mix": [0, 4]})
     kw = env_kwargs_for(trained, "dynamic", None)
     assert kw["approach_range"] == [16.0, 21.0] and kw["max_steps"] == 600
     assert kw["scenario"] == "dynamic" and "scenario_mix" not in kw  # each scenario alone, not the training mix
-    assert "swarm_size_mix" not in kw  # every drone flies
+    assert "swarm_size_mix" not in kw and "obstacle_count_mix" not in kw  # every drone flies, every obstacle stands
 
 
 def test_swarm_sizes_bench_flies_its_obstacle_cases_at_the_swarm_size_asked_for():

@@ -21,7 +21,9 @@ from swarm_mj.task.success import RoundUpTracker
 # crash_kind codes in info
 CRASH_NONE, CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION = 0, 1, 2, 3, 4
 KNOWN_TRAJECTORIES = ("line", "circle", "figure8")
-PARKING = 1e3  # m: absent drones (EnvConfig.swarm_size_mix) wait here, far beyond every camera and neighbour list
+# m: absent drones and obstacles (EnvConfig.swarm_size_mix, obstacle_count_mix) stand this far out on
+# both axes, beyond every camera, and so read in `state` exactly as a missing one does (the far corner)
+PARKING = 1e3
 
 
 def swarm_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
@@ -80,22 +82,35 @@ class RoundUpBatch:
         layout = layout_from_options(options, rng, cfg, path) if options else random_layout(rng, cfg, path)
         to_target = layout.target[None, :] - layout.drones
         heading = np.arctan2(to_target[:, 1], to_target[:, 0])
-        drones = layout.drones
-        if cfg.swarm_size_mix:  # the first n fly from the layout's starts; the others are parked 3 m apart
-            self.present[w] = np.arange(self.num_drones) < cfg.swarm_size_mix[rng.integers(len(cfg.swarm_size_mix))]
-            drones = np.where(self.present[w][:, None], drones, [[PARKING, PARKING]])
-            drones[:, 0] += np.where(self.present[w], 0.0, 3.0 * np.arange(self.num_drones))
+        drones, obstacles = self._sit_out(w, rng, layout.drones, layout.obstacles)
         target_xy, target_velocity = layout.target.astype(np.float64), np.zeros(2)
         self.trajectory[w] = None
         if kind:
             self.trajectory[w] = target_motion.KnownTrajectory(kind, layout.target, layout.approach_angle, cfg)
             target_xy, target_velocity = self.trajectory[w].state(0)
-        self.sim.reset(w, drones, layout.obstacles, target_xy, heading)
+        self.sim.reset(w, drones, obstacles, target_xy, heading)
         self.sim.set_target(w, target_xy, target_velocity)
         self.crashed[w] = False
         self.crash_kind[w] = CRASH_NONE
         self.tracker.reset(w)
         self.steps[w] = 0
+
+    def _sit_out(self, w: int, rng: np.random.Generator, drones: np.ndarray, obstacles: np.ndarray):
+        """The layout's drones and obstacles with those this episode's mixes leave out parked: the first n
+        drones fly (swarm_size_mix), the first m obstacles stand (obstacle_count_mix); drawn only with a
+        mix, so that plain episodes stay as they were. Parked drones are 3 m apart, obstacles 5 m, 20 m
+        beyond the drones."""
+        cfg = self.config
+        if cfg.swarm_size_mix:
+            self.present[w] = np.arange(self.num_drones) < cfg.swarm_size_mix[rng.integers(len(cfg.swarm_size_mix))]
+            parked = PARKING + np.column_stack([3.0 * np.arange(self.num_drones), np.zeros(self.num_drones)])
+            drones = np.where(self.present[w][:, None], drones, parked)
+        if cfg.obstacle_count_mix:
+            m = len(obstacles)
+            standing = np.arange(m) < cfg.obstacle_count_mix[rng.integers(len(cfg.obstacle_count_mix))]
+            parked = PARKING + np.column_stack([5.0 * np.arange(m), np.full(m, 20.0)])
+            obstacles = np.where(standing[:, None], obstacles, parked)
+        return drones, obstacles
 
     def _pick_trajectory(self, rng: np.random.Generator, scenario: str) -> str | None:
         if scenario != "dynamic":
