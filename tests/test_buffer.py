@@ -258,6 +258,24 @@ def test_the_learners_term_weights_change_what_it_stores_and_nothing_else():
     np.testing.assert_allclose(pool.reward[:n], 0.1 * (info["agent_rewards"][0] + extra))
 
 
+def test_the_encircle_radius_sets_which_drones_count_bearings():
+    n = 2
+    info = {"agent_rewards": np.zeros((1, n)), "crashed": np.zeros((1, n), bool),
+            "reward_terms": {"avoid": np.zeros((1, n)), "formation": np.zeros((1, n))},
+            "positions": np.array([[[1.0, 0.0, 2.0], [3.0, 0.0, 2.0]]]), "target_position": np.zeros((1, 3))}
+    stored = []
+    for radius in (4.0, 2.0):  # both on one bearing; at 2 m the drone 3 m out is not counted, nor crowds
+        pool = state_pool(n)
+        writer = DecisionWriter(pool, 1, n, gamma=GAMMA, term_weights=(1.0, 1.0, 10.0, 0.0), encircle_radius=radius)
+        obs = {"state": frame(0, 0, 0, rows=n)["state"][None]}
+        writer.hold(np.zeros((1, n, 2), np.float32), obs)
+        writer.write(obs, np.array([False]), np.array([False]), info)
+        stored.append(pool.reward[:n].tolist())
+    assert stored == [[-10.0, -10.0], [0.0, 0.0]]
+    with pytest.raises(ValueError, match="encircle_radius=0.0 is not allowed"):
+        OffPolicyConfig(encircle_radius=0.0)
+
+
 @pytest.mark.parametrize("kw", [dict(algo="ppo"), dict(pool="independent")])
 def test_a_swarm_size_mix_is_refused_where_no_shared_off_policy_pool_trains_it(kw):
     from swarm_mj.config import EnvConfig

@@ -24,7 +24,7 @@ from swarm_mj.rl.buffer import FramePool, StatePool
 from swarm_mj.rl.loop_parts import step_info
 
 
-ENCIRCLE_RADIUS = 4.0  # m from the target (twice the paper's d_goal) within which bearings count
+ENCIRCLE_RADIUS = 4.0  # m from the target (twice the paper's d_goal) within which bearings count, by default
 # m: an even ring of 5 this far from the target spaces neighbours 2 r sin(36 deg) = 2.0 m apart, and
 # 0.3 m inside the paper's 2 m capture radius leaves room to hold it
 RING_RADIUS = 1.7
@@ -61,7 +61,7 @@ def ring_depth(positions: np.ndarray, target: np.ndarray, flying: np.ndarray, ra
 
 
 def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: float, encircle_weight: float,
-                  ring_weight: float = 0.0) -> np.ndarray:
+                  ring_weight: float = 0.0, encircle_radius: float = ENCIRCLE_RADIUS) -> np.ndarray:
     """(N,) what the learner adds to env k's reward (OffPolicyConfig's term weights): the paper's obstacle
     and formation terms reweighted, the encirclement and the ring terms; `info` is the step's (or final)
     info."""
@@ -71,17 +71,18 @@ def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: flo
         present = np.asarray(info["present"][k], bool) if "present" in info else True
         flying = ~np.asarray(info["crashed"][k], bool) & present
         where = info["positions"][k], info["target_position"][k], flying
-        extra = extra - encircle_weight * bearing_crowding(*where) - ring_weight * ring_depth(*where)
+        extra = extra - encircle_weight * bearing_crowding(*where, encircle_radius) - ring_weight * ring_depth(*where)
     return extra
 
 
 class DecisionWriter:
     def __init__(self, pool: StatePool | FramePool, num_envs: int, num_drones: int, *, gamma: float,
                  action_repeat: int = 1, reward_scale: float = 1.0, crash_penalty: float = 0.0,
-                 term_weights: tuple[float, ...] = PAPER_TERMS) -> None:
+                 term_weights: tuple[float, ...] = PAPER_TERMS, encircle_radius: float = ENCIRCLE_RADIUS) -> None:
         self.pool, self.gamma, self.action_repeat = pool, gamma, action_repeat
         self.reward_scale, self.crash_penalty = reward_scale, crash_penalty
         self.term_weights = tuple(term_weights)  # avoid, formation, encircle, ring (learner_terms)
+        self.encircle_radius = encircle_radius
         self.n_envs, self.n_drones = num_envs, num_drones
         self.reset()
 
@@ -120,7 +121,8 @@ class DecisionWriter:
             flying = self.alive[k] & (np.asarray(source["present"][k], bool) if "present" in source else True)
             reward = shaped_reward(info["agent_rewards"], crashed, self.reward_scale, self.crash_penalty)
             if self.term_weights != PAPER_TERMS:
-                reward = reward + self.reward_scale * learner_terms(source, k, *self.term_weights)
+                reward = reward + self.reward_scale * learner_terms(source, k, *self.term_weights,
+                                                                          encircle_radius=self.encircle_radius)
             self.reward_sum[k, flying] += self.gamma ** self.since[k] * reward[flying]
             self.since[k] += 1
             decided = ended or self.since[k] >= self.action_repeat

@@ -39,7 +39,8 @@ class OffPolicyLearner:
         self.num_envs, self.num_drones = num_envs, num_drones
         self.learning_starts, self.batch_size, self.updates_per_step = learning_starts, batch_size, updates_per_step
         self.writer = DecisionWriter(pool, num_envs, num_drones, gamma=agent.cfg.gamma, action_repeat=action_repeat,
-                                     reward_scale=reward_scale, crash_penalty=crash_penalty, term_weights=term_weights)
+                                     reward_scale=reward_scale, crash_penalty=crash_penalty, term_weights=term_weights,
+                                     encircle_radius=agent.cfg.encircle_radius)
         self.update_debt = 0.0
         self.rng = np.random.default_rng(0)
 

@@ -72,6 +72,11 @@ class OffPolicyConfig:
     """not in the paper: each drone within 4 m of the target stores -encircle_weight x how far its nearest
     neighbour's bearing, seen from the target, is short of an even ring's 360/N degrees (0 at or beyond
     it, 1 on the same bearing), so arriving from one side costs and surrounding does not; 0: off"""
+    encircle_radius: float = 4.0
+    """m from the target within which encircle_weight counts bearings (not in the paper). At 4 m a late
+    drone finds the ring's bearings taken and waits outside, where it loses less; at the paper's 2 m
+    capture radius only drones already earning its +100 count, so an encircle_weight below 100 never
+    makes staying out pay"""
     ring_weight: float = 0.0
     """not in the paper: each drone nearer the target than 1.7 m stores -ring_weight x how far inside
     it is, as a fraction of 1.7 m (an even ring of 5 at 1.7 m spaces neighbours 2.0 m apart), so the
@@ -111,6 +116,7 @@ class OffPolicyConfig:
             raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in (0, 1)")
         if not 0 < self.tau <= 1:
             raise ValueError(f"tau={self.tau!r} is not allowed; it must be in (0, 1]")
+        check_positive("encircle_radius", self.encircle_radius)
         for name in TERM_WEIGHTS:
             w = getattr(self, name)
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
