@@ -40,6 +40,18 @@ def test_an_interrupted_staged_run_resumes_without_retraining_the_teacher(tmp_pa
     assert load_checkpoint(out / "policy.pt")["observation"] == "pixels"
 
 
+def test_a_stop_in_the_dagger_stage_keeps_the_teacher_and_says_how_to_go_on(tmp_path, monkeypatch, capsys):
+    import swarm_mj.rl.distill
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(swarm_mj.rl.distill, "distill", stopped)
+    out = train(staged(tmp_path, DAGGER.env_steps))
+    assert (out / "teacher" / "policy.pt").is_file() and not (out / "policy.pt").exists()
+    assert f"train.py --resume {out}` starts the DAgger stage over" in capsys.readouterr().out
+
+
 def test_a_teacher_stage_needs_pixels_and_sac():
     with pytest.raises(ValueError, match="dagger.teacher_steps=100 is not allowed"):
         flat_config(obs="state").replace(dagger=DAGGER)

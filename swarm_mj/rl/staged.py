@@ -65,8 +65,12 @@ def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> P
             return out
     if rounds_done(out) < cfg.dagger.rounds:
         print("stage 2/3: DAgger into the camera actor")
-        distill(DistillConfig(teacher=str(teacher_dir), out=str(out), dagger=cfg.dagger, seed=cfg.seed,
-                              device=cfg.device, torch_threads=cfg.torch_threads), train_cfg=cfg.replace(resume=None))
+        try:
+            distill(DistillConfig(teacher=str(teacher_dir), out=str(out), dagger=cfg.dagger, seed=cfg.seed,
+                                  device=cfg.device, torch_threads=cfg.torch_threads), train_cfg=cfg.replace(resume=None))
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (swarm_mj.train): its labelled frames are not kept
+            print(f"interrupted: the teacher is kept; `train.py --resume {out}` starts the DAgger stage over")
+            return out
     reached = int(load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"])
     if reached < cfg.total_steps:
         print("stage 3/3: asymmetric SAC from the student")
