@@ -239,6 +239,12 @@ def test_bearing_crowding_is_zero_on_an_even_ring_and_one_on_a_shared_bearing():
     np.testing.assert_allclose(bearing_crowding(clump, np.zeros(3), flying)[0], 0.0, atol=1e-12)
     clump[2] = 2.0 * np.array([np.cos(0.6), np.sin(0.6), 1.0])  # 0.6 rad from drone 0: 1 - 0.6 / 1.257 short
     np.testing.assert_allclose(bearing_crowding(clump, np.zeros(3), flying)[2], 1 - 0.6 / (2 * np.pi / 5))
+    # Three of eight drones in the episode (swarm_size_mix): an even ring of three is 120 degrees apart.
+    three = np.stack([2 * np.cos([0.0, 1.5, 3.0]), 2 * np.sin([0.0, 1.5, 3.0]), np.full(3, 2.0)], axis=1)
+    parked = np.column_stack([1e3 + 3.0 * np.arange(5), np.full(5, 1e3), np.full(5, 2.0)])
+    present = np.arange(8) < 3
+    got = bearing_crowding(np.vstack([three, parked]), np.zeros(3), present, swarm=3)
+    np.testing.assert_allclose(got[:3], 1 - 1.5 / (2 * np.pi / 3)) and np.testing.assert_allclose(got[3:], 0.0)
 
 
 def test_the_learners_term_weights_change_what_it_stores_and_nothing_else():

@@ -38,17 +38,18 @@ def shaped_reward(agent_rewards, crashed, reward_scale: float, crash_penalty: fl
 
 
 def bearing_crowding(positions: np.ndarray, target: np.ndarray, flying: np.ndarray,
-                     radius: float = ENCIRCLE_RADIUS) -> np.ndarray:
+                     radius: float = ENCIRCLE_RADIUS, swarm: int | None = None) -> np.ndarray:
     """(N,) for one world: for each flying drone within `radius` of the target, how far the bearing of
     its nearest angular neighbour (another such drone), seen from the target, is short of an even
-    ring's 2 pi / N: 0 at or beyond it (or with no such neighbour), 1 on the same bearing."""
+    ring's 2 pi / swarm (swarm: the drones in the episode, all N by default): 0 at or beyond it (or with
+    no such neighbour), 1 on the same bearing."""
     rel = np.asarray(positions, np.float64)[:, :2] - np.asarray(target, np.float64)[:2]
     near = np.asarray(flying, bool) & (np.hypot(rel[:, 0], rel[:, 1]) <= radius)
     bearing = np.arctan2(rel[:, 1], rel[:, 0])
     apart = np.abs((bearing[:, None] - bearing[None, :] + np.pi) % (2 * np.pi) - np.pi)
     pair = near[:, None] & near[None, :] & ~np.eye(len(rel), dtype=bool)
     nearest = np.where(pair, apart, np.inf).min(axis=1)
-    return np.where(near, np.clip(1.0 - nearest / (2 * np.pi / len(rel)), 0.0, 1.0), 0.0)
+    return np.where(near, np.clip(1.0 - nearest / (2 * np.pi / (swarm or len(rel))), 0.0, 1.0), 0.0)
 
 
 def ring_depth(positions: np.ndarray, target: np.ndarray, flying: np.ndarray, radius: float = RING_RADIUS
@@ -68,10 +69,11 @@ def learner_terms(info: dict, k: int, avoid_weight: float, formation_weight: flo
     terms = info["reward_terms"]
     extra = (avoid_weight - 1.0) * terms["avoid"][k] + (formation_weight - 1.0) * terms["formation"][k]
     if encircle_weight or ring_weight:
-        present = np.asarray(info["present"][k], bool) if "present" in info else True
-        flying = ~np.asarray(info["crashed"][k], bool) & present
-        where = info["positions"][k], info["target_position"][k], flying
-        extra = extra - encircle_weight * bearing_crowding(*where, encircle_radius) - ring_weight * ring_depth(*where)
+        crashed = np.asarray(info["crashed"][k], bool)
+        present = np.asarray(info["present"][k], bool) if "present" in info else np.ones_like(crashed)
+        where = info["positions"][k], info["target_position"][k], ~crashed & present
+        crowding = bearing_crowding(*where, encircle_radius, swarm=int(present.sum()))
+        extra = extra - encircle_weight * crowding - ring_weight * ring_depth(*where)
     return extra
 
 
