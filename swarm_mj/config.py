@@ -41,6 +41,15 @@ def check_positive(name: str, value, integer: bool = False) -> None:
         raise ValueError(f"{name}={value!r} is not allowed; it must be {kind}")
 
 
+def _counts(name: str, value, what: str, low: int, high: int, high_name: str) -> tuple[int, ...]:
+    """A mix of counts (EnvConfig.swarm_size_mix, obstacle_count_mix) as a tuple, each in [low, high]."""
+    if isinstance(value, (str, int)) or not all(isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
+                                                for v in value):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a list of {what}, integers in "
+                         f"[{low}, {high_name}={high}]")
+    return tuple(value)
+
+
 def _image_size(name: str, value) -> tuple[int, int]:
     try:
         h, w = value
@@ -142,12 +151,8 @@ class EnvConfig:
         _choice("render_mode", self.render_mode, RENDER_MODES)
         for name in ("num_drones", "max_steps", "hold_steps", "render_every"):
             check_positive(name, getattr(self, name), integer=True)
-        sizes = self.swarm_size_mix
-        if isinstance(sizes, (str, int)) or not all(
-                isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= self.num_drones for n in sizes):
-            raise ValueError(f"swarm_size_mix={sizes!r} is not allowed; it must be a list of swarm sizes, integers "
-                             f"in [1, num_drones={self.num_drones}]")
-        object.__setattr__(self, "swarm_size_mix", tuple(sizes))
+        object.__setattr__(self, "swarm_size_mix", _counts("swarm_size_mix", self.swarm_size_mix, "swarm sizes", 1,
+                                                            self.num_drones, "num_drones"))
         for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
@@ -158,12 +163,8 @@ class EnvConfig:
             raise ValueError(f"num_drones={self.num_drones!r} is not allowed; it must be in [1, 16]")
         if not isinstance(self.num_obstacles, int) or isinstance(self.num_obstacles, bool) or not 0 <= self.num_obstacles <= 16:
             raise ValueError(f"num_obstacles={self.num_obstacles!r} is not allowed; it must be an integer in [0, 16]")
-        counts = self.obstacle_count_mix
-        if isinstance(counts, (str, int)) or not all(
-                isinstance(m, int) and not isinstance(m, bool) and 0 <= m <= self.num_obstacles for m in counts):
-            raise ValueError(f"obstacle_count_mix={counts!r} is not allowed; it must be a list of obstacle counts, "
-                             f"integers in [0, num_obstacles={self.num_obstacles}]")
-        object.__setattr__(self, "obstacle_count_mix", tuple(counts))
+        object.__setattr__(self, "obstacle_count_mix", _counts("obstacle_count_mix", self.obstacle_count_mix,
+                                                                "obstacle counts", 0, self.num_obstacles, "num_obstacles"))
         for name in ("depth_max", "altitude", "drone_radius", "obstacle_radius", "obstacle_height", "dt",
                      "v_max", "a_max", "target_speed", "evasive_speed", "d_goal", "camera_fovy_deg", "neighbour_scale"):
             check_positive(name, getattr(self, name))
