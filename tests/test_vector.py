@@ -20,9 +20,10 @@ from swarm_mj.rl.learners import build_one  # noqa: E402
 from swarm_mj.train import make_envs  # noqa: E402
 
 
-def pair(worlds: int, mode: AutoresetMode, **kw):
+def pair(worlds: int, mode: AutoresetMode, physics_threads: int | None = None, **kw):
+    threads = {} if physics_threads is None else {"physics_threads": physics_threads}
     batched = gym.make_vec(swarm_mj.ENV_ID, num_envs=worlds, vectorization_mode="vector_entry_point",
-                           autoreset_mode=mode, **kw)
+                           autoreset_mode=mode, **threads, **kw)
     single = gym.make_vec(swarm_mj.ENV_ID, num_envs=worlds, vectorization_mode="sync",
                           vector_kwargs={"autoreset_mode": mode}, **kw)
     return batched, single
@@ -74,6 +75,24 @@ def test_every_world_flies_the_single_envs_episodes_step_for_step(mode, scenario
     single.close()
 
 
+@pytest.mark.parametrize("threads", [1, 3])
+def test_threaded_quadrotor_physics_flies_the_single_envs_episodes(threads):
+    """Each physics thread steps its own block of worlds: the batch still flies, bit for bit, what one
+    single env per world flies (crashes included), whether one thread or three step the physics."""
+    batched, single = pair(3, AutoresetMode.SAME_STEP, threads, dynamics="quadrotor", max_steps=30,
+                           observation="state")
+    assert batched.unwrapped.batch.sim.worlds.threads == threads
+    assert_same(batched.reset(seed=5), single.reset(seed=5), "reset")
+    rng = np.random.default_rng(2)
+    for t in range(70):
+        actions = rng.uniform(-1, 1, batched.action_space.shape).astype(np.float32)
+        got, want = batched.step(actions), single.step(actions)
+        for name, a, b in zip(("obs", "reward", "terminated", "truncated", "info"), got, want):
+            assert_same(a, b, f"step {t} {name}")
+    batched.close()
+    single.close()
+
+
 def test_cameras_render_each_world_from_its_own_state():
     batched, single = pair(2, AutoresetMode.SAME_STEP, observation="pixels", camera_size=(24, 24), max_steps=15)
     assert_same(batched.reset(seed=3), single.reset(seed=3), "reset")
@@ -88,7 +107,8 @@ def test_cameras_render_each_world_from_its_own_state():
 
 
 @pytest.mark.parametrize("kw, match", [(dict(num_envs=0), "num_envs=0"),
-                                       (dict(num_envs=2, autoreset_mode="sometimes"), "autoreset_mode='sometimes'")])
+                                       (dict(num_envs=2, autoreset_mode="sometimes"), "autoreset_mode='sometimes'"),
+                                       (dict(num_envs=2, physics_threads=0), "physics threads=0")])
 def test_bad_vector_arguments_are_one_clear_error(kw, match):
     with pytest.raises(ValueError, match=match):
         RoundUpVectorEnv(observation="state", **kw)

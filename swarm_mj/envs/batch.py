@@ -39,9 +39,9 @@ def swarm_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
 
 
 class RoundUpBatch:
-    def __init__(self, cfg: EnvConfig, num_worlds: int = 1, sim: BatchSimulator | None = None):
+    def __init__(self, cfg: EnvConfig, num_worlds: int = 1, sim: BatchSimulator | None = None, threads: int = 1):
         self.config = cfg
-        self.sim = sim if sim is not None else BatchSimulator(cfg, num_worlds)
+        self.sim = sim if sim is not None else BatchSimulator(cfg, num_worlds, threads)
         self.num_worlds = b = self.sim.num_worlds
         self.num_drones = n = cfg.num_drones
         self.observation_space, self.action_space = swarm_spaces(cfg)
@@ -230,6 +230,7 @@ class RoundUpBatch:
         return obs, info
 
     def close(self) -> None:
+        self.sim.worlds.close()
         if self.cameras is not None:
             self.cameras.close()
         self.cameras = None

@@ -22,10 +22,10 @@ class BatchSimulator:
     Units: metres, seconds, radians. Arrays: positions (B,N,3), velocities (B,N,3) world frame.
     """
 
-    def __init__(self, cfg: EnvConfig, num_worlds: int = 1):
+    def __init__(self, cfg: EnvConfig, num_worlds: int = 1, threads: int = 1):
         self.cfg = cfg
         self.model = build_model(cfg)
-        self.worlds = Worlds(self.model, num_worlds, cfg.num_drones, cfg.num_obstacles)
+        self.worlds = Worlds(self.model, num_worlds, cfg.num_drones, cfg.num_obstacles, threads)
         self.num_worlds = b = num_worlds
         n, m = cfg.num_drones, cfg.num_obstacles
         self.dynamics = (Quadrotor if cfg.dynamics == "quadrotor" else PointMass)(cfg, self.worlds)

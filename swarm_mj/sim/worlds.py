@@ -1,10 +1,15 @@
 """B worlds: B MjData of one MjModel, read and written as (B, N, ...) arrays.
 
 The dynamics and the task compute over whole batches; only what MuJoCo needs per MjData (stepping,
-writing controls, reading contacts) loops over the worlds, and that loop is a few calls each.
+writing controls, reading contacts) loops over the worlds, and that loop is a few calls each. With
+`threads` > 1 the physics steps on that many threads, each stepping its own block of worlds: mj_step
+releases the GIL, and each MjData is its own, so every world computes exactly what it does alone.
 """
 
 from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 import numpy as np
@@ -12,10 +17,18 @@ import numpy as np
 from swarm_mj.sim.physics import Physics
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask, which a scheduler or taskset may narrow)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 class Worlds:
-    def __init__(self, model: mujoco.MjModel, num_worlds: int, num_drones: int, num_obstacles: int):
+    def __init__(self, model: mujoco.MjModel, num_worlds: int, num_drones: int, num_obstacles: int,
+                 threads: int = 1):
         if num_worlds < 1:
             raise ValueError(f"num_worlds={num_worlds!r} is not allowed; expected a positive integer")
+        if not isinstance(threads, int | np.integer) or threads < 1:
+            raise ValueError(f"physics threads={threads!r} is not allowed; expected a positive integer")
         self.model, self.b, self.n = model, num_worlds, num_drones
         self.datas = [mujoco.MjData(model) for _ in range(num_worlds)]
         first = Physics(model, self.datas[0], num_drones, num_obstacles)
@@ -26,6 +39,11 @@ class Worlds:
         # step an attribute lookup per world and array (the bindings build a new view each time).
         self.qpos_views, self.qvel_views = [d.qpos for d in self.datas], [d.qvel for d in self.datas]
         self.ctrl_views = [d.ctrl for d in self.datas]
+        # No more threads than worlds: a thread's block is at least one world.
+        self.threads = min(int(threads), num_worlds)
+        self._blocks = [[self.datas[i] for i in block] for block in np.array_split(np.arange(num_worlds), self.threads)]
+        # The calling thread steps the first block itself, so the pool holds one thread fewer.
+        self._pool = ThreadPoolExecutor(self.threads - 1, "swarm_mj-physics") if self.threads > 1 else None
 
     def _check_packed(self, index: Physics) -> None:
         """The arena gives every drone a free joint and its five actuators, drone after drone, and
@@ -52,8 +70,22 @@ class Worlds:
             data_ctrl[:] = row
 
     def step(self, nstep: int = 1) -> None:
-        for data in self.datas:
+        if self._pool is None:
+            self._step_block(self.datas, nstep)
+            return
+        others = [self._pool.submit(self._step_block, block, nstep) for block in self._blocks[1:]]
+        self._step_block(self._blocks[0], nstep)
+        for done in others:
+            done.result()  # re-raises a worker's error here
+
+    def _step_block(self, datas: list[mujoco.MjData], nstep: int) -> None:
+        for data in datas:
             mujoco.mj_step(self.model, data, nstep)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+        self._pool = None
 
     def pose(self) -> None:
         """Bodies, geoms, cameras and lights where qpos puts them: all that rendering and readers of
