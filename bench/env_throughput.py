@@ -8,6 +8,7 @@ fraction of each. Prints JSON.
     MUJOCO_GL=egl python bench/env_throughput.py [--steps 2000]
     MUJOCO_GL=egl python bench/env_throughput.py --batched-only --steps 20000 --worlds 16 \
         --policies results/state_quadrotor.pt results/pixels_quadrotor.pt
+    MUJOCO_GL=egl python bench/env_throughput.py --batched-only --worlds 4 16 64 --physics-threads 1 2
 """
 
 from __future__ import annotations
@@ -129,14 +130,15 @@ def policy_case(policy: str) -> tuple[str, str, dict]:
 
 
 def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, worlds: int, steps: int,
-                           rounds: int = 4, policy: str | None = None) -> dict:
+                           rounds: int = 4, policy: str | None = None, physics_threads: int = 1) -> dict:
     """B worlds, SAME_STEP autoreset (as train.py --num-worlds), flown by random actions or by a trained
     policy's (policy_actions), in `rounds` chunks with the bare limits measured before each chunk and
     after the last: these VMs' speed drifts within a run, and the drift falls on the env and its
     references alike. Each limit is the mean of its measurements."""
     envs = gym.make_vec(swarm_mj.ENV_ID, num_envs=worlds, vectorization_mode="vector_entry_point",
                         autoreset_mode=AutoresetMode.SAME_STEP, observation=observation, dynamics=dynamics,
-                        **(extra or {}))
+                        physics_threads=physics_threads, **(extra or {}))
+    threads = envs.unwrapped.batch.sim.worlds.threads
     chunk = max(10, steps // worlds // rounds)
     if policy:
         actions = policy_actions(envs, policy, 10 + rounds * chunk)
@@ -157,7 +159,7 @@ def world_steps_per_second(observation: str, dynamics: str, extra: dict | None, 
     envs.close()
     rate = rounds * chunk * worlds / elapsed
     out = {"observation": observation, "dynamics": dynamics, "worlds": worlds, "world_steps_per_s": round(rate, 1),
-           "actions": policy or "random", "timed_steps": rounds * chunk * worlds}
+           "actions": policy or "random", "physics_threads": threads, "timed_steps": rounds * chunk * worlds}
     for name in refs[0]:
         ref = float(np.mean([r[name] for r in refs]))
         out[name] = round(ref, 1)
@@ -172,6 +174,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--worlds", type=int, nargs="+", default=[1, 4, 16])
     parser.add_argument("--batched-only", action="store_true", help="skip the single-env cases")
+    parser.add_argument("--physics-threads", type=int, nargs="+", default=[1],
+                        help="the batched cases' physics threads, each measured in turn (0: one per core)")
     parser.add_argument("--policies", nargs="*", default=[],
                         help="also fly the batched worlds by these trained policies' actions, each in its own env")
     args = parser.parse_args()
@@ -183,7 +187,9 @@ def main() -> None:
     for observation, dynamics, extra in BATCHED:
         n = args.steps if observation == "state" else max(100, args.steps // 5)
         for worlds in args.worlds:
-            batched.append(world_steps_per_second(observation, dynamics, extra, worlds, n))
+            for threads in args.physics_threads:
+                batched.append(world_steps_per_second(observation, dynamics, extra, worlds, n,
+                                                      physics_threads=threads))
     for policy in args.policies:
         observation, dynamics, extra = policy_case(policy)
         n = args.steps if observation == "state" else max(100, args.steps // 5)

@@ -47,8 +47,8 @@ def make_env(env_id: str, kwargs: dict) -> gym.Env:
 
 
 def make_envs(cfg: TrainConfig, physics_threads: int | None = None) -> gym.vector.VectorEnv:
-    """The run's worlds; with num_worlds > 1 their physics steps on `physics_threads` threads (None: one
-    per available core)."""
+    """The run's worlds; with num_worlds > 1 their physics steps on `physics_threads` threads (None: the
+    vector env's default)."""
     if cfg.num_worlds > 1:  # B worlds in this process: the env id's own batched vector env
         import swarm_mj  # noqa: F401
 

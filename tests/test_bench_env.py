@@ -12,8 +12,9 @@ from env_throughput import world_steps_per_second  # noqa: E402
 
 
 def test_batched_case_reports_world_steps_and_their_cost_against_bare_physics():
-    out = world_steps_per_second("state", "point_mass", None, worlds=3, steps=60)
-    assert out["worlds"] == 3 and out["world_steps_per_s"] > 0 and out["bare_physics_steps_per_s"] > 0
+    out = world_steps_per_second("state", "point_mass", None, worlds=3, steps=60, physics_threads=2)
+    assert out["worlds"] == 3 and out["physics_threads"] == 2
+    assert out["world_steps_per_s"] > 0 and out["bare_physics_steps_per_s"] > 0
     # The JSON's figures are rounded: their quotient matches the reported cost to rounding.
     assert out["cost_vs_bare_physics"] == pytest.approx(out["bare_physics_steps_per_s"] / out["world_steps_per_s"],
                                                         rel=0.01, abs=0.01)

@@ -17,6 +17,7 @@ from gymnasium.vector import AutoresetMode  # noqa: E402
 import swarm_mj  # noqa: E402
 from swarm_mj.envs.vector import RoundUpVectorEnv  # noqa: E402
 from swarm_mj.rl.learners import build_one  # noqa: E402
+from swarm_mj.sim.worlds import available_cores  # noqa: E402
 from swarm_mj.train import make_envs  # noqa: E402
 
 
@@ -75,13 +76,13 @@ def test_every_world_flies_the_single_envs_episodes_step_for_step(mode, scenario
     single.close()
 
 
-@pytest.mark.parametrize("threads", [1, 3])
+@pytest.mark.parametrize("threads", [1, 3, 0])
 def test_threaded_quadrotor_physics_flies_the_single_envs_episodes(threads):
     """Each physics thread steps its own block of worlds: the batch still flies, bit for bit, what one
     single env per world flies (crashes included), whether one thread or three step the physics."""
     batched, single = pair(3, AutoresetMode.SAME_STEP, threads, dynamics="quadrotor", max_steps=30,
                            observation="state")
-    assert batched.unwrapped.batch.sim.worlds.threads == threads
+    assert batched.unwrapped.batch.sim.worlds.threads == (min(3, available_cores()) if threads == 0 else threads)
     assert_same(batched.reset(seed=5), single.reset(seed=5), "reset")
     rng = np.random.default_rng(2)
     for t in range(70):
@@ -108,7 +109,7 @@ def test_cameras_render_each_world_from_its_own_state():
 
 @pytest.mark.parametrize("kw, match", [(dict(num_envs=0), "num_envs=0"),
                                        (dict(num_envs=2, autoreset_mode="sometimes"), "autoreset_mode='sometimes'"),
-                                       (dict(num_envs=2, physics_threads=0), "physics threads=0")])
+                                       (dict(num_envs=2, physics_threads=-1), "physics_threads=-1")])
 def test_bad_vector_arguments_are_one_clear_error(kw, match):
     with pytest.raises(ValueError, match=match):
         RoundUpVectorEnv(observation="state", **kw)

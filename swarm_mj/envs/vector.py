@@ -4,8 +4,9 @@ arrays (swarm_mj.envs.batch.RoundUpBatch). It is `swarm_mj/RoundUp-v0`'s vector 
     gymnasium.make_vec("swarm_mj/RoundUp-v0", num_envs=16, vectorization_mode="vector_entry_point",
                        autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP, dynamics="quadrotor")
 
-The physics steps on `physics_threads` threads (default: one per available core, at most one per world;
-1 steps every world on the calling thread). Threads change nothing in what the worlds compute.
+The physics steps on `physics_threads` threads (default 1: every world on the calling thread; 0: one per
+available core), at most one per world. Threads change nothing in what the worlds compute; they pay
+where a world-step's physics outweighs waking a thread each substep (many worlds, idle cores).
 
 Seeds, autoreset and `info` follow SyncVectorEnv over B single envs: world w is seeded with seed + w,
 resets on its own generator, and its episodes are the single env's for the same seed, step for step.
@@ -48,7 +49,7 @@ def _only(info: dict, mask: np.ndarray) -> dict:
 
 class RoundUpVectorEnv(gym.vector.VectorEnv):
     def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 physics_threads: int | None = None, **kwargs):
+                 physics_threads: int = 1, **kwargs):
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} is not allowed; expected a positive integer (worlds)")
         modes = [m.value for m in AUTORESET_MODES]
@@ -58,7 +59,10 @@ class RoundUpVectorEnv(gym.vector.VectorEnv):
         self.config = cfg = EnvConfig(**kwargs)
         self.num_envs = int(num_envs)
         self.autoreset_mode = AutoresetMode(mode)
-        threads = available_cores() if physics_threads is None else physics_threads
+        if not isinstance(physics_threads, int | np.integer) or physics_threads < 0:
+            raise ValueError(f"physics_threads={physics_threads!r} is not allowed; expected 0 (one per available "
+                             "core) or a positive integer")
+        threads = available_cores() if physics_threads == 0 else int(physics_threads)
         self.batch = RoundUpBatch(cfg, self.num_envs, threads=threads)
         self.single_observation_space = self.batch.observation_space
         self.single_action_space = self.batch.action_space
