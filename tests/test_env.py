@@ -38,6 +38,21 @@ def test_a_camera_ring_gives_strip_images_and_passes_the_env_checker():
 def test_pettingzoo_parallel_api():
     env = swarm_mj.parallel_env(dynamics="point_mass", max_steps=40)
     parallel_api_test(env, num_cycles=60)
+
+
+def test_pettingzoo_agents_are_the_drones_that_fly_this_episode():
+    env = swarm_mj.parallel_env(dynamics="point_mass", max_steps=40, num_drones=6, swarm_size_mix=(2, 4))
+    parallel_api_test(env, num_cycles=60)
+    sizes = set()
+    for seed in range(8):
+        obs, infos = env.reset(seed=seed)
+        present = env.unwrapped.batch.present[0]
+        assert env.agents == [f"uav_{i}" for i in np.flatnonzero(present)] and set(obs) == set(infos) == set(env.agents)
+        sizes.add(len(env.agents))
+        flying = list(env.agents)
+        obs, rewards, *_ = env.step({a: env.action_space(a).sample() for a in flying})
+        assert set(rewards) == set(obs) == set(flying)  # the parked drones are never stepped as agents
+    assert sizes == {2, 4}
     env.close()
 
 

@@ -1,6 +1,8 @@
 """PettingZoo ParallelEnv over the joint env: one agent per drone, named uav_0 ... uav_{N-1}.
 
-A crashed drone terminates and leaves `agents`; the rest fly on. Actions of agents that are gone (or
+A crashed drone terminates and leaves `agents`; the rest fly on. With a swarm-size mix
+(`swarm_size_mix`), `agents` at reset are the drones that fly this episode (info["present"]); the
+others sit it out and are never agents. Actions of agents that are gone (or
 not given) are zeros. Observations are the joint observation's row for that drone, same keys.
 """
 
@@ -47,7 +49,7 @@ class RoundUpParallelEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self.agents = list(self.possible_agents)
+        self.agents = [a for a in self.possible_agents if info["present"][self._index[a]]]
         return self._split(obs, self.agents), self._agent_info(info, self.agents)
 
     def step(self, actions: dict):
