@@ -2,7 +2,8 @@
 
     MUJOCO_GL=egl python distill.py --teacher runs/state_run --out runs/pixel_student
 
-The student directory is a pixel-mode SAC run: `evaluate.py` reads it, `train.py --resume` continues it."""
+The student directory is a pixel-mode SAC run: `evaluate.py` reads it, `train.py --resume` continues it.
+A stopped run goes on at its next round with the same command and `--resume`."""
 
 import sys
 
@@ -20,5 +21,6 @@ if __name__ == "__main__":
         sys.exit(2)
     except KeyboardInterrupt:
         print(f"distill.py: interrupted; the last finished round's student is in "
-              f"{config.out_dir() / 'checkpoints' / 'latest.pt'}", file=sys.stderr)
+              f"{config.out_dir() / 'checkpoints' / 'latest.pt'}, and the same command with --resume goes on "
+              "at the next round", file=sys.stderr)
         sys.exit(130)

@@ -81,6 +81,42 @@ def test_the_student_flies_the_teachers_env_in_pixel_mode(teacher_dir, tmp_path)
     env.close()
 
 
+def test_a_stopped_dagger_stage_goes_on_at_its_next_round_and_ends_as_an_unstopped_one(teacher_dir, tmp_path,
+                                                                                      monkeypatch):
+    whole = distill(small_distill(teacher_dir, tmp_path / "whole", rounds=3))
+    import swarm_mj.rl.distill as module
+
+    fits = []
+
+    def stopped_in_round_2(*args, **kwargs):
+        fits.append(1)
+        if len(fits) == 3:
+            raise KeyboardInterrupt
+        return fit(*args, **kwargs)
+
+    monkeypatch.setattr(module, "fit", stopped_in_round_2)
+    with pytest.raises(KeyboardInterrupt):
+        distill(small_distill(teacher_dir, tmp_path / "stopped", rounds=3))
+    monkeypatch.setattr(module, "fit", fit)
+    kept = tmp_path / "stopped" / "dagger"
+    assert sorted(p.name for p in kept.iterdir()) == ["progress.pt", "round_000.npz", "round_001.npz", "round_002.npz"]
+    with pytest.raises(CheckpointError, match="updates_per_round"):  # its rounds were fitted otherwise
+        distill(dataclasses.replace(small_distill(teacher_dir, tmp_path / "stopped", rounds=3, updates_per_round=5),
+                                    resume=True))
+    resumed = distill(dataclasses.replace(small_distill(teacher_dir, tmp_path / "stopped", rounds=3), resume=True))
+    assert not kept.exists()  # the stage is done: its rounds are not kept
+    a, b = load_checkpoint(whole / "policy.pt"), load_checkpoint(resumed / "policy.pt")
+    for key, value in a["agent"]["actor"].items():
+        assert torch.equal(b["agent"]["actor"][key], value), key
+    assert a["counters"]["env_steps"] == b["counters"]["env_steps"]
+
+    def table(out):
+        with (out / "distill.csv").open() as f:
+            return [{k: v for k, v in row.items() if k != "wall_seconds"} for row in csv.DictReader(f)]
+
+    assert table(resumed) == table(whole) and len(table(whole)) == 3
+
+
 def test_imitation_lowers_the_students_error_to_the_teacher(teacher_dir, tmp_path):
     cfg = small_distill(teacher_dir, tmp_path / "s")
     teacher_ckpt = load_teacher(cfg.teacher)

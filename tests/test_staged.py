@@ -49,7 +49,7 @@ def test_a_stop_in_the_dagger_stage_keeps_the_teacher_and_says_how_to_go_on(tmp_
     monkeypatch.setattr(swarm_mj.rl.distill, "distill", stopped)
     out = train(staged(tmp_path, DAGGER.env_steps))
     assert (out / "teacher" / "policy.pt").is_file() and not (out / "policy.pt").exists()
-    assert f"train.py --resume {out}` starts the DAgger stage over" in capsys.readouterr().out
+    assert f"0 finished DAgger rounds are kept; `train.py --resume {out}` goes on at round 0" in capsys.readouterr().out
 
 
 def test_a_teacher_stage_needs_pixels_and_sac():

@@ -31,6 +31,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from swarm_mj.config import check_positive
+from swarm_mj.rl import dagger_state
 from swarm_mj.rl.checkpoint import (
     CheckpointError,
     atomic_write_text,
@@ -38,6 +39,7 @@ from swarm_mj.rl.checkpoint import (
     resolve_checkpoint,
     rng_state,
     save_checkpoint,
+    set_rng_state,
     spaces_from,
 )
 from swarm_mj.rl.loop_parts import write_csv
@@ -67,6 +69,9 @@ class DistillConfig:
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     torch_threads: int = 2
+    resume: bool = False
+    """go on at the next round of a stage stopped in `out` (its rounds, student and generators are kept
+    in <out>/dagger until the stage finishes); the settings must be the stopped stage's"""
 
     def __post_init__(self) -> None:
         check_positive("torch_threads", self.torch_threads, integer=True)
@@ -132,6 +137,14 @@ class DecisionSet:
             store[self.size:end] = obs[k][rows]
         self.mean[self.size:end], self.log_std[self.size:end] = mean[rows], log_std[rows]
         self.size = end
+
+    def rows(self, start: int, end: int) -> dict[str, np.ndarray]:
+        """Rows start:end as named arrays (what `extend` takes back)."""
+        return {**{k: v[start:end] for k, v in self.obs.items()}, "mean": self.mean[start:end],
+                "log_std": self.log_std[start:end]}
+
+    def extend(self, arrays: dict[str, np.ndarray]) -> None:
+        self.add({k: arrays[k] for k in self.obs}, np.arange(len(arrays["mean"])), arrays["mean"], arrays["log_std"])
 
     def sample(self, idx: np.ndarray, device: torch.device):
         obs = {k: torch.as_tensor(v[idx], device=device) for k, v in self.obs.items()}
@@ -214,7 +227,7 @@ def start_from(student: OffPolicyAgent, path: str, obs_space) -> dict:
 def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end.
     `train_cfg`: the student run's own config (a staged train.py run passes its own), else the teacher's
-    in pixel mode."""
+    in pixel mode. With cfg.resume, a stage stopped in `out` goes on at its next round (dagger_state)."""
     from swarm_mj.train import make_env, seed_everything  # swarm_mj.train imports the learners: only when run
 
     teacher_ckpt = load_teacher(cfg.teacher)
@@ -236,13 +249,37 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + train_cfg.env.max_steps) * n
     data = DecisionSet(bound, per_agent_shapes(env.observation_space), student.act_dim)
     optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.dagger.lr)
+    # What the stage's rounds depend on: the policy it starts from (known by its counters, not its path,
+    # which a resume may spell otherwise), the seed and the DAgger settings.
+    settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dataclasses.asdict(cfg.dagger)}
+    rows, steps, elapsed = [], 0, 0.0
+    progress = dagger_state.load_progress(out, settings) if cfg.resume else None
+    if progress is None:
+        dagger_state.clear(out)  # a fresh stage: no earlier stage's rounds
+    else:
+        student.actor.load_state_dict(progress["actor"])
+        optimiser.load_state_dict(progress["optimiser"])
+        set_rng_state(progress["rng"], rng)
+        rows, steps, elapsed = list(progress["rows"]), int(progress["steps"]), float(progress["wall_seconds"])
+        for arrays in dagger_state.load_rounds(out, len(rows)):
+            data.extend(arrays)
+        print(f"DAgger: going on after round {len(rows) - 1} ({data.size:,} decisions kept)")
     writer = SummaryWriter(str(out / "tb"))
-    rows, steps, start = [], 0, time.time()
-    bar = tqdm(total=cfg.dagger.rounds * cfg.dagger.steps_per_round, unit="step", dynamic_ncols=True)
+    start = time.time() - elapsed
+    bar = tqdm(total=cfg.dagger.rounds * cfg.dagger.steps_per_round, initial=steps, unit="step", dynamic_ncols=True)
+
+    def counters() -> dict:
+        return {"env_steps": int(taught["env_steps"]) + steps, "episodes": 0,
+                "wall_seconds": float(taught.get("wall_seconds", 0.0)) + time.time() - start,
+                "teacher_env_steps": int(taught.get("teacher_env_steps", taught["env_steps"])),
+                "distill_env_steps": int(taught.get("distill_env_steps", 0)) + steps}
+
     try:
-        for r in range(cfg.dagger.rounds):
+        for r in range(len(rows), cfg.dagger.rounds):
             flown = r > 0 or cfg.init_actor is not None
+            first = data.size
             stats = collect(env, teacher, student, data, cfg.dagger.steps_per_round, repeat, flown, rng, bar)
+            dagger_state.save_round(out, r, data.rows(first, data.size))
             loss = fit(student, optimiser, data, cfg.dagger.updates_per_round, cfg.dagger.batch_size, rng)
             steps += stats["env_steps"]
             rows.append({"round": r, "flown_by": "student" if flown else "teacher", **stats, "decisions": data.size,
@@ -250,15 +287,16 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
             for name in ("success", "crashes", "bc_loss"):
                 writer.add_scalar(f"distill/{name}", rows[-1][name], steps)
             bar.set_postfix(round=r, flown=rows[-1]["flown_by"], success=f"{stats['success']:.2f}", loss=f"{loss:.4f}")
+            save_student(out / "checkpoints" / "latest.pt", train_cfg, env, student, counters(), rng)
+            dagger_state.save_progress(out, {"settings": settings, "actor": student.actor.state_dict(),
+                                             "optimiser": optimiser.state_dict(), "rng": rng_state(rng), "rows": rows,
+                                             "steps": steps, "wall_seconds": time.time() - start})
             write_csv(out / "distill.csv", rows, ROUND_FIELDS)
-            counters = {"env_steps": int(taught["env_steps"]) + steps, "episodes": 0,
-                        "wall_seconds": float(taught.get("wall_seconds", 0.0)) + time.time() - start,
-                        "teacher_env_steps": int(taught.get("teacher_env_steps", taught["env_steps"])),
-                        "distill_env_steps": int(taught.get("distill_env_steps", 0)) + steps}
-            save_student(out / "checkpoints" / "latest.pt", train_cfg, env, student, counters, rng)
     finally:
         bar.close()
         writer.close()
         env.close()
-    save_student(out / "policy.pt", train_cfg, env, student, counters, rng)
+    write_csv(out / "distill.csv", rows, ROUND_FIELDS)  # also when a resumed stage had no round left
+    save_student(out / "policy.pt", train_cfg, env, student, counters(), rng)
+    dagger_state.clear(out)
     return out

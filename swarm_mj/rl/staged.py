@@ -5,8 +5,8 @@
    in <out> itself, which then is an ordinary pixel-mode SAC run;
 3. SAC: asymmetric SAC from that student until total_steps (skipped when the budget is spent).
 
-Each stage is skipped when its output is complete, so an interrupted run resumes where it stopped (the
-teacher from its checkpoint; an unfinished DAgger stage starts over, its labelled frames not being saved).
+Each stage is skipped when its output is complete, so an interrupted run resumes where it stopped: the
+teacher from its checkpoint, the DAgger stage at the round after its last finished one.
 """
 
 from __future__ import annotations
@@ -67,9 +67,12 @@ def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> P
         print("stage 2/3: DAgger into the camera actor")
         try:
             distill(DistillConfig(teacher=str(teacher_dir), out=str(out), dagger=cfg.dagger, seed=cfg.seed,
-                                  device=cfg.device, torch_threads=cfg.torch_threads), train_cfg=cfg.replace(resume=None))
-        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (swarm_mj.train): its labelled frames are not kept
-            print(f"interrupted: the teacher is kept; `train.py --resume {out}` starts the DAgger stage over")
+                                  device=cfg.device, torch_threads=cfg.torch_threads, resume=True),
+                    train_cfg=cfg.replace(resume=None))
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (swarm_mj.train)
+            done = rounds_done(out)
+            print(f"interrupted: the teacher and {done} finished DAgger round{'s' * (done != 1)} are kept; "
+                  f"`train.py --resume {out}` goes on at round {done}")
             return out
     reached = int(load_checkpoint(out / "checkpoints" / "latest.pt")["counters"]["env_steps"])
     if reached < cfg.total_steps:
