@@ -7,6 +7,8 @@ Report writing lives in `swarm_mj.report`, the CLI in `swarm_mj.eval_cli`.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +17,7 @@ import numpy as np
 
 from swarm_mj import metrics
 from swarm_mj.config import DYNAMICS, LAYOUTS, OBSERVATIONS, SCENARIOS, EnvConfig
-from swarm_mj.rl.apf import APFController, RandomController
+from swarm_mj.rl.apf import APFController, APFGains, RandomController
 
 BUILTINS = {"apf": APFController, "random": RandomController}
 
@@ -34,6 +36,7 @@ class PolicySpec:
     env_kwargs: dict
     policy: object = None  # loaded Policy for checkpoints; None for builtins (built per env)
     run_dir: Path | None = None  # where metrics.csv (learning curve) may live
+    gains: APFGains | None = None  # "apf:field=value,...": the APF's gains with those fields changed
 
 
 @dataclass
@@ -99,6 +102,8 @@ def resolve_policy(name: str, observation: str | None = None, dynamics: str | No
     if dynamics is not None and dynamics not in DYNAMICS:
         raise EvalError(f"--dynamics {dynamics!r} is not valid; choose one of {list(DYNAMICS)}")
     overrides = {k: v for k, v in (("observation", observation), ("dynamics", dynamics)) if v is not None}
+    if name.startswith("apf:"):
+        return PolicySpec(name, "apf", "apf", dict(overrides), gains=parse_gains(name))
     if name in BUILTINS:
         # Builtins read the privileged state, so any observation mode and dynamics are fine.
         return PolicySpec(name, name, name, dict(overrides))
@@ -124,6 +129,23 @@ def resolve_policy(name: str, observation: str | None = None, dynamics: str | No
     run_dir = _run_dir(path)
     label = f"{algo}:{run_dir.name if path.is_dir() or ckpt.parent.name == 'checkpoints' else ckpt.stem}"
     return PolicySpec(label, str(ckpt), algo, kwargs, policy=policy, run_dir=run_dir)
+
+
+def parse_gains(name: str) -> APFGains:
+    """APFGains from "apf:ring_radius=1.85,v_cap=1.95": the defaults with the named fields changed."""
+    allowed = [f.name for f in dataclasses.fields(APFGains)]
+    changes = {}
+    for item in filter(None, name.removeprefix("apf:").split(",")):
+        key, _, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = float("nan")
+        if key.strip() not in allowed or not math.isfinite(number) or number <= 0:
+            raise EvalError(f"policy {name!r}: {item!r} is not allowed; write apf:FIELD=POSITIVE_NUMBER,... with "
+                            f"FIELD one of {allowed}")
+        changes[key.strip()] = number
+    return dataclasses.replace(APFGains(), **changes)
 
 
 def env_kwargs_for(spec: PolicySpec, scenario: str, max_steps: int | None) -> dict:
@@ -168,6 +190,8 @@ def make_controller(spec: PolicySpec, env, seed: int):
         return spec.policy
     if spec.source == "random":
         return RandomController(env.unwrapped, seed=seed)
+    if spec.gains is not None:
+        return APFController(env.unwrapped, spec.gains)
     return BUILTINS[spec.source](env.unwrapped)
 
 

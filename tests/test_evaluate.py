@@ -117,6 +117,16 @@ def test_apf_rounds_up_the_four_layouts(tmp_path):
     assert sum(entry["collisions"].values()) == 0
 
 
+def test_apf_gains_from_the_policy_name_set_its_ring(tmp_path):
+    """apf:ring_radius=R flies the APF with that slot ring: its settled ring is wider than the default's."""
+    out = tmp_path / "out"
+    assert eval_cli.main(["apf", "apf:ring_radius=1.85,v_cap=1.95", "--layouts", "up", "--out", str(out),
+                          "--no-progress"]) == 0
+    default, wide = json.loads((out / "report.json").read_text())["results"]
+    assert wide["policy"] == "apf:ring_radius=1.85,v_cap=1.95" and wide["success_rate"] == 1.0
+    assert wide["ring_inter_uav_distance"]["mean"] > default["ring_inter_uav_distance"]["mean"] + 0.4
+
+
 def test_a_trained_policy_flies_another_swarm_size_and_field(tmp_path):
     """--num-drones / --num-obstacles: the shipped 5-drone state policy flies 3 drones among 6 obstacles
     (its observation lists the nearest neighbours and obstacles, whatever their number)."""
@@ -141,6 +151,8 @@ def test_a_trained_policy_flies_another_swarm_size_and_field(tmp_path):
     ["apf", "--bogus-flag"],
     ["apf", "--num-drones", "40"],
     ["apf", "--num-obstacles", "-1"],
+    ["apf:ring_radius=-1"],
+    ["apf:radius=1.8"],
 ])
 def test_bad_inputs_one_line_exit_2_no_outputs(tmp_path, capsys, argv):
     (tmp_path / "garbage.pt").write_bytes(os.urandom(512))
