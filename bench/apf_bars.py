@@ -12,6 +12,7 @@ each bar is; it is no claim about learning. Prints JSON.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -48,10 +49,13 @@ class Args:
 
 
 def summary(entry: dict) -> dict:
-    row = {"policy": entry["policy"], "collisions": entry["collisions"]}
+    row = {"policy": entry["policy"], "collisions": entry["collisions"], "wall_seconds": entry["wall_seconds"],
+           "efficiency_steps": entry["efficiency_steps"], "min_inter_uav_distance": entry["min_inter_uav_distance"]}
     for name, (bar, at_least) in BARS.items():
         value = entry[name]["mean"] if isinstance(entry[name], dict) else entry[name]
         row[name] = None if value is None else round(float(value), 3)
+        if isinstance(entry[name], dict):
+            row[f"{name}_std"] = None if entry[name]["std"] is None else round(float(entry[name]["std"]), 3)
         row[f"{name}_meets_bar"] = None if value is None else bool(value >= bar if at_least else value <= bar)
     return row
 
@@ -59,7 +63,9 @@ def summary(entry: dict) -> dict:
 def main(args: Args) -> dict:
     argv = [*args.variants, "--scenario", "static", "--dynamics", args.dynamics, "--episodes", str(args.episodes),
             "--seed", str(args.seed), "--out", args.out, "--no-progress"]
-    if eval_cli.main(argv) != 0:
+    with contextlib.redirect_stdout(sys.stderr):  # stdout is the JSON alone
+        code = eval_cli.main(argv)
+    if code != 0:
         raise SystemExit("apf_bars: evaluate.py failed (its error is printed above)")
     report = json.loads((Path(args.out) / "report.json").read_text())
     result = {"benchmark": "apf_bars", "episodes": args.episodes, "seed": args.seed, "dynamics": args.dynamics,
