@@ -36,7 +36,7 @@ class PolicySpec:
     env_kwargs: dict
     policy: object = None  # loaded Policy for checkpoints; None for builtins (built per env)
     run_dir: Path | None = None  # where metrics.csv (learning curve) may live
-    gains: APFGains | None = None  # "apf:field=value,...": the APF's gains with those fields changed
+    gains: APFGains | None = None  # the APF's: its defaults, or those "apf:field=value,..." changes
 
 
 @dataclass
@@ -102,11 +102,11 @@ def resolve_policy(name: str, observation: str | None = None, dynamics: str | No
     if dynamics is not None and dynamics not in DYNAMICS:
         raise EvalError(f"--dynamics {dynamics!r} is not valid; choose one of {list(DYNAMICS)}")
     overrides = {k: v for k, v in (("observation", observation), ("dynamics", dynamics)) if v is not None}
-    if name.startswith("apf:"):
-        return PolicySpec(name, "apf", "apf", dict(overrides), gains=parse_gains(name))
-    if name in BUILTINS:
+    if name in BUILTINS or name.startswith("apf:"):
         # Builtins read the privileged state, so any observation mode and dynamics are fine.
-        return PolicySpec(name, name, name, dict(overrides))
+        source = name.partition(":")[0]
+        gains = parse_gains(name) if source == "apf" else None
+        return PolicySpec(name, source, source, dict(overrides), gains=gains)
     path = Path(name)
     if not path.exists():
         raise EvalError(f"policy {name!r} is neither a builtin ({', '.join(BUILTINS)}) nor an existing file or run directory")
@@ -132,10 +132,11 @@ def resolve_policy(name: str, observation: str | None = None, dynamics: str | No
 
 
 def parse_gains(name: str) -> APFGains:
-    """APFGains from "apf:ring_radius=1.85,v_cap=1.95": the defaults with the named fields changed."""
+    """APFGains from "apf:ring_radius=1.85,v_cap=1.95": the defaults with the named fields changed
+    ("apf" alone: the defaults)."""
     allowed = [f.name for f in dataclasses.fields(APFGains)]
     changes = {}
-    for item in filter(None, name.removeprefix("apf:").split(",")):
+    for item in filter(None, name.partition(":")[2].split(",")):
         key, _, value = item.partition("=")
         try:
             number = float(value)
@@ -190,9 +191,7 @@ def make_controller(spec: PolicySpec, env, seed: int):
         return spec.policy
     if spec.source == "random":
         return RandomController(env.unwrapped, seed=seed)
-    if spec.gains is not None:
-        return APFController(env.unwrapped, spec.gains)
-    return BUILTINS[spec.source](env.unwrapped)
+    return APFController(env.unwrapped, spec.gains)
 
 
 RECORD_KEYS = ("positions", "velocities", "crashed", "crash_kind", "distance_to_target",
