@@ -46,16 +46,12 @@ def make_env(env_id: str, kwargs: dict) -> gym.Env:
     return gym.make(env_id, **kwargs)
 
 
-def make_envs(cfg: TrainConfig, physics_threads: int | None = None) -> gym.vector.VectorEnv:
-    """The run's worlds; with num_worlds > 1 their physics steps on `physics_threads` threads (None: the
-    vector env's default)."""
+def make_envs(cfg: TrainConfig) -> gym.vector.VectorEnv:
     if cfg.num_worlds > 1:  # B worlds in this process: the env id's own batched vector env
         import swarm_mj  # noqa: F401
 
-        ours = cfg.env_id == swarm_mj.ENV_ID  # another env id's vector env need not take the keyword
-        threads = {"physics_threads": physics_threads} if physics_threads is not None and ours else {}
         return gym.make_vec(cfg.env_id, num_envs=cfg.num_worlds, vectorization_mode="vector_entry_point",
-                            autoreset_mode=AutoresetMode.SAME_STEP, **threads, **cfg.env_kwargs())
+                            autoreset_mode=AutoresetMode.SAME_STEP, **cfg.env_kwargs())
     fns = [functools.partial(make_env, cfg.env_id, cfg.env_kwargs()) for _ in range(cfg.num_envs)]
     # SAME_STEP: a finished env is reset inside step() and its true last obs arrives in info["final_obs"],
     # so no transition ever spans two episodes.

@@ -22,7 +22,6 @@ from gymnasium.vector.utils import batch_space
 
 from swarm_mj.config import EnvConfig
 from swarm_mj.envs.batch import RoundUpBatch
-from swarm_mj.sim.worlds import available_cores
 
 AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 
@@ -59,11 +58,7 @@ class RoundUpVectorEnv(gym.vector.VectorEnv):
         self.config = cfg = EnvConfig(**kwargs)
         self.num_envs = int(num_envs)
         self.autoreset_mode = AutoresetMode(mode)
-        if not isinstance(physics_threads, int | np.integer) or physics_threads < 0:
-            raise ValueError(f"physics_threads={physics_threads!r} is not allowed; expected 0 (one per available "
-                             "core) or a positive integer")
-        threads = available_cores() if physics_threads == 0 else int(physics_threads)
-        self.batch = RoundUpBatch(cfg, self.num_envs, threads=threads)
+        self.batch = RoundUpBatch(cfg, self.num_envs, threads=physics_threads)
         self.single_observation_space = self.batch.observation_space
         self.single_action_space = self.batch.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

@@ -62,7 +62,7 @@ class RolloutWorker:
         torch.set_num_threads(1)  # acting on a batch of a few drones; the cores are the envs'
         self.index = index
         self.incarnation = uuid.uuid4().hex
-        self.envs = make_envs(cfg, physics_threads=1)  # one CPU per worker (ray_loop's num_cpus=1)
+        self.envs = make_envs(cfg)
         k, n = cfg.worlds, int(self.envs.single_action_space.shape[0])
         self.streams = index * k * n + np.arange(k * n)
         self.outbox = Outbox(int(self.streams[0]))

@@ -2,7 +2,7 @@
 
 The dynamics and the task compute over whole batches; only what MuJoCo needs per MjData (stepping,
 writing controls, reading contacts) loops over the worlds, and that loop is a few calls each. With
-`threads` > 1 the physics steps on that many threads, each stepping its own block of worlds: mj_step
+`threads` > 1 (0: one per available core) the physics steps on that many threads, each stepping its own block of worlds: mj_step
 releases the GIL, and each MjData is its own, so every world computes exactly what it does alone.
 """
 
@@ -27,8 +27,9 @@ class Worlds:
                  threads: int = 1):
         if num_worlds < 1:
             raise ValueError(f"num_worlds={num_worlds!r} is not allowed; expected a positive integer")
-        if not isinstance(threads, int | np.integer) or threads < 1:
-            raise ValueError(f"physics threads={threads!r} is not allowed; expected a positive integer")
+        if not isinstance(threads, int | np.integer) or threads < 0:
+            raise ValueError(f"physics_threads={threads!r} is not allowed; expected 0 (one per available core) "
+                             "or a positive integer")
         self.model, self.b, self.n = model, num_worlds, num_drones
         self.datas = [mujoco.MjData(model) for _ in range(num_worlds)]
         first = Physics(model, self.datas[0], num_drones, num_obstacles)
@@ -40,7 +41,7 @@ class Worlds:
         self.qpos_views, self.qvel_views = [d.qpos for d in self.datas], [d.qvel for d in self.datas]
         self.ctrl_views = [d.ctrl for d in self.datas]
         # No more threads than worlds: a thread's block is at least one world.
-        self.threads = min(int(threads), num_worlds)
+        self.threads = min(int(threads) or available_cores(), num_worlds)
         self._blocks = [[self.datas[i] for i in block] for block in np.array_split(np.arange(num_worlds), self.threads)]
         # The calling thread steps the first block itself, so the pool holds one thread fewer.
         self._pool = ThreadPoolExecutor(self.threads - 1, "swarm_mj-physics") if self.threads > 1 else None
