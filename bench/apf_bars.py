@@ -1,6 +1,6 @@
 """How near a privileged scripted controller comes to issue 17's bars for a learned policy.
 
-Flies the APF (swarm_mj.rl.apf: every drone's position, the target and the obstacles read from the
+Flies the APF (swarm_mj.baselines.apf: every drone's position, the target and the obstacles read from the
 simulator) with several gain settings on the same static episodes, and reports each beside the bars:
 success >= 98%, steps <= 1.1x the kinematic ring bound, largest bearing gap once the ring holds <= 110°,
 ring spacing (inter-UAV distance after the ring forms) >= 2.0 m, obstacle clearance >= 2.2 m, specific

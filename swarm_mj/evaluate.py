@@ -17,7 +17,7 @@ import numpy as np
 
 from swarm_mj import metrics
 from swarm_mj.config import DYNAMICS, LAYOUTS, OBSERVATIONS, SCENARIOS, EnvConfig
-from swarm_mj.rl.apf import APFController, APFGains, RandomController
+from swarm_mj.baselines.apf import APFController, APFGains, RandomController
 
 BUILTINS = {"apf": APFController, "random": RandomController}
 

@@ -15,7 +15,7 @@ import pytest  # noqa: E402
 import swarm_mj  # noqa: E402,F401
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.evaluate import EvalError, resolve_policy  # noqa: E402
-from swarm_mj.rl.apf import APFController  # noqa: E402
+from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.viz.plots import plot_learning_curve, read_metrics_csv  # noqa: E402
 
 STAT_KEYS = ("efficiency_steps", "min_obstacle_clearance", "min_inter_uav_distance", "mean_specific_thrust",

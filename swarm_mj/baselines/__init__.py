@@ -1,0 +1,1 @@
+"""Scripted, non-learning controllers to compare learners against (no training, no checkpoints)."""
