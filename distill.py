@@ -9,8 +9,8 @@ import sys
 
 import tyro
 
-from swarm_mj.rl.checkpoint import CheckpointError
-from swarm_mj.rl.distill import DistillConfig, distill
+from swarm_mj.training.checkpoint import CheckpointError
+from swarm_mj.training.distill import DistillConfig, distill
 
 if __name__ == "__main__":
     config = tyro.cli(DistillConfig)

@@ -1,15 +1,15 @@
 """Train a swarm round-up policy: `python train.py [PRESET] [flags]`.
 
-Presets (swarm_mj.rl.presets): `pixels` (the default: a camera-only quadrotor policy), `state`, `paper`.
+Presets (swarm_mj.training.presets): `pixels` (the default: a camera-only quadrotor policy), `state`, `paper`.
 `python train.py --help` lists them; `python train.py PRESET --help` lists every flag with its default.
 Flags given without a preset apply to the default one; `--resume RUN` continues a run with its own config.
 """
 
 import sys
 
-from swarm_mj.rl.checkpoint import CheckpointError
-from swarm_mj.rl.presets import parse_cli
-from swarm_mj.rl.workers import WorkerFailed
+from swarm_mj.training.checkpoint import CheckpointError
+from swarm_mj.training.presets import parse_cli
+from swarm_mj.training.workers import WorkerFailed
 from swarm_mj.train import train
 
 if __name__ == "__main__":

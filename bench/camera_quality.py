@@ -31,7 +31,7 @@ from common import emit  # noqa: E402
 from references import plain_scene, render_rate  # noqa: E402
 
 import swarm_mj  # noqa: E402
-from swarm_mj.rl.presets import pixels  # noqa: E402
+from swarm_mj.training.presets import pixels  # noqa: E402
 from swarm_mj.sim import arena  # noqa: E402
 from swarm_mj.sim.cameras import DroneCameras, drone_camera_ids  # noqa: E402
 

@@ -43,11 +43,11 @@ from compare_report import write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS, EnvConfig, check_positive  # noqa: E402
-from swarm_mj.rl import presets  # noqa: E402
-from swarm_mj.rl.legacy import nest_flat_config  # noqa: E402
+from swarm_mj.training import presets  # noqa: E402
+from swarm_mj.training.legacy import nest_flat_config  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyConfig  # noqa: E402
-from swarm_mj.rl.sweep import pending, run_on_ray, train_on_ray, trained_steps  # noqa: E402
-from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
+from swarm_mj.training.sweep import pending, run_on_ray, train_on_ray, trained_steps  # noqa: E402
+from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
 
@@ -187,7 +187,7 @@ def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
 
 
 def pending_runs(cfg: CompareConfig, methods: list[Method]) -> list[TrainConfig]:
-    """The runs still to train (swarm_mj.rl.sweep.pending: one whose policy.pt has the budget is done, one
+    """The runs still to train (swarm_mj.training.sweep.pending: one whose policy.pt has the budget is done, one
     holding a checkpoint resumes, so a larger --total-steps continues finished runs), per-drone pools
     first: five learners update five times as often, so they are the longest."""
     ordered = sorted(methods, key=lambda m: m.pool == "shared")

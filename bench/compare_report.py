@@ -18,7 +18,7 @@ from common import machine
 from swarm_mj.config import LAYOUTS
 from swarm_mj.eval_cli import slug
 from swarm_mj.report import write_text
-from swarm_mj.rl.loop_parts import read_metrics
+from swarm_mj.training.loop_parts import read_metrics
 
 # (column, report.json key, decimals), as in the paper's Table 5.
 COLUMNS = (("Efficiency", "efficiency_steps", 0), ("Safety—Obstacle", "min_obstacle_clearance", 2),

@@ -23,8 +23,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
 from time_to_success import EVAL_EPISODES, evaluate_run  # noqa: E402
 
-from swarm_mj.rl.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
-from swarm_mj.rl.distill import DistillConfig, distill  # noqa: E402
+from swarm_mj.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
+from swarm_mj.training.distill import DistillConfig, distill  # noqa: E402
 
 
 def main() -> None:

@@ -99,8 +99,8 @@ def policy_actions(envs, policy: str, calls: int) -> list[np.ndarray]:
     """The actions a trained policy takes in these worlds over `calls` batch steps from reset(seed=0),
     recorded untimed: replayed from the same reset, they fly the same episodes (the env is
     deterministic), so the timed loop is the policy's flight without the policy's inference."""
-    from swarm_mj.rl.checkpoint import build_policy, load_checkpoint, resolve_checkpoint
-    from swarm_mj.rl.train_config import saved_action_repeat
+    from swarm_mj.training.checkpoint import build_policy, load_checkpoint, resolve_checkpoint
+    from swarm_mj.training.train_config import saved_action_repeat
 
     ckpt = load_checkpoint(resolve_checkpoint(policy), map_location="cpu")
     act, repeat = build_policy(ckpt, torch.device("cpu")).act, saved_action_repeat(ckpt["train_config"])
@@ -119,7 +119,7 @@ def policy_actions(envs, policy: str, calls: int) -> list[np.ndarray]:
 
 def policy_case(policy: str) -> tuple[str, str, dict]:
     """(observation, dynamics, env keywords) a policy was trained with, as the batched cases take them."""
-    from swarm_mj.rl.checkpoint import load_checkpoint, resolve_checkpoint
+    from swarm_mj.training.checkpoint import load_checkpoint, resolve_checkpoint
 
     kwargs = dict(load_checkpoint(resolve_checkpoint(policy), map_location="cpu")["env_kwargs"])
     kwargs.pop("render_mode", None)

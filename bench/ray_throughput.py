@@ -34,7 +34,7 @@ import tyro  # noqa: E402
 sys.path.insert(0, os.path.dirname(__file__))
 from common import machine  # noqa: E402
 
-from swarm_mj.rl.checkpoint import atomic_write_text, load_checkpoint  # noqa: E402
+from swarm_mj.training.checkpoint import atomic_write_text, load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PIXELS = ["pixels", "--dagger.teacher-steps", "0", "--agent.aux-state-weight", "1.0"]

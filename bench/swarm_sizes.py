@@ -26,7 +26,7 @@ from common import emit  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
-from swarm_mj.rl.checkpoint import atomic_write_text  # noqa: E402
+from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 
 
 DEFAULT = EnvConfig()  # what a checkpoint's saved env keywords leave out

@@ -18,8 +18,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import tyro  # noqa: E402
 
 from swarm_mj.config import check_positive  # noqa: E402
-from swarm_mj.rl.presets import parse_cli  # noqa: E402
-from swarm_mj.rl.sweep import pending, train_on_ray  # noqa: E402
+from swarm_mj.training.presets import parse_cli  # noqa: E402
+from swarm_mj.training.sweep import pending, train_on_ray  # noqa: E402
 
 
 @dataclass

@@ -26,8 +26,8 @@ from common import emit  # noqa: E402
 
 from swarm_mj import evaluate as ev  # noqa: E402
 from swarm_mj.metrics import aggregate  # noqa: E402
-from swarm_mj.rl.presets import parse_cli  # noqa: E402
-from swarm_mj.rl.train_config import TrainConfig  # noqa: E402
+from swarm_mj.training.presets import parse_cli  # noqa: E402
+from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import read_metrics, train  # noqa: E402
 
 EVAL_EPISODES = 20

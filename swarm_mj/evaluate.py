@@ -80,7 +80,7 @@ def parse_scenarios(text: str) -> list[str]:
 
 def _checkpoint_module():
     try:
-        from swarm_mj.rl import checkpoint
+        from swarm_mj.training import checkpoint
     except ImportError as exc:  # the learning half is optional for builtin-only evaluation
         raise EvalError(f"cannot load checkpoints: {exc}") from None
     return checkpoint

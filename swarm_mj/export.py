@@ -30,8 +30,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from swarm_mj.rl import checkpoint
-from swarm_mj.rl.checkpoint import CheckpointError
+from swarm_mj.training import checkpoint
+from swarm_mj.training.checkpoint import CheckpointError
 from swarm_mj.rl.offpolicy import OffPolicyAgent
 
 OPSET = 20

@@ -1,6 +1,6 @@
 """The training loop: config -> vector env -> learner (agent + experience pool or rollout) -> checkpoint.
 
-One loop for every algorithm and pool mode (swarm_mj.rl.learners). Each env step: the learner picks
+One loop for every algorithm and pool mode (swarm_mj.training.learners). Each env step: the learner picks
 the actions (random until the first off-policy update, then its policy), all envs step, the learner
 observes the step (writes its pool or rollout and updates when due), finished episodes are logged from
 the env's own reward and info, and checkpoints are written periodically, on Ctrl-C and at the end.
@@ -24,13 +24,13 @@ from gymnasium.vector import AutoresetMode
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from swarm_mj.rl.checkpoint import (ActionHold, atomic_write_text, check_compatible, load_checkpoint, rng_state,
+from swarm_mj.training.checkpoint import (ActionHold, atomic_write_text, check_compatible, load_checkpoint, rng_state,
                                     save_checkpoint, set_rng_state)
-from swarm_mj.rl.learners import build_learner
+from swarm_mj.training.learners import build_learner
 # Re-exported: bench/time_to_success.py imports read_metrics from here.
-from swarm_mj.rl.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, Schedule, load_arrays,  # noqa: F401
+from swarm_mj.training.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, Schedule, load_arrays,  # noqa: F401
                                     plot_learning_curve, read_metrics, record_episodes, save_arrays, write_metrics)
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.train_config import TrainConfig
 
 # A resume may change these.
 RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "num_worlds", "save_pool", "resume", "out", "workers", "ray_address",
@@ -196,11 +196,11 @@ def _train(cfg: TrainConfig) -> Path:
     if cfg.resume:
         cfg = resumed_config(cfg)
     if cfg.dagger.teacher_steps:
-        from swarm_mj.rl.staged import train_staged  # teacher -> DAgger -> SAC, each stage resumable
+        from swarm_mj.training.staged import train_staged  # teacher -> DAgger -> SAC, each stage resumable
 
         return train_staged(cfg, run_loop)
     if not cfg.resume:
-        from swarm_mj.rl.presets import reference_minutes
+        from swarm_mj.training.presets import reference_minutes
 
         print(f"plan: {cfg.algo} on {cfg.obs} ({cfg.env.dynamics}, {cfg.env.scenario}), {cfg.total_steps:,} env steps; "
               f"ETA {reference_minutes(cfg)} on the reference machine (2-core x86_64 CPU); the bar shows this one's")
@@ -219,7 +219,7 @@ def prepare_run(cfg: TrainConfig) -> tuple[Path, np.random.Generator, torch.devi
 def run_loop(cfg: TrainConfig) -> Path:
     """The loop itself; with cfg.resume set it continues the run in that directory."""
     if cfg.workers:
-        from swarm_mj.rl.ray_loop import run_loop_workers  # the env steps on Ray actors, the learner here
+        from swarm_mj.training.ray_loop import run_loop_workers  # the env steps on Ray actors, the learner here
 
         return run_loop_workers(cfg)
     out, np_rng, device = prepare_run(cfg)

@@ -5,8 +5,8 @@
 PPO declare (gamma, the learning rates, ...) goes to both, as in the flat layout of older runs.
 """
 
-from swarm_mj.rl.legacy import nest_flat_config
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.legacy import nest_flat_config
+from swarm_mj.training.train_config import TrainConfig
 
 
 def flat_config(**kw) -> TrainConfig:

@@ -12,11 +12,11 @@ import torch
 import tyro
 from configs import flat_config
 
-from swarm_mj.rl.checkpoint import load_checkpoint, load_policy
-from swarm_mj.rl.independent import IndependentLearners
-from swarm_mj.rl.learners import build_learner
-from swarm_mj.rl.loop_parts import load_arrays
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.checkpoint import load_checkpoint, load_policy
+from swarm_mj.training.independent import IndependentLearners
+from swarm_mj.training.learners import build_learner
+from swarm_mj.training.loop_parts import load_arrays
+from swarm_mj.training.train_config import TrainConfig
 from swarm_mj.train import train
 
 N = 3

@@ -9,7 +9,7 @@ import torch
 from configs import flat_config
 
 from swarm_mj.rl.buffer import make_pool
-from swarm_mj.rl.checkpoint import load_checkpoint
+from swarm_mj.training.checkpoint import load_checkpoint
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
 from swarm_mj.train import train
 

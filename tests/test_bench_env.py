@@ -37,8 +37,8 @@ def test_a_policys_recorded_actions_replay_its_own_flight():
     from env_throughput import policy_actions, policy_case
 
     import swarm_mj
-    from swarm_mj.rl.checkpoint import build_policy, load_checkpoint
-    from swarm_mj.rl.train_config import saved_action_repeat
+    from swarm_mj.training.checkpoint import build_policy, load_checkpoint
+    from swarm_mj.training.train_config import saved_action_repeat
 
     observation, dynamics, extra = policy_case(str(SHIPPED_STATE))
     assert (observation, dynamics) == ("state", "quadrotor") and extra["neighbour_velocities"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarm_mj.rl.buffer import FramePool, StatePool, make_pool
-from swarm_mj.rl.decisions import DecisionWriter, bearing_crowding, ring_depth
+from swarm_mj.training.decisions import DecisionWriter, bearing_crowding, ring_depth
 from swarm_mj.rl.offpolicy import OffPolicyConfig
 
 HW = (8, 8)
@@ -285,7 +285,7 @@ def test_the_encircle_radius_sets_which_drones_count_bearings():
 @pytest.mark.parametrize("kw", [dict(algo="ppo"), dict(pool="independent")])
 def test_a_swarm_size_mix_is_refused_where_no_shared_off_policy_pool_trains_it(kw):
     from swarm_mj.config import EnvConfig
-    from swarm_mj.rl.train_config import TrainConfig
+    from swarm_mj.training.train_config import TrainConfig
 
     with pytest.raises(ValueError, match=r"env.swarm_size_mix=\[3, 5\] is not allowed"):
         TrainConfig(env=EnvConfig(swarm_size_mix=(3, 5)), **kw)
@@ -293,7 +293,7 @@ def test_a_swarm_size_mix_is_refused_where_no_shared_off_policy_pool_trains_it(k
 
 @pytest.mark.parametrize("kw", [dict(algo="ppo"), dict(pool="independent")])
 def test_term_weights_are_refused_where_no_shared_off_policy_pool_stores_them(kw):
-    from swarm_mj.rl.train_config import TrainConfig
+    from swarm_mj.training.train_config import TrainConfig
 
     with pytest.raises(ValueError, match="agent.encircle_weight=5.0 is not allowed"):
         TrainConfig(agent=OffPolicyConfig(encircle_weight=5.0), **kw)

@@ -11,7 +11,7 @@ import torch
 import tyro
 from configs import flat_config
 
-from swarm_mj.rl.checkpoint import (
+from swarm_mj.training.checkpoint import (
     FORMAT_VERSION,
     CheckpointError,
     check_compatible,
@@ -20,7 +20,7 @@ from swarm_mj.rl.checkpoint import (
     save_checkpoint,
 )
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.train_config import TrainConfig
 from swarm_mj.train import train
 
 N = 3

@@ -47,7 +47,7 @@ def test_with_jobs_the_pending_runs_go_to_ray_as_tasks(tmp_path, monkeypatch):
 
 
 def test_the_recipe_trains_each_method_with_the_state_presets_knobs_that_apply_to_it():
-    from swarm_mj.rl import presets
+    from swarm_mj.training import presets
 
     recipe = presets.state()
     cfg = compare.CompareConfig(recipe=True, dynamics="quadrotor")

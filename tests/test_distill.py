@@ -9,8 +9,8 @@ import pytest
 import torch
 from configs import flat_config
 
-from swarm_mj.rl.checkpoint import CheckpointError, load_checkpoint, load_policy
-from swarm_mj.rl.distill import (
+from swarm_mj.training.checkpoint import CheckpointError, load_checkpoint, load_policy
+from swarm_mj.training.distill import (
     DecisionSet,
     DistillConfig,
     build_student,
@@ -22,7 +22,7 @@ from swarm_mj.rl.distill import (
     student_config,
 )
 from swarm_mj.rl.offpolicy import per_agent_shapes
-from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 from swarm_mj.train import make_env, train
 
 SMALL_ENV = dict(dynamics="point_mass", num_drones=2, num_obstacles=1, max_steps=30)
@@ -84,7 +84,7 @@ def test_the_student_flies_the_teachers_env_in_pixel_mode(teacher_dir, tmp_path)
 def test_a_stopped_dagger_stage_goes_on_at_its_next_round_and_ends_as_an_unstopped_one(teacher_dir, tmp_path,
                                                                                       monkeypatch):
     whole = distill(small_distill(teacher_dir, tmp_path / "whole", rounds=3))
-    import swarm_mj.rl.distill as module
+    import swarm_mj.training.distill as module
 
     fits = []
 

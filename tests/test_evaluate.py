@@ -165,7 +165,7 @@ def test_bad_inputs_one_line_exit_2_no_outputs(tmp_path, capsys, argv):
 
 
 def test_incompatible_observation_override(monkeypatch, tmp_path):
-    from swarm_mj.rl import checkpoint
+    from swarm_mj.training import checkpoint
 
     class Stub:
         algo, observation, dynamics, env_kwargs = "sac", "pixels", "quadrotor", {"observation": "pixels"}

@@ -14,7 +14,7 @@ import torch
 
 import swarm_mj  # noqa: F401  (registers swarm_mj/RoundUp-v0)
 from swarm_mj.export import EXPORTABLE, export, main, onnx_session
-from swarm_mj.rl.checkpoint import save_checkpoint
+from swarm_mj.training.checkpoint import save_checkpoint
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig
 from swarm_mj.rl.ppo import PPOAgent, PPOConfig
 

@@ -7,9 +7,9 @@ import pytest
 import torch
 from configs import flat_config
 
-from swarm_mj.rl.checkpoint import load_checkpoint, load_policy
-from swarm_mj.rl.presets import PRESETS, parse_cli, reference_minutes
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.checkpoint import load_checkpoint, load_policy
+from swarm_mj.training.presets import PRESETS, parse_cli, reference_minutes
+from swarm_mj.training.train_config import TrainConfig
 from swarm_mj.train import train
 
 

@@ -3,8 +3,8 @@
 import pytest
 from configs import flat_config
 
-from swarm_mj.rl.checkpoint import load_checkpoint
-from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+from swarm_mj.training.checkpoint import load_checkpoint
+from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 from swarm_mj.train import train
 
 DAGGER = DaggerConfig(teacher_steps=100, rounds=2, steps_per_round=40, updates_per_round=4, batch_size=16)
@@ -41,12 +41,12 @@ def test_an_interrupted_staged_run_resumes_without_retraining_the_teacher(tmp_pa
 
 
 def test_a_stop_in_the_dagger_stage_keeps_the_teacher_and_says_how_to_go_on(tmp_path, monkeypatch, capsys):
-    import swarm_mj.rl.distill
+    import swarm_mj.training.distill
 
     def stopped(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(swarm_mj.rl.distill, "distill", stopped)
+    monkeypatch.setattr(swarm_mj.training.distill, "distill", stopped)
     out = train(staged(tmp_path, DAGGER.env_steps))
     assert (out / "teacher" / "policy.pt").is_file() and not (out / "policy.pt").exists()
     assert f"0 finished DAgger rounds are kept; `train.py --resume {out}` goes on at round 0" in capsys.readouterr().out

@@ -12,8 +12,8 @@ import pytest
 from configs import flat_config
 from procs import kill_tree
 
-from swarm_mj.rl.checkpoint import load_checkpoint
-from swarm_mj.rl.sweep import pending
+from swarm_mj.training.checkpoint import load_checkpoint
+from swarm_mj.training.sweep import pending
 from swarm_mj.train import train
 
 ROOT = Path(__file__).resolve().parents[1]

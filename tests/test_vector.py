@@ -16,7 +16,7 @@ from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import swarm_mj  # noqa: E402
 from swarm_mj.envs.vector import RoundUpVectorEnv  # noqa: E402
-from swarm_mj.rl.learners import build_one  # noqa: E402
+from swarm_mj.training.learners import build_one  # noqa: E402
 from swarm_mj.sim.worlds import available_cores  # noqa: E402
 from swarm_mj.train import make_envs  # noqa: E402
 

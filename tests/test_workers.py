@@ -19,9 +19,9 @@ from configs import flat_config
 from procs import kill_tree
 
 from swarm_mj.rl.buffer import make_pool
-from swarm_mj.rl.checkpoint import load_checkpoint
-from swarm_mj.rl.learners import build_one
-from swarm_mj.rl.workers import RolloutWorker
+from swarm_mj.training.checkpoint import load_checkpoint
+from swarm_mj.training.learners import build_one
+from swarm_mj.training.workers import RolloutWorker
 from swarm_mj.train import make_envs
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,7 +1,7 @@
 """A pixel run with a state-teacher stage (TrainConfig.dagger.teacher_steps > 0), as one command:
 
 1. teacher: state SAC on the same env (observation="state") for teacher_steps env steps, in <out>/teacher;
-2. DAgger: the camera actor learns the teacher's actions on the frames it flies into (swarm_mj.rl.distill),
+2. DAgger: the camera actor learns the teacher's actions on the frames it flies into (swarm_mj.training.distill),
    in <out> itself, which then is an ordinary pixel-mode SAC run;
 3. SAC: asymmetric SAC from that student until total_steps (skipped when the budget is spent).
 
@@ -16,8 +16,8 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
-from swarm_mj.rl.checkpoint import atomic_write_text, load_checkpoint
-from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+from swarm_mj.training.checkpoint import atomic_write_text, load_checkpoint
+from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 
 
 def teacher_config(cfg: TrainConfig, teacher_dir: Path) -> TrainConfig:
@@ -37,7 +37,7 @@ def rounds_done(out: Path) -> int:
 
 
 def print_plan(cfg: TrainConfig, out: Path) -> None:
-    from swarm_mj.rl.presets import reference_minutes
+    from swarm_mj.training.presets import reference_minutes
 
     d = cfg.dagger
     sac = max(0, cfg.total_steps - d.env_steps)
@@ -49,7 +49,7 @@ def print_plan(cfg: TrainConfig, out: Path) -> None:
 
 
 def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> Path:
-    from swarm_mj.rl.distill import DistillConfig, distill
+    from swarm_mj.training.distill import DistillConfig, distill
 
     out = Path(cfg.default_out())
     cfg = cfg.replace(out=str(out))

@@ -5,7 +5,7 @@ the OffPolicyConfig of SAC and DDPG (`--agent.actor-lr 1e-3`), `TrainConfig.ppo`
 (`--ppo.clip 0.2`), `TrainConfig.dagger` the optional state-teacher stage of a pixel run. Every field is
 declared once, in the config of the part that uses it, with the reason for its default beside it.
 Top-level fields are the run's own (budget, seed, output, resume). Named presets are in
-swarm_mj.rl.presets. Invalid values raise ValueError naming the field, the value and what is allowed.
+swarm_mj.training.presets. Invalid values raise ValueError naming the field, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from swarm_mj.config import EnvConfig, check_positive
 from swarm_mj.rl.offpolicy import TERM_WEIGHTS, OffPolicyConfig
 from swarm_mj.rl.ppo import PPOConfig
 
-Algo = Literal["sac", "ddpg", "ppo"]  # swarm_mj.rl.learners.build_learner is the matching dispatch point
+Algo = Literal["sac", "ddpg", "ppo"]  # swarm_mj.training.learners.build_learner is the matching dispatch point
 Pool = Literal["shared", "independent"]
 Device = Literal["auto", "cpu", "cuda"]
 ALGOS: tuple[str, ...] = get_args(Algo)
@@ -34,7 +34,7 @@ DEFAULT_POOL = {"state": 800_000, "pixels": 200_000}  # OffPolicyConfig.pool_siz
 class DaggerConfig:
     """A pixel run's state-teacher stage (not in the paper): with teacher_steps > 0, the run first trains
     a state SAC teacher on the same env for teacher_steps env steps (in <out>/teacher), then teaches its
-    actor to the camera actor by DAgger (swarm_mj.rl.distill), then goes on with asymmetric SAC until
+    actor to the camera actor by DAgger (swarm_mj.training.distill), then goes on with asymmetric SAC until
     total_steps. In asymmetric SAC the critic reads the privileged state anyway, so the teacher's critic
     is the pixel run's critic; only the actor has to learn to see."""
 
@@ -72,7 +72,7 @@ class TrainConfig:
     algo: Algo = "sac"
     pool: Pool = "shared"
     """shared: one actor/critic and one experience pool for the whole swarm (the paper); independent:
-    each drone its own networks and pool (or PPO rollout), the ablation (swarm_mj.rl.independent)."""
+    each drone its own networks and pool (or PPO rollout), the ablation (swarm_mj.training.independent)."""
     agent: OffPolicyConfig = field(default_factory=OffPolicyConfig)  # sac and ddpg
     ppo: PPOConfig = field(default_factory=_ppo_default)  # algo=ppo
     dagger: DaggerConfig = field(default_factory=DaggerConfig)  # pixels with sac
@@ -93,7 +93,7 @@ class TrainConfig:
     log_every: int = 1_000  # env steps between TensorBoard scalars of the learner
     torch_threads: int = 2
     workers: int = 0
-    """Ray rollout workers, each flying its own num_envs worlds (swarm_mj.rl.ray_loop); 0: the envs step
+    """Ray rollout workers, each flying its own num_envs worlds (swarm_mj.training.ray_loop); 0: the envs step
     in this process. SAC and DDPG with the shared pool."""
     ray_address: str | None = None  # with workers: the cluster to join ("auto": `ray start`'s); None: Ray starts here
     push_every: int = 10  # with workers: learner updates between publications of the actor's weights
@@ -205,9 +205,9 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> TrainConfig:
-        """A saved config: this nested layout, or the flat one of runs made before it (swarm_mj.rl.legacy)."""
+        """A saved config: this nested layout, or the flat one of runs made before it (swarm_mj.training.legacy)."""
         if not isinstance(data.get("env"), dict):
-            from swarm_mj.rl.legacy import nest_flat_config
+            from swarm_mj.training.legacy import nest_flat_config
 
             data = nest_flat_config(data)
         known = {f.name for f in dataclasses.fields(cls)}

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_mj.rl.buffer import FramePool, StatePool
-from swarm_mj.rl.loop_parts import step_info
+from swarm_mj.training.loop_parts import step_info
 
 
 ENCIRCLE_RADIUS = 4.0  # m from the target (twice the paper's d_goal) within which bearings count, by default

@@ -20,17 +20,17 @@ import numpy as np
 import torch
 
 from swarm_mj.rl.buffer import make_pool
-from swarm_mj.rl.decisions import PAPER_TERMS, DecisionWriter
+from swarm_mj.training.decisions import PAPER_TERMS, DecisionWriter
 from swarm_mj.rl.offpolicy import TERM_WEIGHTS, OffPolicyAgent
 from swarm_mj.rl.ppo import PPOAgent, PPOLearner
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.train_config import TrainConfig
 
 
 class OffPolicyLearner:
     """An OffPolicyAgent and its experience pool, with the update schedule: uniform random actions
     until the first update (CleanRL), then `updates_per_step` updates per env step (fractions carry
     over in `update_debt`) once the pool holds `learning_starts` transitions. Actions are chosen every
-    `action_repeat` env steps and held in between (swarm_mj.rl.decisions writes the pool)."""
+    `action_repeat` env steps and held in between (swarm_mj.training.decisions writes the pool)."""
 
     def __init__(self, agent: OffPolicyAgent, pool, num_envs: int, num_drones: int, *, learning_starts: int,
                  batch_size: int, updates_per_step: float, reward_scale: float, crash_penalty: float,
@@ -139,7 +139,7 @@ def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.space
               share: int = 1, seed: int | None = None, pool=None):
     """One learner for these spaces. `share` > 1: it is one of that many independent learners, so its
     pool holds 1/share of the capacity and starts learning after 1/share of the transitions (see
-    swarm_mj.rl.independent for why). `pool`: what the off-policy writer adds to instead of a new pool
+    swarm_mj.training.independent for why). `pool`: what the off-policy writer adds to instead of a new pool
     (a rollout worker's outbox)."""
     seed = cfg.seed if seed is None else seed
     if cfg.algo == "ppo":
@@ -163,7 +163,7 @@ def build_learner(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.s
     if cfg.pool == "shared":
         return build_one(cfg, obs_space, act_space, device)
     if cfg.pool == "independent":
-        from swarm_mj.rl.independent import IndependentLearners, drone_spaces
+        from swarm_mj.training.independent import IndependentLearners, drone_spaces
 
         n = int(act_space.shape[0])
         sub_obs, sub_act = drone_spaces(obs_space, act_space)

@@ -157,7 +157,7 @@ class Policy:
         self.observation: str = ckpt["observation"]
         self.dynamics: str = ckpt.get("dynamics") or self.env_kwargs.get("dynamics", "")
         self.counters: dict = dict(ckpt["counters"])
-        from swarm_mj.rl.train_config import saved_action_repeat  # the config imports the learners
+        from swarm_mj.training.train_config import saved_action_repeat  # the config imports the learners
 
         self.action_repeat: int = saved_action_repeat(ckpt["train_config"])
         self._hold = ActionHold(build_policy(ckpt, torch.device(device)).act, self.action_repeat)
@@ -177,7 +177,7 @@ def build_policy(ckpt: dict, device: torch.device):
         raise CheckpointError(f"no policy loader for algo={ckpt['algo']!r}; known: {sorted(_POLICY_BUILDERS)}")
     if "drones" not in ckpt["agent"]:
         return builder(ckpt, device)
-    from swarm_mj.rl.independent import RowRouter
+    from swarm_mj.training.independent import RowRouter
 
     drones = ckpt["agent"]["drones"]
     if len(drones) != ckpt["action_shape"][0]:

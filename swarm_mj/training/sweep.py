@@ -18,8 +18,8 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-from swarm_mj.rl.checkpoint import load_checkpoint
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.checkpoint import load_checkpoint
+from swarm_mj.training.train_config import TrainConfig
 
 TASK_RETRIES = 3  # a run whose process dies (OOM, a lost node) is restarted this often, from its checkpoint
 STOP_SECONDS = 300  # how long a stop waits for the running runs' checkpoints before Ray is shut down
@@ -66,7 +66,7 @@ def run_on_ray(fn: Callable, args: list, jobs: int, address: str | None = None, 
     whatever it does on Ctrl-C (train() checkpoints) is done before Ray is shut down."""
     import ray
 
-    from swarm_mj.rl.ray_loop import start_ray
+    from swarm_mj.training.ray_loop import start_ray
 
     started = start_ray(address, jobs)
     main_thread = threading.current_thread() is threading.main_thread()

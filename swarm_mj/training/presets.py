@@ -11,7 +11,7 @@ from typing import Annotated, Union
 
 from swarm_mj.config import EnvConfig
 from swarm_mj.rl.offpolicy import OffPolicyConfig
-from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 
 # The state recipe's learner (not the paper's Table 2): lr 1e-3 everywhere, discount 0.99, batch 256,
 # updates from 5,000 transitions, mirror augmentation. With it and the env below, state SAC rounds up
@@ -96,7 +96,7 @@ def keep_saved_runtime(cfg: TrainConfig, args: list[str]) -> TrainConfig:
     A run directory that cannot be read is left for train() to report."""
     from pathlib import Path
 
-    from swarm_mj.rl.checkpoint import CheckpointError
+    from swarm_mj.training.checkpoint import CheckpointError
     from swarm_mj.train import RUNTIME_FIELDS, saved_config
 
     try:

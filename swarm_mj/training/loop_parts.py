@@ -1,6 +1,6 @@
 """Pieces of the training loop that every learner shares: counters, the per-episode bookkeeping that
 becomes metrics.csv, and the metrics / learning-curve / pool files (the off-policy pool writer is
-swarm_mj.rl.decisions).
+swarm_mj.training.decisions).
 
 Episode bookkeeping reads only the env's team reward and info, never a learner, so SAC, DDPG and PPO
 (shared or independent) produce the same metrics.csv rows.
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_mj.rl.checkpoint import atomic_write, atomic_write_text
+from swarm_mj.training.checkpoint import atomic_write, atomic_write_text
 
 METRIC_FIELDS = ("env_step", "episode", "team_return", "success", "steps", "crashes", "wall_seconds")
 INFO_KEYS = ("agent_rewards", "crashed", "rounded_up")  # what the loop reads of the env's step info

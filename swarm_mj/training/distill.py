@@ -31,8 +31,8 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from swarm_mj.config import check_positive
-from swarm_mj.rl import dagger_state
-from swarm_mj.rl.checkpoint import (
+from swarm_mj.training import dagger_state
+from swarm_mj.training.checkpoint import (
     CheckpointError,
     atomic_write_text,
     load_checkpoint,
@@ -42,10 +42,10 @@ from swarm_mj.rl.checkpoint import (
     set_rng_state,
     spaces_from,
 )
-from swarm_mj.rl.loop_parts import write_csv
+from swarm_mj.training.loop_parts import write_csv
 from swarm_mj.rl.networks import PIXEL_KEYS
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, per_agent_shapes
-from swarm_mj.rl.train_config import DaggerConfig, TrainConfig
+from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 
 STUDENT_KEYS = (*PIXEL_KEYS, "proprio")
 ROUND_FIELDS = ("round", "flown_by", "env_steps", "decisions", "episodes", "success", "crashes", "bc_loss",

@@ -71,7 +71,7 @@ class RowRouter:
 
 
 class IndependentLearners(RowRouter):
-    """N learners with the loop's learner interface (swarm_mj.rl.learners), one per drone."""
+    """N learners with the loop's learner interface (swarm_mj.training.learners), one per drone."""
 
     @property
     def num_updates(self) -> int:

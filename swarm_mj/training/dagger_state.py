@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from swarm_mj.rl.checkpoint import CheckpointError, atomic_write
+from swarm_mj.training.checkpoint import CheckpointError, atomic_write
 
 PROGRESS = "progress.pt"
 

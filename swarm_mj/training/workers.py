@@ -8,7 +8,7 @@ calls into the one shared experience pool, so every transition is exactly what t
 would have stored. Stream ids are offset by the worker's index, so each drone of each world of each
 worker is its own stream there.
 
-It is a plain class, usable in-process (the tests do); swarm_mj.rl.ray_loop makes it a Ray actor.
+It is a plain class, usable in-process (the tests do); swarm_mj.training.ray_loop makes it a Ray actor.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from swarm_mj.rl.loop_parts import Counters, EpisodeStats, record_episodes
-from swarm_mj.rl.train_config import TrainConfig
+from swarm_mj.training.loop_parts import Counters, EpisodeStats, record_episodes
+from swarm_mj.training.train_config import TrainConfig
 
 
 class WorkerFailed(RuntimeError):
@@ -55,7 +55,7 @@ class Outbox:
 
 class RolloutWorker:
     def __init__(self, train_config: dict, index: int) -> None:
-        from swarm_mj.rl.learners import build_one
+        from swarm_mj.training.learners import build_one
         from swarm_mj.train import make_envs
 
         cfg = TrainConfig.from_dict(train_config)

@@ -1,6 +1,6 @@
 """Training with Ray rollout workers: `train.py --workers K [--ray-address ADDR]`.
 
-K Ray actors (swarm_mj.rl.workers.RolloutWorker) each fly their own `num_envs x num_worlds` worlds with a copy of
+K Ray actors (swarm_mj.training.workers.RolloutWorker) each fly their own `num_envs x num_worlds` worlds with a copy of
 the learner's actor and return chunks of `worker_steps` env steps per world, two queued on each. The learner stays in
 this process (on the GPU when there is one) with the one shared experience pool: it replays each
 chunk's transitions into the pool, makes the updates those env steps are owed (the in-process
@@ -31,11 +31,11 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from swarm_mj.rl.checkpoint import atomic_write_text
-from swarm_mj.rl.learners import build_learner
-from swarm_mj.rl.loop_parts import Counters, Schedule, read_metrics, write_metrics
-from swarm_mj.rl.train_config import TrainConfig
-from swarm_mj.rl.workers import Chunk, RolloutWorker, WorkerFailed
+from swarm_mj.training.checkpoint import atomic_write_text
+from swarm_mj.training.learners import build_learner
+from swarm_mj.training.loop_parts import Counters, Schedule, read_metrics, write_metrics
+from swarm_mj.training.train_config import TrainConfig
+from swarm_mj.training.workers import Chunk, RolloutWorker, WorkerFailed
 from swarm_mj.train import evaluate, held_interrupts, log_episodes, log_learner, prepare_run, restore, save_all
 
 # Chunks queued on each worker: it flies the next while the driver learns from the last, so the worker
