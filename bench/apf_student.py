@@ -1,0 +1,163 @@
+"""Can a policy that reads only its own observation fly the scripted ring? DAgger from the privileged APF.
+
+The APF (swarm_mj.baselines.apf) assigns every drone a slot on a ring before anyone arrives, reading all
+drones, the target and the obstacles from the simulator; with `ring_radius=1.85,v_cap=1.95,drone_range=2.1`
+it surrounds the target with a largest bearing gap of 80° and 1.95 m between neighbours (BENCHMARKS.md,
+"What a scripted ring with perfect knowledge reaches"), where SAC on the paper's reward arrives in a
+clump. This teaches the ring to the SAC actor of the `state` preset, which reads one drone's 24 entries
+(itself, the target, 2 obstacles, 3 neighbours): round 0 flies the APF, every later round flies the
+student, and every decision it visits is labelled with the APF's action (DAgger, Ross et al. 2011). The
+student deciding every `action_repeat` steps as SAC does, it is saved as a state SAC checkpoint
+(`policy.pt`: evaluate.py reads it, distill.py can teach it to the cameras). Its critic is untrained.
+Prints JSON (one row per round).
+
+    MUJOCO_GL=egl python bench/apf_student.py --out runs/apf_student
+    MUJOCO_GL=egl python evaluate.py runs/apf_student --episodes 100 --seed 160000 --scenario static
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+import tyro  # noqa: E402
+from common import emit  # noqa: E402
+
+from swarm_mj.baselines.apf import APFController  # noqa: E402
+from swarm_mj.rl.offpolicy import OffPolicyAgent  # noqa: E402
+from swarm_mj.training import presets  # noqa: E402
+from swarm_mj.training.checkpoint import rng_state, save_checkpoint  # noqa: E402
+from swarm_mj.training.train_config import TrainConfig  # noqa: E402
+
+RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1"
+LOG_STD = -1.5  # what the student's log-std is pulled to: it only seeds exploration if SAC goes on from it
+LOG_STD_WEIGHT = 0.1
+
+
+@dataclass
+class Args:
+    gains: str = RING  # APFGains fields, as evaluate.py's apf:FIELD=VALUE,...
+    preset: str = "state"  # whose env and actor the student gets
+    rounds: int = 6
+    steps_per_round: int = 20_000
+    updates_per_round: int = 3_000
+    batch_size: int = 256
+    lr: float = 1e-3
+    reassign: bool = False
+    """label with slots assigned afresh at every decision, from where the drones are then, instead of once
+    at the episode's start: the labels become a function of the present state, which is all a memoryless
+    student knows (the APF flying round 0 reassigns too)"""
+    seed: int = 0
+    out: str = "runs/apf_student"
+
+
+class Decisions:
+    """Every labelled decision: one drone's state (its 24 entries) and the APF's action for it."""
+
+    def __init__(self, state_dim: int, act_dim: int) -> None:
+        self.state, self.action = np.zeros((0, state_dim), np.float32), np.zeros((0, act_dim), np.float32)
+
+    def add(self, state: np.ndarray, action: np.ndarray) -> None:
+        self.state, self.action = np.concatenate([self.state, state]), np.concatenate([self.action, action])
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+
+def fly(env, apf: APFController, student: OffPolicyAgent, data: Decisions, steps: int, repeat: int,
+        by_student: bool, reassign: bool, rng: np.random.Generator) -> dict:
+    """Whole episodes until `steps` env steps: every `repeat` steps each flying drone's state is stored
+    with the APF's action, and the APF's (round 0) or the student's action is held until the next."""
+    done, success, crashes = 0, [], []
+    while done < steps:
+        obs, info = env.reset(seed=int(rng.integers(2**31)))
+        apf.reset()
+        flying, age, over = info["present"], 0, False
+        while not over:
+            if age % repeat == 0:
+                if reassign:
+                    apf.reset()
+                label = np.clip(apf.act(), -1.0, 1.0)
+                data.add(obs["state"][flying], label[flying])
+                action = student.act(obs, eval_mode=True) if by_student else label
+            obs, _, terminated, truncated, info = env.step(action)
+            flying = ~info["crashed"] & info["present"]
+            age, done, over = age + 1, done + 1, terminated or truncated
+        success.append(float(info["rounded_up"]))
+        crashes.append(float(info["crashed"].sum()))
+    return {"env_steps": done, "episodes": len(success), "success": float(np.mean(success)),
+            "crashes": float(np.mean(crashes))}
+
+
+def bc_loss(student: OffPolicyAgent, state: np.ndarray, target: np.ndarray) -> torch.Tensor:
+    """The executed (tanh) action against the APF's, plus the log-std's pull toward LOG_STD."""
+    mean, log_std = student.actor({"state": torch.as_tensor(state, device=student.device)})
+    target = torch.as_tensor(target, device=student.device)
+    return F.mse_loss(torch.tanh(mean), target) + LOG_STD_WEIGHT * (log_std - LOG_STD).pow(2).mean()
+
+
+def fit(student: OffPolicyAgent, optimiser, data: Decisions, updates: int, batch_size: int,
+        rng: np.random.Generator) -> float:
+    """Adam steps of bc_loss on minibatches of every decision so far; returns the mean loss of the last 100."""
+    student.actor.train()
+    losses = []
+    for _ in range(updates):
+        idx = rng.integers(len(data), size=batch_size)
+        loss = bc_loss(student, data.state[idx], data.action[idx])
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        losses.append(loss.item())
+    return float(np.mean(losses[-100:]))
+
+
+def teach(args: Args) -> dict:
+    from swarm_mj.evaluate import parse_gains
+    from swarm_mj.train import make_env, seed_everything
+
+    cfg: TrainConfig = presets.preset(args.preset)
+    cfg = cfg.replace(env=cfg.env.replace(observation="state"), out=args.out, seed=args.seed)
+    out = Path(args.out)
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    rng = seed_everything(args.seed)
+    env = make_env(cfg.env_id, cfg.env_kwargs())
+    apf = APFController(env.unwrapped, parse_gains(f"apf:{args.gains}"))
+    student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
+    student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
+    optimiser = torch.optim.Adam(student.actor.parameters(), lr=args.lr)
+    data = Decisions(env.observation_space["state"].shape[-1], env.action_space.shape[-1])
+    rows, steps, start = [], 0, time.time()
+    for r in range(args.rounds):
+        stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, r > 0, args.reassign, rng)
+        if r == 0:  # the yardstick for what fitting gained: the untrained actor on the APF's decisions
+            with torch.no_grad():
+                stats["untrained_loss"] = round(bc_loss(student, data.state, data.action).item(), 5)
+        loss = fit(student, optimiser, data, args.updates_per_round, args.batch_size, rng)
+        steps += stats["env_steps"]
+        rows.append({"round": r, "flown_by": "student" if r else "apf", **stats, "decisions": len(data),
+                     "bc_loss": round(loss, 5), "wall_seconds": round(time.time() - start, 1)})
+        print(json.dumps(rows[-1]), flush=True)
+        counters = {"env_steps": steps, "episodes": 0, "wall_seconds": time.time() - start}
+        for path in (out / "checkpoints" / "latest.pt", out / "policy.pt"):
+            save_checkpoint(path, algo="sac", env_kwargs=cfg.env_kwargs(), obs_space=env.observation_space,
+                            act_space=env.action_space, train_config=cfg.to_dict(),
+                            agent=student.state_dict() | {"update_debt": 0.0}, counters=counters,
+                            rng=rng_state(rng))
+    env.close()
+    return {"teacher": f"apf:{args.gains}", "reassign": args.reassign, "preset": args.preset, "seed": args.seed,
+            "updates_per_round": args.updates_per_round, "rounds": rows,
+            "policy": str(out / "policy.pt")}
+
+
+if __name__ == "__main__":
+    emit(teach(tyro.cli(Args)))

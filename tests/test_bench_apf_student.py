@@ -1,0 +1,28 @@
+"""bench/apf_student.py: DAgger from the scripted ring into the state preset's SAC actor."""
+
+import os
+import sys
+from pathlib import Path
+
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+
+from apf_student import Args, teach  # noqa: E402
+
+from swarm_mj.evaluate import resolve_policy  # noqa: E402
+from swarm_mj.training.checkpoint import load_checkpoint  # noqa: E402
+
+
+def test_the_student_learns_the_apfs_actions_and_is_saved_as_a_state_sac_policy(tmp_path):
+    result = teach(Args(rounds=2, steps_per_round=300, updates_per_round=300, out=str(tmp_path / "student")))
+    first, second = result["rounds"]
+    assert (first["flown_by"], second["flown_by"]) == ("apf", "student")
+    assert second["decisions"] > first["decisions"] > 0
+    ckpt = load_checkpoint(tmp_path / "student" / "policy.pt")
+    assert ckpt["algo"] == "sac" and ckpt["observation"] == "state"
+    assert ckpt["counters"]["env_steps"] == first["env_steps"] + second["env_steps"]
+    # Fitted, the actor matches the APF far better than the untrained one did on the same kind of decisions.
+    assert second["bc_loss"] < 0.5 * first["untrained_loss"]
+    spec = resolve_policy(str(tmp_path / "student"))
+    assert spec.algo == "sac" and spec.env_kwargs["observation"] == "state"
