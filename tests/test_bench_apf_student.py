@@ -4,6 +4,8 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
+
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
@@ -14,8 +16,11 @@ from swarm_mj.evaluate import resolve_policy  # noqa: E402
 from swarm_mj.training.checkpoint import load_checkpoint  # noqa: E402
 
 
-def test_the_student_learns_the_apfs_actions_and_is_saved_as_a_state_sac_policy(tmp_path):
-    result = teach(Args(rounds=2, steps_per_round=300, updates_per_round=300, out=str(tmp_path / "student")))
+@pytest.mark.parametrize("reassign", [False, True])
+def test_the_student_learns_the_apfs_actions_and_is_saved_as_a_state_sac_policy(tmp_path, reassign):
+    result = teach(Args(rounds=2, steps_per_round=300, updates_per_round=300, reassign=reassign,
+                        out=str(tmp_path / "student")))
+    assert result["reassign"] is reassign
     first, second = result["rounds"]
     assert (first["flown_by"], second["flown_by"]) == ("apf", "student")
     assert second["decisions"] > first["decisions"] > 0
