@@ -165,11 +165,13 @@ def final_return(runs: list[Path]) -> float | None:
 
 
 def learner_knobs(out: Path) -> str:
-    """The reward scale and crash penalty the runs were trained with, read from their config.json."""
+    """The reward scale and crash penalty the runs were trained with, read from their config.json: the
+    agent section for SAC and DDPG, the ppo section for PPO (flat configs of older runs: the top level)."""
     seen = set()
     for path in sorted(out.glob("*/config.json")):
         c = json.loads(path.read_text())
-        seen.add((c.get("reward_scale"), c.get("crash_penalty")))
+        section = c.get("ppo" if c.get("algo") == "ppo" else "agent", c)
+        seen.add((section.get("reward_scale"), section.get("crash_penalty")))
     return "; ".join(f"learner reward scale {rs} and crash penalty {cp:,.0f}" for rs, cp in sorted(seen)) or "no runs"
 
 

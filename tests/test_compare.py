@@ -1,6 +1,7 @@
 """bench/compare.py's bookkeeping: which runs it trains, resumes or skips, and its flag check."""
 
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -127,3 +128,17 @@ def test_with_jobs_the_groups_are_evaluated_as_ray_tasks_that_may_run_in_any_dir
     entries = compare_report.load_entries(evals, {str(shipped.resolve()): ("state preset", 0)})
     assert {g: sorted(table) for g, table in entries.items()} == {g: ["APF", "state preset"] for g in ("static", "dynamic")}
     assert compare.evaluate_groups(cfg, groups) == evals and len(handed) == 1  # up to date: nothing handed to Ray
+
+
+def test_the_learner_knobs_are_read_from_each_algorithms_config_section(tmp_path):
+    from swarm_mj.training.train_config import TrainConfig
+
+    sac = TrainConfig(algo="sac")
+    ppo = TrainConfig(algo="ppo")
+    sac = sac.replace(agent=dataclasses.replace(sac.agent, reward_scale=0.1, crash_penalty=-10_000.0))
+    ppo = ppo.replace(ppo=dataclasses.replace(ppo.ppo, reward_scale=0.05, crash_penalty=-500.0))
+    for name, cfg in (("sac_static_seed0", sac), ("ppo_static_seed0", ppo)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.json").write_text(json.dumps(cfg.to_dict()))
+    assert compare_report.learner_knobs(tmp_path) == ("learner reward scale 0.05 and crash penalty -500; "
+                                                      "learner reward scale 0.1 and crash penalty -10,000")
