@@ -154,14 +154,15 @@ def plot_curves(path: Path, curves: dict[str, list[Path]], total_steps: int, tit
     return drawn
 
 
-def final_return(runs: list[Path]) -> float | None:
-    """Mean over seeds of the last 10% of training episodes' team return."""
-    vals = []
+def final_training(runs: list[Path]) -> dict[str, float] | None:
+    """Means over seeds of the last 10% of training episodes: team return, round-up rate, crashed drones."""
+    per_run = []
     for r in runs:
         rows = read_metrics(r / "metrics.csv", 10**9)
         if rows:
-            vals.append(np.mean([x["team_return"] for x in rows[-max(1, len(rows) // 10):]]))
-    return float(np.mean(vals)) if vals else None
+            tail = rows[-max(1, len(rows) // 10):]
+            per_run.append({k: float(np.mean([x[k] for x in tail])) for k in ("team_return", "success", "crashes")})
+    return {k: float(np.mean([p[k] for p in per_run])) for k in per_run[0]} if per_run else None
 
 
 def learner_knobs(out: Path) -> str:
@@ -176,7 +177,24 @@ def learner_knobs(out: Path) -> str:
 
 
 # ---- the reading, generated from the numbers -------------------------------------------------------
-def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float | None], total_steps: int) -> str:
+def pool_reading(static: dict[str, dict], pool_training: dict[str, dict | None]) -> list[str]:
+    """Shared against independent pools (SAC, static), by round-ups in training and evaluation."""
+    shared, indep = pool_training.get("SAC"), pool_training.get("SAC independent")
+    if shared is None or indep is None or "SAC independent" not in static or "SAC" not in static:
+        return []
+    lines = [f"- Shared vs independent pools (SAC, static): over the last 10% of training episodes the "
+             f"swarm rounds up {100 * shared['success']:.0f}% (shared) vs {100 * indep['success']:.0f}% "
+             f"(independent), with {shared['crashes']:.1f} vs {indep['crashes']:.1f} crashed drones an "
+             f"episode; evaluated success {100 * static['SAC']['success_rate'][0]:.0f}% vs "
+             f"{100 * static['SAC independent']['success_rate'][0]:.0f}%."]
+    if (shared["team_return"] > indep["team_return"]) != (shared["success"] > indep["success"]):
+        lines.append(f"  The team return ranks them the other way ({shared['team_return']:.0f} vs "
+                     f"{indep['team_return']:.0f}): an episode that never rounds up runs to the step limit and "
+                     "keeps collecting the capture radius's +100 for every drone inside it.")
+    return lines
+
+
+def reading(summaries: dict[str, dict[str, dict]], pool_training: dict[str, dict | None], total_steps: int) -> str:
     lines = [f"- Budget: {total_steps:,} env steps per run, {100 * total_steps / PAPER_STEPS:.1f}% of the paper's "
              f"{PAPER_STEPS:,} (2000 episodes x 600 steps)."]
     for scenario, table in summaries.items():
@@ -212,13 +230,7 @@ def reading(summaries: dict[str, dict[str, dict]], pool_returns: dict[str, float
         if "APF" in table:
             lines.append(f"  The APF controller (no learning) rounds up in {100 * table['APF']['success_rate'][0]:.0f}% "
                          f"of the episodes.")
-    shared, indep = pool_returns.get("SAC"), pool_returns.get("SAC independent")
-    st = summaries.get("static", {})
-    if shared is not None and indep is not None and "SAC independent" in st and "SAC" in st:
-        better = "shared" if shared > indep else "independent"
-        lines.append(f"- Shared vs independent pools (SAC, static): final training team return {shared:.0f} (shared) vs "
-                     f"{indep:.0f} (independent), so the {better} pool ends higher; evaluated success "
-                     f"{100 * st['SAC']['success_rate'][0]:.0f}% vs {100 * st['SAC independent']['success_rate'][0]:.0f}%.")
+    lines += pool_reading(summaries.get("static", {}), pool_training)
     lines.append("- Longer SAC runs (1-2M steps, several seeds) and the measurements behind the learner's settings: "
                  "BENCHMARKS.md, \"Learning on the swarm task\" and \"Learning diagnostics\".")
     return "\n".join(lines) + "\n"
@@ -296,7 +308,7 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
         "## Trajectories and evaluation figures\n",
         *[f"- {g}: " + ", ".join(f"[{p.stem}]({link(p)})" for p in ps) for g, ps in figures.items()],
         "\n## Reading (generated from the numbers above)\n",
-        reading(summaries, {n: final_return(r) for n, r in pool_runs.items()}, cfg.total_steps),
+        reading(summaries, {n: final_training(r) for n, r in pool_runs.items()}, cfg.total_steps),
     ]
     # A reading written by people lives beside the figures, so regenerating the numbers keeps it.
     human = fig_dir / "reading.md"

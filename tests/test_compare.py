@@ -142,3 +142,22 @@ def test_the_learner_knobs_are_read_from_each_algorithms_config_section(tmp_path
         (tmp_path / name / "config.json").write_text(json.dumps(cfg.to_dict()))
     assert compare_report.learner_knobs(tmp_path) == ("learner reward scale 0.05 and crash penalty -500; "
                                                       "learner reward scale 0.1 and crash penalty -10,000")
+
+
+def test_the_pool_reading_ranks_by_round_ups_and_says_when_the_return_disagrees(tmp_path):
+    from swarm_mj.training.loop_parts import write_metrics
+
+    def run(name, success, team_return):
+        rows = [{"env_step": 600 * (e + 1), "episode": e, "team_return": team_return, "success": success,
+                 "steps": 250 if success else 600, "crashes": 0, "wall_seconds": 1.0} for e in range(20)]
+        (tmp_path / name).mkdir()
+        write_metrics(tmp_path / name / "metrics.csv", rows)
+        return [tmp_path / name]
+
+    training = {"SAC": compare_report.final_training(run("shared", 1, 20_000.0)),
+                "SAC independent": compare_report.final_training(run("independent", 0, 35_000.0))}
+    assert training["SAC"] == {"team_return": 20_000.0, "success": 1.0, "crashes": 0.0}
+    static = {"SAC": {"success_rate": (0.92, 0.1)}, "SAC independent": {"success_rate": (0.0, 0.0)}}
+    text = "\n".join(compare_report.pool_reading(static, training))
+    assert "rounds up 100% (shared) vs 0% (independent)" in text and "evaluated success 92% vs 0%" in text
+    assert "The team return ranks them the other way (20000 vs 35000)" in text
