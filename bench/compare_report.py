@@ -111,17 +111,23 @@ def layouts_table(entries: dict[str, list[dict]], names: list[str]) -> str:
 
 
 # ---- learning curves --------------------------------------------------------------------------------
-def seed_curve(run: Path, grid: np.ndarray) -> np.ndarray | None:
-    """A run's team return, moving mean over ~5% of its episodes, sampled on the env-step grid."""
+def seed_curve(run: Path, grid: np.ndarray, key: str = "team_return") -> np.ndarray | None:
+    """A run's `key` per training episode (team return, or success: 1 if it rounded up), moving mean over
+    ~5% of its episodes, sampled on the env-step grid."""
     rows = read_metrics(run / "metrics.csv", 10**9)
     if len(rows) < 2:
         return None
     x = np.array([r["env_step"] for r in rows], float)
-    y = np.array([r["team_return"] for r in rows], float)
+    y = np.array([r[key] for r in rows], float)
     w = max(1, min(50, len(y) // 20))
     smooth = np.convolve(y, np.ones(w) / w, mode="valid")
     xs = x[w - 1:]
     return np.where((grid >= xs[0]) & (grid <= xs[-1]), np.interp(grid, xs, smooth), np.nan)
+
+
+# What the curves show, side by side: the return falls as round-ups come sooner (an episode that ends at
+# the round-up collects fewer of the capture's +100 steps), so the round-up rate is beside it.
+CURVE_PANELS = (("team_return", "team return per episode"), ("success", "training episodes rounded up"))
 
 
 def plot_curves(path: Path, curves: dict[str, list[Path]], total_steps: int, title: str) -> bool:
@@ -130,23 +136,25 @@ def plot_curves(path: Path, curves: dict[str, list[Path]], total_steps: int, tit
     import matplotlib.pyplot as plt
 
     grid = np.linspace(0, total_steps, 200)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, axes = plt.subplots(1, len(CURVE_PANELS), figsize=(12, 4))
     drawn = False
-    for name, runs in curves.items():
-        ys = [c for c in (seed_curve(r, grid) for r in runs) if c is not None]
-        if not ys:
-            continue
-        ys = np.array(ys)
-        with warnings.catch_warnings():  # grid points no seed reached yet are NaN on purpose
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
-        ax.plot(grid, mean, label=f"{name} ({len(ys)} seeds)")
-        ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
-        drawn = True
-    ax.set(xlabel="env step", ylabel="team return per episode", title=title)
-    ax.grid(alpha=0.3)
+    for ax, (key, label) in zip(axes, CURVE_PANELS):
+        for name, runs in curves.items():
+            ys = [c for c in (seed_curve(r, grid, key) for r in runs) if c is not None]
+            if not ys:
+                continue
+            ys = np.array(ys)
+            with warnings.catch_warnings():  # grid points no seed reached yet are NaN on purpose
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, std = np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+            ax.plot(grid, mean, label=f"{name} ({len(ys)} seeds)")
+            ax.fill_between(grid, mean - std, mean + std, alpha=0.2)
+            drawn = True
+        ax.set(xlabel="env step", ylabel=label)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
     if drawn:
-        ax.legend(fontsize=8)
+        axes[0].legend(fontsize=8)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -5,6 +5,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
@@ -161,3 +162,15 @@ def test_the_pool_reading_ranks_by_round_ups_and_says_when_the_return_disagrees(
     text = "\n".join(compare_report.pool_reading(static, training))
     assert "rounds up 100% (shared) vs 0% (independent)" in text and "evaluated success 92% vs 0%" in text
     assert "The team return ranks them the other way (20000 vs 35000)" in text
+
+
+def test_the_learning_curves_show_the_round_up_rate_beside_the_return(tmp_path):
+    from swarm_mj.training.loop_parts import write_metrics
+
+    rows = [{"env_step": 1000 * (e + 1), "episode": e, "team_return": 100.0 * e, "success": int(e >= 50),
+             "steps": 600, "crashes": 0, "wall_seconds": 1.0} for e in range(100)]
+    write_metrics(tmp_path / "metrics.csv", rows)
+    rate = compare_report.seed_curve(tmp_path, np.linspace(0, 100_000, 11), "success")
+    assert np.nanmax(rate) == 1.0 and np.nanmin(rate) == 0.0  # the moving mean of the 0/1 column
+    assert compare_report.plot_curves(tmp_path / "curves.png", {"SAC": [tmp_path]}, 100_000, "t")
+    assert (tmp_path / "curves.png").stat().st_size > 0
