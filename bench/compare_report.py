@@ -303,7 +303,8 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
         + f"; {learner_knobs(Path(cfg.out))} (README: not in the paper, never applied to the env's reward).",
         f"- Evaluation: {cfg.episodes} random layouts per scenario from seed {cfg.eval_seed}, plus the four fixed "
         f"layouts on static; episode limit {cfg.eval_max_steps or 600}.",
-        f"- Machine: {mach.get('processor')}, {mach.get('cpu_count')} cores, GPU {mach.get('cuda') or 'none'}; "
+        f"- Machine: {mach.get('cpu') or mach.get('processor')}, {mach.get('cpu_count')} cores, "
+        f"GPU {mach.get('cuda') or 'none'}; "
         f"{mach.get('platform')}; torch {mach.get('torch')}, mujoco {mach.get('mujoco')}.",
         f"- Wall time: {sum(train_wall):,.0f} s of training over {len(train_wall)} runs (as logged by each run); "
         f"this invocation {wall_seconds:,.0f} s.\n",
