@@ -18,6 +18,7 @@ SHIPPED = {
 
     "state_quadrotor.pt": ("state", "quadrotor", None, ALL),  # `python train.py state`, seed 0
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3, ALL),  # camera-only asymmetric SAC from scratch
+    "state_ring_student.pt": ("state", "quadrotor", None, ALL),  # bench/apf_student.py --reassign, 16 rounds
 }
 
 
@@ -46,3 +47,18 @@ def test_shipped_policy_still_rounds_up_its_layouts(shipped):
     result = ev.evaluate(spec, "static", ev.episode_plan(None, list(layouts), seed=0))
     outcomes = [(e["layout"], e["success"], sum(e["collisions"].values())) for e in result.per_episode]
     assert all(success and crashes == 0 for _, success, crashes in outcomes), outcomes
+
+
+def test_the_ring_student_surrounds_the_target_where_rl_policies_clump():
+    """On the four layouts its largest bearing gap averages 88° and its ring spacing 1.96 m (the RL
+    policies': 150-200°, under 1.2 m; a ring of five has 72°)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        spec = ev.resolve_policy(str(RESULTS / "state_ring_student.pt"))
+        result = ev.evaluate(spec, "static", ev.episode_plan(None, list(ALL), seed=0))
+    finally:
+        torch.set_num_threads(threads)
+    gaps = [e["max_bearing_gap_deg"] for e in result.per_episode]
+    spacing = [e["ring_inter_uav_distance"] for e in result.per_episode]
+    assert sum(gaps) / len(gaps) <= 110.0 and sum(spacing) / len(spacing) >= 1.6, (gaps, spacing)
