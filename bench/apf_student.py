@@ -11,7 +11,8 @@ student deciding every `action_repeat` steps as SAC does, it is saved as a state
 (`policy.pt`: evaluate.py reads it, distill.py can teach it to the cameras). Its critic is untrained.
 Prints JSON (one row per round).
 
-    MUJOCO_GL=egl python bench/apf_student.py --out runs/apf_student
+    MUJOCO_GL=egl python bench/apf_student.py --reassign --rounds 16 --updates-per-round 12000 --out runs/apf_student
+    MUJOCO_GL=egl python bench/apf_student.py --reassign --scenarios static dynamic --out runs/apf_student_mix
     MUJOCO_GL=egl python evaluate.py runs/apf_student --episodes 100 --seed 160000 --scenario static
 """
 
@@ -53,6 +54,9 @@ class Args:
     updates_per_round: int = 3_000
     batch_size: int = 256
     lr: float = 1e-3
+    scenarios: tuple[str, ...] = ("static",)
+    """the targets the rounds fly: one scenario, or several for each episode to draw one of them
+    (EnvConfig.scenario_mix), e.g. static dynamic; the APF's slots move with a moving target"""
     reassign: bool = False
     """label with slots assigned afresh at every decision, from where the drones are then, instead of once
     at the episode's start: the labels become a function of the present state, which is all a memoryless
@@ -126,7 +130,9 @@ def teach(args: Args) -> dict:
     from swarm_mj.train import make_env, seed_everything
 
     cfg: TrainConfig = presets.preset(args.preset)
-    cfg = cfg.replace(env=cfg.env.replace(observation="state"), out=args.out, seed=args.seed)
+    mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
+    cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix),
+                      out=args.out, seed=args.seed)
     out = Path(args.out)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     rng = seed_everything(args.seed)
@@ -154,7 +160,8 @@ def teach(args: Args) -> dict:
                             agent=student.state_dict() | {"update_debt": 0.0}, counters=counters,
                             rng=rng_state(rng))
     env.close()
-    return {"teacher": f"apf:{args.gains}", "reassign": args.reassign, "preset": args.preset, "seed": args.seed,
+    return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "reassign": args.reassign,
+            "preset": args.preset, "seed": args.seed,
             "updates_per_round": args.updates_per_round, "rounds": rows,
             "policy": str(out / "policy.pt")}
 

@@ -31,3 +31,10 @@ def test_the_student_learns_the_apfs_actions_and_is_saved_as_a_state_sac_policy(
     assert second["bc_loss"] < 0.5 * first["untrained_loss"]
     spec = resolve_policy(str(tmp_path / "student"))
     assert spec.algo == "sac" and spec.env_kwargs["observation"] == "state"
+
+
+def test_the_rounds_fly_the_scenarios_asked_for(tmp_path):
+    result = teach(Args(rounds=1, steps_per_round=200, updates_per_round=10, scenarios=("static", "dynamic"),
+                        out=str(tmp_path / "student")))
+    env = load_checkpoint(tmp_path / "student" / "policy.pt")["env_kwargs"]
+    assert result["scenarios"] == ["static", "dynamic"] and tuple(env["scenario_mix"]) == ("static", "dynamic")
