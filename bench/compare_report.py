@@ -15,6 +15,9 @@ from pathlib import Path
 import numpy as np
 from common import machine
 
+from compare_reading import reading
+from paper_table5 import PAPER
+
 from swarm_mj.config import LAYOUTS
 from swarm_mj.eval_cli import slug
 from swarm_mj.report import write_text
@@ -23,16 +26,6 @@ from swarm_mj.training.loop_parts import read_metrics
 # (column, report.json key, decimals), as in the paper's Table 5.
 COLUMNS = (("Efficiency", "efficiency_steps", 0), ("Safety—Obstacle", "min_obstacle_clearance", 2),
            ("Safety—Inner", "min_inter_uav_distance", 2), ("Consumption", "mean_specific_thrust", 2))
-# The paper's Table 5 (20 test runs; "/" = never reached the target).
-PAPER = {
-    "static": {"SAC": ("153 ± 35", "2.42 ± 0.82", "2.20 ± 0.28", "10.35 ± 1.30", "100%"),
-               "DDPG": ("221 ± 123", "1.36 ± 1.41", "1.76 ± 0.47", "10.90 ± 1.34", "75%"),
-               "PPO": ("/", "0.60 ± 0.16", "1.02 ± 0.27", "12.61 ± 1.17", "0%")},
-    "dynamic": {"SAC": ("147 ± 16", "1.27 ± 0.39", "1.54 ± 0.28", "9.95 ± 1.60", "100%"),
-                "DDPG": ("238 ± 33", "1.15 ± 0.58", "0.13 ± 0.06", "11.59 ± 1.23", "100%"),
-                "PPO": ("157 ± 10", "0.00 ± 0.10", "0.81 ± 0.36", "12.87 ± 1.03", "50%")},
-}
-PAPER_STEPS = 2000 * 600  # the paper trained 2000 episodes of 600 steps
 
 
 def _stat(values) -> tuple[float, float] | None:
@@ -188,66 +181,6 @@ def learner_knobs(out: Path) -> str:
         section = c.get("ppo" if c.get("algo") == "ppo" else "agent", c)
         seen.add((section.get("reward_scale"), section.get("crash_penalty")))
     return "; ".join(f"learner reward scale {rs} and crash penalty {cp:,.0f}" for rs, cp in sorted(seen)) or "no runs"
-
-
-# ---- the reading, generated from the numbers -------------------------------------------------------
-def pool_reading(static: dict[str, dict], pool_training: dict[str, dict | None]) -> list[str]:
-    """Shared against independent pools (SAC, static), by round-ups in training and evaluation."""
-    shared, indep = pool_training.get("SAC"), pool_training.get("SAC independent")
-    if shared is None or indep is None or "SAC independent" not in static or "SAC" not in static:
-        return []
-    lines = [f"- Shared vs independent pools (SAC, static): over the last 10% of training episodes the "
-             f"swarm rounds up {100 * shared['success']:.0f}% (shared) vs {100 * indep['success']:.0f}% "
-             f"(independent), with {shared['crashes']:.1f} vs {indep['crashes']:.1f} crashed drones an "
-             f"episode; evaluated success {100 * static['SAC']['success_rate'][0]:.0f}% vs "
-             f"{100 * static['SAC independent']['success_rate'][0]:.0f}%."]
-    if (shared["team_return"] > indep["team_return"]) != (shared["success"] > indep["success"]):
-        lines.append(f"  The team return ranks them the other way ({shared['team_return']:.0f} vs "
-                     f"{indep['team_return']:.0f}): an episode that never rounds up runs to the step limit and "
-                     "keeps collecting the capture radius's +100 for every drone inside it.")
-    return lines
-
-
-def reading(summaries: dict[str, dict[str, dict]], pool_training: dict[str, dict | None], total_steps: int) -> str:
-    lines = [f"- Budget: {total_steps:,} env steps per run, {100 * total_steps / PAPER_STEPS:.1f}% of the paper's "
-             f"{PAPER_STEPS:,} (2000 episodes x 600 steps)."]
-    for scenario, table in summaries.items():
-        algos = {n: s for n, s in table.items() if n in ("SAC", "DDPG", "PPO")}
-        if not algos:
-            continue
-        succ = {n: s["success_rate"][0] if s["success_rate"] else 0.0 for n, s in algos.items()}
-        ranked = sorted(succ, key=lambda n: -succ[n])
-        best = [n for n in ranked if succ[n] == succ[ranked[0]]]
-        listing = ", ".join(f"{n} {100 * succ[n]:.0f}%" for n in ranked)
-        if succ[ranked[0]] == 0:
-            lines.append(f"- {scenario.capitalize()}: no learned method rounded up in any evaluation episode.")
-        else:
-            lines.append(f"- {scenario.capitalize()}: highest success rate {' and '.join(best)}; {listing}.")
-        paper = {n: float(PAPER[scenario][n][4].rstrip("%")) / 100 for n in PAPER[scenario]}
-        pairs = [(a, b) for i, a in enumerate(ranked) for b in ranked[i + 1:] if a in paper and b in paper]
-        agree = sum(np.sign(succ[a] - succ[b]) == np.sign(paper[a] - paper[b]) for a, b in pairs)
-        lines.append(f"  Success ordering: {agree} of {len(pairs)} method pairs ordered as in the paper (paper: "
-                     + ", ".join(f"{n} {PAPER[scenario][n][4]}" for n in PAPER[scenario]) + "; a tie counts as "
-                     "agreeing only where the paper ties too).")
-        for label, key, low in (("lowest energy (mean specific thrust, hover 9.81)", "mean_specific_thrust", True),
-                                ("fastest round-up (steps)", "efficiency_steps", True),
-                                ("largest obstacle clearance (m)", "min_obstacle_clearance", False)):
-            have = {n: s[key][0] for n, s in algos.items() if s[key] is not None}
-            if have:
-                pick = (min if low else max)(have, key=have.get)
-                lines.append(f"  {label.capitalize()}: {pick} ({have[pick]:.2f}); "
-                             + ", ".join(f"{n} {v:.2f}" for n, v in have.items() if n != pick) + ".")
-        crashes = {n: s["crashes"][0] for n, s in table.items() if s["crashes"] is not None}
-        if crashes:
-            lines.append("  Crashed drones per evaluation episode (obstacle, drone and other contacts; of 5): "
-                         + ", ".join(f"{n} {v:.1f}" for n, v in crashes.items()) + ".")
-        if "APF" in table:
-            lines.append(f"  The APF controller (no learning) rounds up in {100 * table['APF']['success_rate'][0]:.0f}% "
-                         f"of the episodes.")
-    lines += pool_reading(summaries.get("static", {}), pool_training)
-    lines.append("- Longer SAC runs (1-2M steps, several seeds) and the measurements behind the learner's settings: "
-                 "BENCHMARKS.md, \"Learning on the swarm task\" and \"Learning diagnostics\".")
-    return "\n".join(lines) + "\n"
 
 
 # ---- the file ---------------------------------------------------------------------------------------

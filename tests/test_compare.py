@@ -10,6 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import compare  # noqa: E402
+import compare_reading  # noqa: E402
 import compare_report  # noqa: E402
 
 from swarm_mj.train import train  # noqa: E402
@@ -159,7 +160,7 @@ def test_the_pool_reading_ranks_by_round_ups_and_says_when_the_return_disagrees(
                 "SAC independent": compare_report.final_training(run("independent", 0, 35_000.0))}
     assert training["SAC"] == {"team_return": 20_000.0, "success": 1.0, "crashes": 0.0}
     static = {"SAC": {"success_rate": (0.92, 0.1)}, "SAC independent": {"success_rate": (0.0, 0.0)}}
-    text = "\n".join(compare_report.pool_reading(static, training))
+    text = "\n".join(compare_reading.pool_reading(static, training))
     assert "rounds up 100% (shared) vs 0% (independent)" in text and "evaluated success 92% vs 0%" in text
     assert "The team return ranks them the other way (20000 vs 35000)" in text
 
