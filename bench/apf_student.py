@@ -8,7 +8,8 @@ clump. This teaches the ring to the SAC actor of the `state` preset, which reads
 (itself, the target, 2 obstacles, 3 neighbours): round 0 flies the APF, every later round flies the
 student, and every decision it visits is labelled with the APF's action (DAgger, Ross et al. 2011). The
 student deciding every `action_repeat` steps as SAC does, it is saved as a state SAC checkpoint
-(`policy.pt`: evaluate.py reads it, distill.py can teach it to the cameras). Its critic is untrained.
+(`checkpoints/latest.pt` after each round, `policy.pt` at the end: evaluate.py reads either, distill.py
+can teach it to the cameras). Its critic is untrained.
 Prints JSON (one row per round).
 
     MUJOCO_GL=egl python bench/apf_student.py --reassign --rounds 16 --updates-per-round 12000 --out runs/apf_student
@@ -37,7 +38,7 @@ from common import emit  # noqa: E402
 from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
-from swarm_mj.training.checkpoint import rng_state, save_checkpoint  # noqa: E402
+from swarm_mj.training.distill import save_student  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 
 RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1"
@@ -66,16 +67,24 @@ class Args:
 
 
 class Decisions:
-    """Every labelled decision: one drone's state (its 24 entries) and the APF's action for it."""
+    """Every labelled decision: one drone's state (its 24 entries) and the APF's action for it. A round's
+    decisions arrive a few rows at a time and are joined once, when `arrays` is next read."""
 
     def __init__(self, state_dim: int, act_dim: int) -> None:
-        self.state, self.action = np.zeros((0, state_dim), np.float32), np.zeros((0, act_dim), np.float32)
+        self._state, self._action = [np.zeros((0, state_dim), np.float32)], [np.zeros((0, act_dim), np.float32)]
 
     def add(self, state: np.ndarray, action: np.ndarray) -> None:
-        self.state, self.action = np.concatenate([self.state, state]), np.concatenate([self.action, action])
+        self._state.append(np.asarray(state, np.float32))
+        self._action.append(np.asarray(action, np.float32))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(decisions, state_dim) states and (decisions, act_dim) APF actions, in the order added."""
+        if len(self._state) > 1:
+            self._state, self._action = [np.concatenate(self._state)], [np.concatenate(self._action)]
+        return self._state[0], self._action[0]
 
     def __len__(self) -> int:
-        return len(self.state)
+        return len(self.arrays()[0])
 
 
 def fly(env, apf: APFController, student: OffPolicyAgent, data: Decisions, steps: int, repeat: int,
@@ -114,10 +123,11 @@ def fit(student: OffPolicyAgent, optimiser, data: Decisions, updates: int, batch
         rng: np.random.Generator) -> float:
     """Adam steps of bc_loss on minibatches of every decision so far; returns the mean loss of the last 100."""
     student.actor.train()
+    states, actions = data.arrays()
     losses = []
     for _ in range(updates):
-        idx = rng.integers(len(data), size=batch_size)
-        loss = bc_loss(student, data.state[idx], data.action[idx])
+        idx = rng.integers(len(states), size=batch_size)
+        loss = bc_loss(student, states[idx], actions[idx])
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
@@ -147,18 +157,15 @@ def teach(args: Args) -> dict:
         stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, r > 0, args.reassign, rng)
         if r == 0:  # the yardstick for what fitting gained: the untrained actor on the APF's decisions
             with torch.no_grad():
-                stats["untrained_loss"] = round(bc_loss(student, data.state, data.action).item(), 5)
+                stats["untrained_loss"] = round(bc_loss(student, *data.arrays()).item(), 5)
         loss = fit(student, optimiser, data, args.updates_per_round, args.batch_size, rng)
         steps += stats["env_steps"]
         rows.append({"round": r, "flown_by": "student" if r else "apf", **stats, "decisions": len(data),
                      "bc_loss": round(loss, 5), "wall_seconds": round(time.time() - start, 1)})
         print(json.dumps(rows[-1]), flush=True)
         counters = {"env_steps": steps, "episodes": 0, "wall_seconds": time.time() - start}
-        for path in (out / "checkpoints" / "latest.pt", out / "policy.pt"):
-            save_checkpoint(path, algo="sac", env_kwargs=cfg.env_kwargs(), obs_space=env.observation_space,
-                            act_space=env.action_space, train_config=cfg.to_dict(),
-                            agent=student.state_dict() | {"update_debt": 0.0}, counters=counters,
-                            rng=rng_state(rng))
+        save_student(out / "checkpoints" / "latest.pt", cfg, env, student, counters, rng)
+    save_student(out / "policy.pt", cfg, env, student, counters, rng)
     env.close()
     return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "reassign": args.reassign,
             "preset": args.preset, "seed": args.seed,
