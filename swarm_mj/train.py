@@ -25,11 +25,11 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from swarm_mj.training.checkpoint import (ActionHold, atomic_write_text, check_compatible, load_checkpoint, rng_state,
-                                    save_checkpoint, set_rng_state)
+                                          save_checkpoint, set_rng_state)
 from swarm_mj.training.learners import build_learner
 # Re-exported: bench/time_to_success.py imports read_metrics from here.
 from swarm_mj.training.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, Schedule, load_arrays,  # noqa: F401
-                                    plot_learning_curve, read_metrics, record_episodes, save_arrays, write_metrics)
+                                          plot_learning_curve, read_metrics, record_episodes, save_arrays, write_metrics)
 from swarm_mj.training.train_config import TrainConfig
 
 # A resume may change these.
