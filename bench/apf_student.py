@@ -19,6 +19,7 @@ Prints JSON (one row per round).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -141,7 +142,10 @@ def teach(args: Args) -> dict:
 
     cfg: TrainConfig = presets.preset(args.preset)
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
+    # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
+    # cannot see): a camera preset's teacher stage does not apply to it.
     cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix),
+                      dagger=dataclasses.replace(cfg.dagger, teacher_steps=0), total_steps=args.rounds * args.steps_per_round,
                       out=args.out, seed=args.seed)
     out = Path(args.out)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)

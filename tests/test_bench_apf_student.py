@@ -38,3 +38,13 @@ def test_the_rounds_fly_the_scenarios_asked_for(tmp_path):
                         out=str(tmp_path / "student")))
     env = load_checkpoint(tmp_path / "student" / "policy.pt")["env_kwargs"]
     assert result["scenarios"] == ["static", "dynamic"] and tuple(env["scenario_mix"]) == ("static", "dynamic")
+
+
+def test_a_student_of_the_pixels_presets_env_is_a_teacher_for_its_cameras(tmp_path):
+    from swarm_mj.training.distill import DistillConfig, load_teacher, student_config
+
+    teach(Args(preset="pixels", rounds=1, steps_per_round=100, updates_per_round=5, out=str(tmp_path / "student")))
+    teacher = load_teacher(str(tmp_path / "student"))  # refused unless a shared-pool state SAC policy
+    env = student_config(teacher, DistillConfig(teacher=str(tmp_path / "student"))).env
+    # The student read only the neighbours the ring of cameras can see, and its cameras are the preset's.
+    assert env.observation == "pixels" and env.visible_neighbours and env.num_cameras == 3
