@@ -37,9 +37,9 @@ import tyro  # noqa: E402
 from common import emit  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController  # noqa: E402
-from swarm_mj.rl.offpolicy import OffPolicyAgent  # noqa: E402
+from swarm_mj.rl.offpolicy import OffPolicyAgent, per_agent_shapes  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
-from swarm_mj.training.distill import save_student  # noqa: E402
+from swarm_mj.training.distill import DecisionSet, save_student  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 
 RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1"
@@ -67,28 +67,7 @@ class Args:
     out: str = "runs/apf_student"
 
 
-class Decisions:
-    """Every labelled decision: one drone's state (its 24 entries) and the APF's action for it. A round's
-    decisions arrive a few rows at a time and are joined once, when `arrays` is next read."""
-
-    def __init__(self, state_dim: int, act_dim: int) -> None:
-        self._state, self._action = [np.zeros((0, state_dim), np.float32)], [np.zeros((0, act_dim), np.float32)]
-
-    def add(self, state: np.ndarray, action: np.ndarray) -> None:
-        self._state.append(np.asarray(state, np.float32))
-        self._action.append(np.asarray(action, np.float32))
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(decisions, state_dim) states and (decisions, act_dim) APF actions, in the order added."""
-        if len(self._state) > 1:
-            self._state, self._action = [np.concatenate(self._state)], [np.concatenate(self._action)]
-        return self._state[0], self._action[0]
-
-    def __len__(self) -> int:
-        return len(self.arrays()[0])
-
-
-def fly(env, apf: APFController, student: OffPolicyAgent, data: Decisions, steps: int, repeat: int,
+def fly(env, apf: APFController, student: OffPolicyAgent, data: DecisionSet, steps: int, repeat: int,
         by_student: bool, reassign: bool, rng: np.random.Generator) -> dict:
     """Whole episodes until `steps` env steps: every `repeat` steps each flying drone's state is stored
     with the APF's action, and the APF's (round 0) or the student's action is held until the next."""
@@ -102,7 +81,7 @@ def fly(env, apf: APFController, student: OffPolicyAgent, data: Decisions, steps
                 if reassign:
                     apf.reset()
                 label = np.clip(apf.act(), -1.0, 1.0)
-                data.add(obs["state"][flying], label[flying])
+                data.add(obs, np.flatnonzero(flying), label)
                 action = student.act(obs, eval_mode=True) if by_student else label
             obs, _, terminated, truncated, info = env.step(action)
             flying = ~info["crashed"] & info["present"]
@@ -113,22 +92,19 @@ def fly(env, apf: APFController, student: OffPolicyAgent, data: Decisions, steps
             "crashes": float(np.mean(crashes))}
 
 
-def bc_loss(student: OffPolicyAgent, state: np.ndarray, target: np.ndarray) -> torch.Tensor:
+def bc_loss(student: OffPolicyAgent, obs: dict[str, torch.Tensor], target: torch.Tensor) -> torch.Tensor:
     """The executed (tanh) action against the APF's, plus the log-std's pull toward LOG_STD."""
-    mean, log_std = student.actor({"state": torch.as_tensor(state, device=student.device)})
-    target = torch.as_tensor(target, device=student.device)
+    mean, log_std = student.actor(obs)
     return F.mse_loss(torch.tanh(mean), target) + LOG_STD_WEIGHT * (log_std - LOG_STD).pow(2).mean()
 
 
-def fit(student: OffPolicyAgent, optimiser, data: Decisions, updates: int, batch_size: int,
+def fit(student: OffPolicyAgent, optimiser, data: DecisionSet, updates: int, batch_size: int,
         rng: np.random.Generator) -> float:
     """Adam steps of bc_loss on minibatches of every decision so far; returns the mean loss of the last 100."""
     student.actor.train()
-    states, actions = data.arrays()
     losses = []
     for _ in range(updates):
-        idx = rng.integers(len(states), size=batch_size)
-        loss = bc_loss(student, states[idx], actions[idx])
+        loss = bc_loss(student, *data.sample(rng.integers(data.size, size=batch_size), student.device))
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
@@ -155,16 +131,20 @@ def teach(args: Args) -> dict:
     student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
     optimiser = torch.optim.Adam(student.actor.parameters(), lr=args.lr)
-    data = Decisions(env.observation_space["state"].shape[-1], env.action_space.shape[-1])
+    # At most one decision per flying drone and env step; a round runs its last episode to the end. The
+    # rows are np.zeros, whose pages are only touched as they are written.
+    bound = args.rounds * (args.steps_per_round + cfg.env.max_steps) * env.unwrapped.num_drones
+    data = DecisionSet(bound, per_agent_shapes(env.observation_space), env.action_space.shape[-1],
+                       keys=("state",), labels=("action",))
     rows, steps, start = [], 0, time.time()
     for r in range(args.rounds):
         stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, r > 0, args.reassign, rng)
         if r == 0:  # the yardstick for what fitting gained: the untrained actor on the APF's decisions
             with torch.no_grad():
-                stats["untrained_loss"] = round(bc_loss(student, *data.arrays()).item(), 5)
+                stats["untrained_loss"] = round(bc_loss(student, *data.sample(np.arange(data.size), student.device)).item(), 5)
         loss = fit(student, optimiser, data, args.updates_per_round, args.batch_size, rng)
         steps += stats["env_steps"]
-        rows.append({"round": r, "flown_by": "student" if r else "apf", **stats, "decisions": len(data),
+        rows.append({"round": r, "flown_by": "student" if r else "apf", **stats, "decisions": data.size,
                      "bc_loss": round(loss, 5), "wall_seconds": round(time.time() - start, 1)})
         print(json.dumps(rows[-1]), flush=True)
         counters = {"env_steps": steps, "episodes": 0, "wall_seconds": time.time() - start}

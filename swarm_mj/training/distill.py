@@ -120,35 +120,37 @@ def build_student(teacher: dict, obs_space, act_space, device: torch.device) -> 
 
 
 class DecisionSet:
-    """Every decision the student will learn from: its camera frames and proprio (uint8 / float32) and
-    the teacher's pre-tanh mean and log-std on the privileged state. Preallocated, filled in order."""
+    """Every decision a student will learn from: its observation entries `keys` (camera frames as uint8,
+    the rest float32) and its labels, each (act_dim,) float32 (here the teacher's pre-tanh mean and
+    log-std on the privileged state). Preallocated, filled in order."""
 
-    def __init__(self, capacity: int, shapes: dict[str, tuple[int, ...]], act_dim: int) -> None:
-        self.obs = {k: np.zeros((capacity, *shapes[k]), np.uint8 if k in PIXEL_KEYS else np.float32)
-                    for k in STUDENT_KEYS}
-        self.mean = np.zeros((capacity, act_dim), np.float32)
-        self.log_std = np.zeros((capacity, act_dim), np.float32)
+    def __init__(self, capacity: int, shapes: dict[str, tuple[int, ...]], act_dim: int,
+                 keys: tuple[str, ...] = STUDENT_KEYS, labels: tuple[str, ...] = ("mean", "log_std")) -> None:
+        self.obs = {k: np.zeros((capacity, *shapes[k]), np.uint8 if k in PIXEL_KEYS else np.float32) for k in keys}
+        self.labels = {k: np.zeros((capacity, act_dim), np.float32) for k in labels}
         self.size = 0
 
-    def add(self, obs: dict[str, np.ndarray], rows: np.ndarray, mean: np.ndarray, log_std: np.ndarray) -> None:
-        n = len(rows)
-        end = self.size + n
+    def add(self, obs: dict[str, np.ndarray], rows: np.ndarray, *labels: np.ndarray) -> None:
+        """The decisions `rows` of one step's (N, ...) observation, with one (N, act_dim) array per label."""
+        end = self.size + len(rows)
         for k, store in self.obs.items():
             store[self.size:end] = obs[k][rows]
-        self.mean[self.size:end], self.log_std[self.size:end] = mean[rows], log_std[rows]
+        for store, label in zip(self.labels.values(), labels, strict=True):
+            store[self.size:end] = label[rows]
         self.size = end
 
     def rows(self, start: int, end: int) -> dict[str, np.ndarray]:
         """Rows start:end as named arrays (what `extend` takes back)."""
-        return {**{k: v[start:end] for k, v in self.obs.items()}, "mean": self.mean[start:end],
-                "log_std": self.log_std[start:end]}
+        return {k: v[start:end] for k, v in (self.obs | self.labels).items()}
 
     def extend(self, arrays: dict[str, np.ndarray]) -> None:
-        self.add({k: arrays[k] for k in self.obs}, np.arange(len(arrays["mean"])), arrays["mean"], arrays["log_std"])
+        rows = np.arange(len(arrays[next(iter(self.labels))]))
+        self.add({k: arrays[k] for k in self.obs}, rows, *(arrays[k] for k in self.labels))
 
-    def sample(self, idx: np.ndarray, device: torch.device):
+    def sample(self, idx: np.ndarray, device: torch.device) -> tuple:
+        """(observation tensors by key, then one tensor per label) for the rows `idx`."""
         obs = {k: torch.as_tensor(v[idx], device=device) for k, v in self.obs.items()}
-        return obs, torch.as_tensor(self.mean[idx], device=device), torch.as_tensor(self.log_std[idx], device=device)
+        return obs, *(torch.as_tensor(v[idx], device=device) for v in self.labels.values())
 
 
 @torch.no_grad()
