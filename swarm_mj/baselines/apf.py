@@ -188,10 +188,13 @@ class APFController:
     def act(self, obs=None, eval_mode: bool = True) -> np.ndarray:
         env, cfg = self.env, self.env.config
         pos, vel, target = self.read_state()
+        present = np.asarray(getattr(env, "present", np.ones(len(pos), bool)), bool)
         if self._slots_offset is None:
-            # Slots are stored relative to the target so they move with a moving target.
-            self._slots_offset = assign_slots(pos, target, self.gains.ring_radius) - target[None, :]
-        alive = ~np.asarray(getattr(env, "crashed", np.zeros(len(pos), bool)), bool)
+            # Slots are stored relative to the target so they move with a moving target. A drone absent
+            # this episode (swarm_size_mix) takes none, so the ring is the flying swarm's.
+            self._slots_offset = pos - target[None, :]
+            self._slots_offset[present] = assign_slots(pos[present], target, self.gains.ring_radius) - target[None, :]
+        alive = ~np.asarray(getattr(env, "crashed", np.zeros(len(pos), bool)), bool) & present
         target_vel = np.asarray(getattr(env, "target_velocity", np.zeros(2)), float)[:2]
         return apf_actions(pos, vel, target[None, :] + self._slots_offset, target_vel,
                            np.asarray(env.obstacle_xy, float).reshape(-1, 2), alive, cfg, self.gains)

@@ -68,6 +68,11 @@ class RoundUpEnv(gym.Env):
         return self.batch.crashed[0]
 
     @property
+    def present(self) -> np.ndarray:
+        """(N,) the drones flying this episode (all but with `swarm_size_mix`)."""
+        return self.batch.present[0]
+
+    @property
     def crash_kind(self) -> np.ndarray:
         return self.batch.crash_kind[0]
 

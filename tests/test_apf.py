@@ -1,0 +1,40 @@
+"""The scripted APF's ring: slots for the drones that fly."""
+
+import os
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from swarm_mj.baselines.apf import APFController, APFGains  # noqa: E402
+from swarm_mj.envs.roundup import RoundUpEnv  # noqa: E402
+
+
+def bearings(offsets: np.ndarray) -> np.ndarray:
+    return np.sort(np.degrees(np.arctan2(offsets[:, 1], offsets[:, 0])) % 360.0)
+
+
+def test_a_swarm_of_three_in_an_eight_drone_model_takes_a_ring_of_three():
+    env = RoundUpEnv(num_drones=8, swarm_size_mix=(3,), observation="state")
+    env.reset(seed=3)
+    apf = APFController(env, APFGains())
+    apf.act()
+    present = env.present
+    assert present.sum() == 3
+    gaps = np.diff(bearings(apf._slots_offset[present]), append=bearings(apf._slots_offset[present])[0] + 360.0)
+    # Three slots 120 degrees apart on the ring, not three of eight slots 45 degrees apart.
+    np.testing.assert_allclose(gaps, 120.0, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(apf._slots_offset[present], axis=1), APFGains().ring_radius)
+    env.close()
+
+
+def test_the_apf_rounds_up_three_of_eight_drones():
+    env = RoundUpEnv(num_drones=8, swarm_size_mix=(3,), observation="state")
+    env.reset(seed=4)
+    apf = APFController(env, APFGains(ring_radius=1.85, v_cap=1.95, drone_range=2.1))
+    over, info = False, {}
+    while not over:
+        _, _, terminated, truncated, info = env.step(apf.act())
+        over = terminated or truncated
+    assert info["rounded_up"] and not info["crashed"].any()
+    env.close()
