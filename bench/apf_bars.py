@@ -1,13 +1,14 @@
 """How near a privileged scripted controller comes to issue 17's bars for a learned policy.
 
 Flies the APF (swarm_mj.baselines.apf: every drone's position, the target and the obstacles read from the
-simulator) with several gain settings on the same static episodes, and reports each beside the bars:
-success >= 98%, steps <= 1.1x the kinematic ring bound, largest bearing gap once the ring holds <= 110°,
-ring spacing (inter-UAV distance after the ring forms) >= 2.0 m, obstacle clearance >= 2.2 m, specific
-thrust <= 10.0 m/s^2. What the scripted controller cannot meet with perfect knowledge says how hard
-each bar is; it is no claim about learning. Prints JSON.
+simulator) with several gain settings on the same episodes (static unless `--scenario` says otherwise),
+and reports each beside the bars: success >= 98%, steps <= 1.1x the kinematic ring bound, largest
+bearing gap once the ring holds <= 110°, ring spacing (inter-UAV distance after the ring forms) >= 2.0 m,
+obstacle clearance >= 2.2 m, specific thrust <= 10.0 m/s^2. What the scripted controller cannot meet
+with perfect knowledge says how hard each bar is; it is no claim about learning. Prints JSON.
 
     MUJOCO_GL=egl python bench/apf_bars.py --episodes 100 --seed 900000
+    MUJOCO_GL=egl python bench/apf_bars.py --scenario evasive --variants apf apf:ring_radius=1.85,v_cap=1.95,drone_range=2.1
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ class Args:
     episodes: int = 100
     seed: int = 900_000  # a block no policy is evaluated on: the controller is scripted, but keep them apart
     variants: tuple[str, ...] = VARIANTS
+    scenario: str = "static"  # static, dynamic or evasive (the bound and its ratio are defined on static)
     dynamics: str = "quadrotor"
     out: str = "runs/apf_bars"
 
@@ -61,14 +63,15 @@ def summary(entry: dict) -> dict:
 
 
 def main(args: Args) -> dict:
-    argv = [*args.variants, "--scenario", "static", "--dynamics", args.dynamics, "--episodes", str(args.episodes),
+    argv = [*args.variants, "--scenario", args.scenario, "--dynamics", args.dynamics, "--episodes", str(args.episodes),
             "--seed", str(args.seed), "--out", args.out, "--no-progress"]
     with contextlib.redirect_stdout(sys.stderr):  # stdout is the JSON alone
         code = eval_cli.main(argv)
     if code != 0:
         raise SystemExit("apf_bars: evaluate.py failed (its error is printed above)")
     report = json.loads((Path(args.out) / "report.json").read_text())
-    result = {"benchmark": "apf_bars", "episodes": args.episodes, "seed": args.seed, "dynamics": args.dynamics,
+    result = {"benchmark": "apf_bars", "scenario": args.scenario, "episodes": args.episodes, "seed": args.seed,
+              "dynamics": args.dynamics,
               "bars": {k: {"bar": b, "at_least": a} for k, (b, a) in BARS.items()},
               "results": [summary(e) for e in report["results"]]}
     emit(result)

@@ -18,3 +18,11 @@ def test_each_variant_is_reported_against_every_bar(tmp_path):
             if row[name] is not None:
                 assert row[f"{name}_meets_bar"] == (row[name] >= bar if at_least else row[name] <= bar)
     assert result["results"][1]["ring_inter_uav_distance"] > result["results"][0]["ring_inter_uav_distance"]
+
+
+def test_the_scenario_asked_for_is_flown(tmp_path):
+    import json
+
+    result = main(Args(episodes=1, variants=("apf",), scenario="evasive", out=str(tmp_path / "out")))
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert result["scenario"] == "evasive" and {e["scenario"] for e in report["results"]} == {"evasive"}
