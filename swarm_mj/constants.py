@@ -13,3 +13,5 @@ TARGET_BODY = "target"
 OVERVIEW_CAMERA = "overview"
 EYE_CAMERA = "eye"  # each drone's forward camera (quadrotor.xml); a ring adds eye_<k> beside it
 AGENT_NAME = "uav_{}"  # PettingZoo agent names
+# crash_kind codes in info (the env contract): why a drone left the episode
+CRASH_NONE, CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION = 0, 1, 2, 3, 4

@@ -14,8 +14,7 @@ import math
 
 import numpy as np
 
-# crash_kind codes from the env contract.
-CRASH_NONE, CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION = 0, 1, 2, 3, 4
+from swarm_mj.constants import CRASH_DRONE, CRASH_NONE, CRASH_OBSTACLE
 
 
 def active_mask(crashed: np.ndarray) -> np.ndarray:

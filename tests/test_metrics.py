@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from swarm_mj import constants as C
 from swarm_mj import metrics as M
 
 
@@ -80,11 +81,11 @@ def test_mean_specific_thrust_active_only():
 
 def test_collision_counts_by_kind():
     kinds = np.zeros((5, 5), int)
-    kinds[2, 0] = M.CRASH_OBSTACLE
-    kinds[3:, 0] = M.CRASH_OBSTACLE  # sticky: still one drone
-    kinds[1, 1] = kinds[1, 2] = M.CRASH_DRONE
-    kinds[4, 3] = M.CRASH_FLOOR
-    kinds[4, 4] = M.CRASH_REGION
+    kinds[2, 0] = C.CRASH_OBSTACLE
+    kinds[3:, 0] = C.CRASH_OBSTACLE  # sticky: still one drone
+    kinds[1, 1] = kinds[1, 2] = C.CRASH_DRONE
+    kinds[4, 3] = C.CRASH_FLOOR
+    kinds[4, 4] = C.CRASH_REGION
     assert M.collision_counts(kinds) == {"obstacle": 1, "drone": 2, "other": 2}
 
 
@@ -116,7 +117,7 @@ def test_episode_metrics_and_aggregate():
 
     fail = make_record()
     fail["rounded_up"][:] = False
-    fail["crash_kind"][3, 2] = M.CRASH_OBSTACLE
+    fail["crash_kind"][3, 2] = C.CRASH_OBSTACLE
     fail["crashed"][3, 2] = True
     fail["obstacle_clearance"][:, 0] = 1.0
     f = M.episode_metrics(fail)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from swarm_mj.constants import CRASH_DRONE, CRASH_FLOOR, CRASH_NONE, CRASH_OBSTACLE, CRASH_REGION
 from swarm_mj.config import EnvConfig
 from swarm_mj.sim.simulator import BatchSimulator
 from swarm_mj.task import geometry, target_motion
@@ -18,8 +19,6 @@ from swarm_mj.task.observations import OBS_LIMIT, proprio_dim, proprio_from_stat
 from swarm_mj.task.reward import TERM_NAMES, reward_terms, total_reward
 from swarm_mj.task.success import RoundUpTracker
 
-# crash_kind codes in info
-CRASH_NONE, CRASH_OBSTACLE, CRASH_DRONE, CRASH_FLOOR, CRASH_REGION = 0, 1, 2, 3, 4
 KNOWN_TRAJECTORIES = ("line", "circle", "figure8")
 # m: absent drones and obstacles (EnvConfig.swarm_size_mix, obstacle_count_mix) stand this far out on
 # both axes, beyond every camera, and so read in `state` exactly as a missing one does (the far corner)
