@@ -234,6 +234,8 @@ def aggregate(per_episode: list[dict]) -> dict:
     out = {
         "episodes": n,
         "success_rate": (sum(bool(m["success"]) for m in per_episode) / n) if n else 0.0,
+        # Issue 17's safety bar: the share of episodes in which no drone crashed, whatever the cause.
+        "crash_free_rate": (sum(not any(m["collisions"].values()) for m in per_episode) / n) if n else 0.0,
         "collisions": {k: int(sum(m["collisions"][k] for m in per_episode)) for k in ("obstacle", "drone", "other")},
     }
     for key in MEAN_STD_KEYS:

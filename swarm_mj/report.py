@@ -66,9 +66,13 @@ def _cell(stat: dict, digits: int) -> str:
     return f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
 
 
+def _percent(rate: float | None) -> str:
+    return "/" if rate is None else f"{100 * rate:.0f}%"  # reports written before the column have none
+
+
 def markdown_table(report: dict) -> str:
     """Scenario | Method | Efficiency | Safety—Obstacle | Safety—Inner | Consumption | Success Rate | extras."""
-    head = ["Scenario", "Method"] + [c[0] for c in COLUMNS] + ["Success Rate"] + [c[0] for c in EXTRA_COLUMNS] + [
+    head = ["Scenario", "Method"] + [c[0] for c in COLUMNS] + ["Success Rate", "No crash"] + [c[0] for c in EXTRA_COLUMNS] + [
         "Collisions (obst/drone/other)", "Episodes"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     last_scenario = None
@@ -77,7 +81,8 @@ def markdown_table(report: dict) -> str:
         last_scenario = entry["scenario"]
         c = entry["collisions"]
         row = [scenario, entry["policy"]] + [_cell(entry[k], d) for _, k, d in COLUMNS]
-        row += [f"{100 * entry['success_rate']:.0f}%"] + [_cell(entry[k], d) for _, k, d in EXTRA_COLUMNS]
+        row += [f"{100 * entry['success_rate']:.0f}%", _percent(entry.get("crash_free_rate"))]
+        row += [_cell(entry[k], d) for _, k, d in EXTRA_COLUMNS]
         row += [f"{c['obstacle']}/{c['drone']}/{c['other']}", str(entry["episodes"])]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
@@ -100,6 +105,7 @@ def markdown_report(report: dict) -> str:
         "same steps (2.35 m on a perfect 2 m ring of 5). Ring bound: the fewest steps in which every drone, "
         "from rest at a_max then at v_max, could reach its own slot of a ring of N at 1.9 m (static target, "
         "every episode) plus the 10-step hold; Steps / bound is each round-up's efficiency against it. "
+        "No crash: the share of episodes in which no drone crashed. "
         "Collisions count crashed drones by cause over all episodes. Values: mean ± std over episodes."
     )
     settings = ", ".join(f"{k}={v}" for k, v in meta.items() if k not in ("argv",))

@@ -50,13 +50,13 @@ def test_report_json_schema(small_run):
 def test_markdown_table_layout(small_run):
     lines = [ln for ln in (small_run / "report.md").read_text().splitlines() if ln.startswith("|")]
     header = [c.strip() for c in lines[0].strip("|").split("|")]
-    assert header[:7] == ["Scenario", "Method", "Efficiency", "Safety—Obstacle", "Safety—Inner", "Consumption",
-                          "Success Rate"]
+    assert header[:8] == ["Scenario", "Method", "Efficiency", "Safety—Obstacle", "Safety—Inner", "Consumption",
+                          "Success Rate", "No crash"]
     rows = [[c.strip() for c in ln.strip("|").split("|")] for ln in lines[2:]]
     assert len(rows) == 4 and all(len(r) == len(header) for r in rows)
     assert [r[0] for r in rows] == ["Static", "", "Dynamic", ""]  # scenario named once, like Table 5
     assert [r[1] for r in rows] == ["apf", "random", "apf", "random"]
-    assert all("±" in r[3] and r[6].endswith("%") for r in rows)
+    assert all("±" in r[3] and r[6].endswith("%") and r[7].endswith("%") for r in rows)
     assert rows[0][2] == "/"  # 40 steps is too short to round up: the paper's "/"
 
 

@@ -126,6 +126,7 @@ def test_episode_metrics_and_aggregate():
     agg = M.aggregate([m, f])
     assert agg["episodes"] == 2 and agg["success_rate"] == 0.5
     assert agg["collisions"] == {"obstacle": 1, "drone": 0, "other": 0}
+    assert agg["crash_free_rate"] == 0.5  # one of the two episodes lost a drone
     assert agg["efficiency_steps"] == {"mean": 5.0, "std": 0.0, "n": 1}
     assert agg["min_obstacle_clearance"]["mean"] == pytest.approx(2.0)
     assert agg["min_obstacle_clearance"]["std"] == pytest.approx(1.0)
