@@ -2,7 +2,7 @@
 
 Flies the APF (swarm_mj.baselines.apf: every drone's position, the target and the obstacles read from the
 simulator) with several gain settings on the same episodes (static unless `--scenario` says otherwise),
-and reports each beside the bars: success >= 98%, steps <= 1.1x the kinematic ring bound, largest
+and reports each beside the bars: success >= 98%, no crash in >= 98% of episodes, steps <= 1.1x the kinematic ring bound, largest
 bearing gap once the ring holds <= 110°, ring spacing (inter-UAV distance after the ring forms) >= 2.0 m,
 obstacle clearance >= 2.2 m, specific thrust <= 10.0 m/s^2. What the scripted controller cannot meet
 with perfect knowledge says how hard each bar is; it is no claim about learning. Prints JSON.
@@ -35,7 +35,7 @@ VARIANTS = (
     "apf:ring_radius=1.85,v_cap=1.95,drone_range=2.1,obstacle_margin=2.5,obstacle_range=4.5,k_obstacle=1.0",
 )
 # (report field, bar, True where the value must be at least the bar)
-BARS = {"success_rate": (0.98, True), "efficiency_ratio": (1.1, False), "max_bearing_gap_deg": (110.0, False),
+BARS = {"success_rate": (0.98, True), "crash_free_rate": (0.98, True), "efficiency_ratio": (1.1, False), "max_bearing_gap_deg": (110.0, False),
         "ring_inter_uav_distance": (2.0, True), "min_obstacle_clearance": (2.2, True),
         "mean_specific_thrust": (10.0, False)}
 
