@@ -35,9 +35,9 @@ VARIANTS = (
     "apf:ring_radius=1.85,v_cap=1.95,drone_range=2.1,obstacle_margin=2.5,obstacle_range=4.5,k_obstacle=1.0",
 )
 # (report field, bar, True where the value must be at least the bar)
-BARS = {"success_rate": (0.98, True), "crash_free_rate": (0.98, True), "efficiency_ratio": (1.1, False), "max_bearing_gap_deg": (110.0, False),
-        "ring_inter_uav_distance": (2.0, True), "min_obstacle_clearance": (2.2, True),
-        "mean_specific_thrust": (10.0, False)}
+BARS = {"success_rate": (0.98, True), "crash_free_rate": (0.98, True), "efficiency_ratio": (1.1, False),
+        "max_bearing_gap_deg": (110.0, False), "ring_inter_uav_distance": (2.0, True),
+        "min_obstacle_clearance": (2.2, True), "mean_specific_thrust": (10.0, False)}
 
 
 @dataclass
