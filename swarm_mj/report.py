@@ -66,10 +66,6 @@ def _cell(stat: dict, digits: int) -> str:
     return f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
 
 
-def _percent(rate: float | None) -> str:
-    return "/" if rate is None else f"{100 * rate:.0f}%"  # reports written before the column have none
-
-
 def markdown_table(report: dict) -> str:
     """Scenario | Method | Efficiency | Safety—Obstacle | Safety—Inner | Consumption | Success Rate | extras."""
     head = ["Scenario", "Method"] + [c[0] for c in COLUMNS] + ["Success Rate", "No crash"] + [c[0] for c in EXTRA_COLUMNS] + [
@@ -81,7 +77,7 @@ def markdown_table(report: dict) -> str:
         last_scenario = entry["scenario"]
         c = entry["collisions"]
         row = [scenario, entry["policy"]] + [_cell(entry[k], d) for _, k, d in COLUMNS]
-        row += [f"{100 * entry['success_rate']:.0f}%", _percent(entry.get("crash_free_rate"))]
+        row += [f"{100 * entry['success_rate']:.0f}%", f"{100 * entry['crash_free_rate']:.0f}%"]
         row += [_cell(entry[k], d) for _, k, d in EXTRA_COLUMNS]
         row += [f"{c['obstacle']}/{c['drone']}/{c['other']}", str(entry["episodes"])]
         lines.append("| " + " | ".join(row) + " |")
