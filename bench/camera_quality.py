@@ -6,9 +6,10 @@ draws now, and the bare render loop of the plain scene (bench/references.py) in 
     MUJOCO_GL=egl python bench/camera_quality.py [--rounds 2] [--steps 200]
 
 Cases: `before` is what the cameras drew until sites were hidden (every drone's five 5 mm site spheres,
-and the airframe mesh inside the opaque hull); `sites_hidden` keeps the airframe; `now` is the env;
-`untextured_floor` (the checker's mean colour) and `stacks_4` (spheres of 4 stacks, cylinders keep their
-24 slices) are candidates measured, not adopted (BENCHMARKS.md says why).
+and the airframe mesh inside the opaque hull); `sites_hidden` keeps the airframe; `checker` hides both
+but keeps the floor's checker texture (camera_floor="checker"); `now` is the preset's env, the floor in
+one flat colour (camera_floor="plain"); `stacks_4` (now with spheres of 4 stacks, cylinders keep their
+24 slices) is a candidate measured, not adopted (BENCHMARKS.md says why).
 """
 
 from __future__ import annotations
@@ -35,8 +36,6 @@ from swarm_mj.training.presets import pixels  # noqa: E402
 from swarm_mj.sim import arena  # noqa: E402
 from swarm_mj.sim.cameras import DroneCameras, drone_camera_ids  # noqa: E402
 
-FLOOR_MEAN_RGB = (0.36, 0.39, 0.345)  # the mean of arena.xml's checker colours
-
 
 def model_with_airframe(cfg) -> mujoco.MjModel:
     """The env's model as it was built before: hulls visible AND the airframe mesh kept inside them."""
@@ -59,17 +58,10 @@ def stacks(model: mujoco.MjModel, numstacks: int):
         quality.numstacks = saved
 
 
-def untextured(model: mujoco.MjModel) -> None:
-    """The floor's material without its checker texture, in the checker's mean colour."""
-    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, "floor")
-    model.mat_texid[floor] = -1
-    model.mat_rgba[floor, :3] = FLOOR_MEAN_RGB
-
-
 def cameras_for(case: str, models: dict[str, mujoco.MjModel], cfg) -> DroneCameras:
     model = models.get(case, models["now"])
     with stacks(model, 4 if case == "stacks_4" else model.vis.quality.numstacks):
-        cams = DroneCameras(model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max)
+        cams = DroneCameras(model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max, plain_floor=case in ("now", "stacks_4"))
     if case == "before":
         cams._option.sitegroup[:] = (1, 1, 1, 0, 0, 0)  # MjvOption's default
     return cams
@@ -96,10 +88,9 @@ def main() -> None:
         env.step(np.zeros(env.action_space.shape, np.float32))
     u = env.unwrapped
     cfg, model, data = u.config, u.model, u.data
-    old_model, plain_floor = model_with_airframe(cfg), arena.build_model(cfg)
-    untextured(plain_floor)
-    models = {"before": old_model, "sites_hidden": old_model, "now": model, "untextured_floor": plain_floor}
-    datas = {m: mujoco.MjData(m) for m in (old_model, plain_floor)} | {model: data}
+    old_model = model_with_airframe(cfg)
+    models = {"before": old_model, "sites_hidden": old_model, "now": model}
+    datas = {old_model: mujoco.MjData(old_model), model: data}
     for m, d in datas.items():  # every model in the env's state
         d.qpos[:], d.mocap_pos[:] = data.qpos, data.mocap_pos
         mujoco.mj_forward(m, d)
@@ -108,7 +99,7 @@ def main() -> None:
                                                        cfg.obstacle_height))
     plain_data = mujoco.MjData(plain)
     mujoco.mj_forward(plain, plain_data)
-    cases = ["before", "sites_hidden", "now", "untextured_floor", "stacks_4"]
+    cases = ["before", "sites_hidden", "checker", "now", "stacks_4"]
     rates: dict[str, list[float]] = {c: [] for c in [*cases, "plain_scene"]}
     frames = {}
     for r in range(args.rounds):

@@ -2,7 +2,8 @@
 
 - physics: `mj_step` alone on the env's own model, the same substeps per env step, no Python around it;
 - render: the same frames (every drone's cameras, colour + depth, one scene update per step, one read
-  of a buffer tiled with every camera's image) rendered by plain mujoco calls from the env's own model;
+  of a buffer tiled with every camera's image, the floor as the env's camera_floor draws it) rendered by
+  plain mujoco calls from the env's own model;
 - plain render: the same cameras in a plain scene (one sphere per drone, the cylinders, an untextured
   floor): what rendering those frames costs when the scene itself is cheap.
 """
@@ -15,7 +16,7 @@ import time
 import mujoco
 import numpy as np
 
-from swarm_mj.sim.cameras import DroneCameras, drone_camera_ids, drone_view_option
+from swarm_mj.sim.cameras import DroneCameras, PlainFloor, drone_camera_ids, drone_view_option
 from swarm_mj.sim.gl import gl_context
 
 
@@ -31,11 +32,12 @@ def physics_rate(model: mujoco.MjModel, data: mujoco.MjData, substeps: int, step
 
 
 def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray, hw: tuple[int, int],
-                steps: int, passes: int = 1) -> float:
+                steps: int, passes: int = 1, plain_floor: bool = False) -> float:
     """Env steps/s of rendering every listed camera once a step, colour + depth read back. With one pass
     (gray and depth of one size) every camera draws into its tile of one buffer and the frame is read once,
     the cheapest way to get those pixels; `passes` 2 when gray and depth differ in size and each camera
-    is rendered and read twice (timed at the larger)."""
+    is rendered and read twice (timed at the larger). `plain_floor`: the floor untextured, as the env's
+    camera_floor="plain" draws it."""
     h, w = hw
     rows, ring = np.shape(cam_ids)
     tiled = passes == 1
@@ -51,9 +53,12 @@ def render_rate(model: mujoco.MjModel, data: mujoco.MjData, cam_ids: np.ndarray,
     whole = mujoco.MjrRect(0, 0, bw, bh)
     tiles = [mujoco.MjrRect((i % ring) * w, (i // ring) * h, w, h) for i in range(len(cams))]
     rgb, depth = np.empty((bh, bw, 3), np.uint8), np.empty((bh, bw), np.float32)
+    floor = PlainFloor(model) if plain_floor else None
     t0 = time.perf_counter()
     for _ in range(steps):
         mujoco.mjv_updateScene(model, data, option, None, cams[0], mujoco.mjtCatBit.mjCAT_ALL, scene)
+        if floor is not None:
+            floor.apply(scene)
         for i, cam in enumerate(cams):
             if i:
                 mujoco.mjv_updateCamera(model, data, cam, scene)
@@ -111,7 +116,8 @@ def references(env, steps: int) -> dict[str, float]:
         gray, depth = u.config.gray_hw, u.config.depth_hw
         hw, passes = (gray, 1) if gray == depth else (max(gray, depth), 2)
         every = u.config.render_every  # the env renders one step in `every`; so may the reference
-        out["bare_render_steps_per_s"] = every * render_rate(model, data, cam_ids, hw, steps, passes)
+        out["bare_render_steps_per_s"] = every * render_rate(model, data, cam_ids, hw, steps, passes,
+                                                             plain_floor=u.config.camera_floor == "plain")
         xml = plain_scene(model, data, cam_ids, np.asarray(u.obstacle_xy).reshape(-1, 2), u.config.obstacle_radius,
                           u.config.obstacle_height)
         plain = mujoco.MjModel.from_xml_string(xml)

@@ -18,10 +18,12 @@ Scenario = Literal["static", "dynamic", "evasive"]
 Observation = Literal["state", "pixels"]
 Dynamics = Literal["quadrotor", "point_mass"]
 Trajectory = Literal["random", "line", "circle", "figure8"]
+CameraFloor = Literal["checker", "plain"]
 SCENARIOS: tuple[str, ...] = get_args(Scenario)
 OBSERVATIONS: tuple[str, ...] = get_args(Observation)
 DYNAMICS: tuple[str, ...] = get_args(Dynamics)
 TRAJECTORIES: tuple[str, ...] = get_args(Trajectory)
+CAMERA_FLOORS: tuple[str, ...] = get_args(CameraFloor)
 LAYOUTS = ("up", "down", "left", "right")
 RENDER_MODES = (None, "rgb_array")
 
@@ -137,7 +139,10 @@ class EnvConfig:
     # between the pixel rows of a 40 x 40 image at 120 degrees, and a neighbour 1 m ahead covers no pixel.
     # With it, 12 depth pixels at 2 m and 4 at 4 m. Off: the airframe only (what older policies saw).
     visible_hulls: bool = False
-
+    # Not in the paper: how the drones' cameras draw the floor. checker: the arena's checker texture (what
+    # policies before the plain floor saw); plain: one flat colour, the checker's mean, which makes their
+    # render loop about 1.1x cheaper. Depth is the same either way; the overview and videos keep the checker.
+    camera_floor: CameraFloor = "checker"
 
     def __post_init__(self) -> None:
         _choice("scenario", self.scenario, SCENARIOS)
@@ -149,6 +154,7 @@ class EnvConfig:
         _choice("dynamics", self.dynamics, DYNAMICS)
         _choice("trajectory", self.trajectory, TRAJECTORIES)
         _choice("render_mode", self.render_mode, RENDER_MODES)
+        _choice("camera_floor", self.camera_floor, CAMERA_FLOORS)
         for name in ("num_drones", "max_steps", "hold_steps", "render_every"):
             check_positive(name, getattr(self, name), integer=True)
         object.__setattr__(self, "swarm_size_mix", _counts("swarm_size_mix", self.swarm_size_mix, "swarm sizes", 1,

@@ -20,8 +20,10 @@ def test_batched_case_reports_world_steps_and_their_cost_against_bare_physics():
                                                         rel=0.01, abs=0.01)
 
 
-def test_batched_camera_case_reports_the_render_loops_too():
-    out = world_steps_per_second("pixels", "point_mass", {"camera_size": (16, 16)}, worlds=2, steps=40)
+@pytest.mark.parametrize("floor", ["checker", "plain"])
+def test_batched_camera_case_reports_the_render_loops_too(floor):
+    out = world_steps_per_second("pixels", "point_mass", {"camera_size": (16, 16), "camera_floor": floor}, worlds=2, steps=40)
+    assert out["camera_floor"] == floor
     for name in ("bare_render", "plain_render"):
         ratio = out["world_steps_per_s"] / out[f"{name}_steps_per_s"]
         assert out[f"{name}_ratio"] > 0 and out[f"{name}_ratio"] == pytest.approx(ratio, rel=0.01, abs=0.002)

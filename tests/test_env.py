@@ -172,7 +172,7 @@ def test_truncated_at_max_steps():
     ({"scenario_mix": "static"}, "scenario_mix='static'"),
     ({"scenario_mix": ("static", "chase")}, "scenario_mix=('static', 'chase')"),
     ({"swarm_size_mix": (0, 5)}, "swarm_size_mix=(0, 5)"), ({"swarm_size_mix": (3, 6)}, "swarm_size_mix=(3, 6)"),
-    ({"swarm_size_mix": 3}, "swarm_size_mix=3"),
+    ({"swarm_size_mix": 3}, "swarm_size_mix=3"), ({"camera_floor": "grass"}, "camera_floor='grass'.*'checker', 'plain'"),
     ({"obstacle_count_mix": (0, 5)}, "obstacle_count_mix=(0, 5)"), ({"obstacle_count_mix": "2"}, "obstacle_count_mix='2'"),
 ])
 def test_bad_constructor_keywords(kw, message):

@@ -354,6 +354,42 @@ def test_drone_cameras_draw_no_sites():
     np.testing.assert_array_equal(large, small)
 
 
+def test_a_plain_floor_changes_the_floor_pixels_only_and_keeps_depth_and_the_overview():
+    """camera_floor="plain": the drones' cameras draw the floor untextured in the checker's mean colour,
+    as untexturing the material itself would; depth is unchanged, and the overview keeps its checker."""
+    import mujoco
+
+    sim = make("point_mass", num_cameras=3, camera_fovy_deg=120.0)
+    sim.reset(SPREAD, FAR_OBSTACLES, [2.0, -1.0], np.radians([0.0, 30.0, 100.0, -70.0, 180.0]))
+    checker = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max)
+    plain = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max, plain_floor=True)
+    overview = OverviewRenderer(sim.model, 120, 160)
+    try:
+        (gray_c, depth_c), (gray_p, depth_p) = checker.render(sim.data), plain.render(sim.data)
+        frame_before = overview.render(sim.data)
+        plain.render(sim.data)
+        frame_after = overview.render(sim.data)
+        floor_rows = gray_c[:, 25:]  # below the horizon of these level cameras: floor and obstacles
+        np.testing.assert_array_equal(depth_p, depth_c)
+        assert (gray_p[:, :15] == gray_c[:, :15]).all()  # the sky
+        assert len(np.unique(floor_rows)) > 2 * len(np.unique(gray_p[:, 25:]))  # the checker is gone
+        np.testing.assert_array_equal(frame_after, frame_before)
+
+        material = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_MATERIAL, "floor")
+        np.testing.assert_allclose(plain._floor.rgb, [0.36, 0.39, 0.345], atol=0.005)  # arena.xml's rgb1, rgb2
+        sim.model.mat_texid[material, mujoco.mjtTextureRole.mjTEXROLE_RGB] = -1
+        sim.model.mat_rgba[material, :3] = plain._floor.rgb
+        untextured = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max)
+        try:
+            gray_u, _ = untextured.render(sim.data)
+        finally:
+            untextured.close()
+        assert np.abs(gray_u.astype(int) - gray_p).max() <= 1
+    finally:
+        for view in (checker, plain, overview):
+            view.close()
+
+
 @pytest.mark.parametrize("visible_hulls", [False, True])
 def test_the_airframe_mesh_is_built_only_where_the_hull_does_not_hide_it(visible_hulls):
 

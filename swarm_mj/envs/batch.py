@@ -50,7 +50,8 @@ class RoundUpBatch:
             # Imported here so that state-only envs never create a GL context.
             from swarm_mj.sim.cameras import DroneCameras
 
-            self.cameras = DroneCameras(self.sim.model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max)
+            self.cameras = DroneCameras(self.sim.model, cfg.gray_hw, cfg.depth_hw, cfg.depth_max,
+                                        plain_floor=cfg.camera_floor == "plain")
             self.frames = (np.zeros((b, *self.observation_space["gray"].shape), np.uint8),
                            np.zeros((b, *self.observation_space["depth"].shape), np.uint8))
         self.tracker = RoundUpTracker(cfg.d_goal, cfg.hold_steps, (b,))

@@ -57,6 +57,38 @@ def depth_to_metres(buffer: np.ndarray, model: mujoco.MjModel) -> np.ndarray:
     return far * near / (z * (far - near) + near)
 
 
+class PlainFloor:
+    """The floor in a scene drawn without its texture, in the texture's mean colour: a flat plane costs the
+    rasteriser less than a textured one. Only the scene is changed, so other views keep the texture."""
+
+    def __init__(self, model: mujoco.MjModel, name: str = "floor"):
+        self.geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        mat = model.geom_matid[self.geom]
+        if self.geom < 0 or mat < 0:
+            raise ValueError(f"the model has no geom {name!r} with a material to draw plain")
+        tex = model.mat_texid[mat, mujoco.mjtTextureRole.mjTEXROLE_RGB]
+        rgb = model.mat_rgba[mat, :3].copy()
+        if tex >= 0:
+            adr, size, channels = model.tex_adr[tex], model.tex_width[tex] * model.tex_height[tex], model.tex_nchannel[tex]
+            texels = model.tex_data[adr:adr + size * channels].reshape(size, channels)[:, :3]
+            rgb *= texels.mean(axis=0) / 255.0
+        self.rgb = rgb.astype(np.float32)
+        self._slot = 0  # where mjv_updateScene put the floor last time: static geoms keep their order
+
+    def apply(self, scene: mujoco.MjvScene) -> None:
+        if self._slot >= scene.ngeom or not self._is_floor(scene.geoms[self._slot]):
+            self._slot = next((j for j in range(scene.ngeom) if self._is_floor(scene.geoms[j])), None)
+            if self._slot is None:  # not in this view
+                self._slot = 0
+                return
+        geom = scene.geoms[self._slot]
+        geom.matid = -1  # no texture
+        geom.rgba[:3] = self.rgb
+
+    def _is_floor(self, geom: mujoco.MjvGeom) -> bool:
+        return geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and geom.objid == self.geom
+
+
 class DroneCameras:
     """Gray (N,H,K*W) and depth (N,Hd,K*Wd) uint8 images from every drone's K cameras (K = 1: `eye`
     alone), each camera's image beside the next in strip order (left to right).
@@ -65,7 +97,7 @@ class DroneCameras:
     Images are top row first.
     """
 
-    def __init__(self, model: mujoco.MjModel, gray_hw, depth_hw, depth_max: float):
+    def __init__(self, model: mujoco.MjModel, gray_hw, depth_hw, depth_max: float, plain_floor: bool = False):
         self.model = model
         self.gray_hw, self.depth_hw = tuple(gray_hw), tuple(depth_hw)
         self.depth_max = float(depth_max)
@@ -84,6 +116,8 @@ class DroneCameras:
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reversed Z: precise far away
         self._scene = mujoco.MjvScene(model, maxgeom=max(256, 2 * model.ngeom))
         self._option = drone_view_option()
+        # EnvConfig.camera_floor "plain": the floor drawn untextured in its texture's mean colour.
+        self._floor = PlainFloor(model) if plain_floor else None
         self._cams = []
         for cid in self.cam_ids.ravel():  # drone-major, strip order within a drone
             cam = mujoco.MjvCamera()
@@ -124,6 +158,8 @@ class DroneCameras:
         raw (bottom-row-first) buffers."""
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._cams[0],
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        if self._floor is not None:
+            self._floor.apply(self._scene)
         for i, cam in enumerate(self._cams):
             if drones is not None and not drones[i // self.ring]:
                 continue
