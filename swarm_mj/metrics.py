@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from swarm_mj.constants import CRASH_DRONE, CRASH_NONE, CRASH_OBSTACLE
+from swarm_mj.constants import CRASH_DRONE, CRASH_FLOOR, CRASH_NONE, CRASH_OBSTACLE, CRASH_REGION
 
 
 def active_mask(crashed: np.ndarray) -> np.ndarray:
@@ -77,20 +77,21 @@ def mean_specific_thrust(thrust: np.ndarray, active: np.ndarray) -> float:
     return float(values.mean()) if values.size else math.nan
 
 
+COLLISION_KINDS = {CRASH_OBSTACLE: "obstacle", CRASH_DRONE: "drone", CRASH_FLOOR: "floor", CRASH_REGION: "region"}
+
+
 def collision_counts(crash_kind: np.ndarray) -> dict[str, int]:
     """Crashed drones by cause, each drone counted once at its first crash.
 
-    A drone-drone contact therefore counts 2 (both drones are lost). Floor and region exits are 'other'.
+    A drone-drone contact therefore counts 2 (both drones are lost).
     """
     kinds = np.asarray(crash_kind, dtype=int)
-    counts = {"obstacle": 0, "drone": 0, "other": 0}
+    counts = dict.fromkeys(COLLISION_KINDS.values(), 0)
     for i in range(kinds.shape[1]):
         hit = np.flatnonzero(kinds[:, i] != CRASH_NONE)
         if not hit.size:
             continue
-        kind = int(kinds[hit[0], i])
-        key = {CRASH_OBSTACLE: "obstacle", CRASH_DRONE: "drone"}.get(kind, "other")
-        counts[key] += 1
+        counts[COLLISION_KINDS[int(kinds[hit[0], i])]] += 1
     return counts
 
 
@@ -236,7 +237,7 @@ def aggregate(per_episode: list[dict]) -> dict:
         "success_rate": (sum(bool(m["success"]) for m in per_episode) / n) if n else 0.0,
         # Issue 17's safety bar: the share of episodes in which no drone crashed, whatever the cause.
         "crash_free_rate": (sum(not any(m["collisions"].values()) for m in per_episode) / n) if n else 0.0,
-        "collisions": {k: int(sum(m["collisions"][k] for m in per_episode)) for k in ("obstacle", "drone", "other")},
+        "collisions": {k: int(sum(m["collisions"][k] for m in per_episode)) for k in COLLISION_KINDS.values()},
     }
     for key in MEAN_STD_KEYS:
         out[key] = mean_std(m[key] for m in per_episode)

@@ -69,7 +69,7 @@ def _cell(stat: dict, digits: int) -> str:
 def markdown_table(report: dict) -> str:
     """Scenario | Method | Efficiency | Safety—Obstacle | Safety—Inner | Consumption | Success Rate | extras."""
     head = ["Scenario", "Method"] + [c[0] for c in COLUMNS] + ["Success Rate", "No crash"] + [c[0] for c in EXTRA_COLUMNS] + [
-        "Collisions (obst/drone/other)", "Episodes"]
+        "Crashed drones (obstacle/drone/floor/region)", "Episodes"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     last_scenario = None
     for entry in sorted(report["results"], key=lambda e: _scenario_order(e["scenario"])):
@@ -79,7 +79,7 @@ def markdown_table(report: dict) -> str:
         row = [scenario, entry["policy"]] + [_cell(entry[k], d) for _, k, d in COLUMNS]
         row += [f"{100 * entry['success_rate']:.0f}%", f"{100 * entry['crash_free_rate']:.0f}%"]
         row += [_cell(entry[k], d) for _, k, d in EXTRA_COLUMNS]
-        row += [f"{c['obstacle']}/{c['drone']}/{c['other']}", str(entry["episodes"])]
+        row += ["/".join(str(c[k]) for k in metrics.COLLISION_KINDS.values()), str(entry["episodes"])]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 
@@ -102,7 +102,7 @@ def markdown_report(report: dict) -> str:
         "from rest at a_max then at v_max, could reach its own slot of a ring of N at 1.9 m (static target, "
         "every episode) plus the 10-step hold; Steps / bound is each round-up's efficiency against it. "
         "No crash: the share of episodes in which no drone crashed. "
-        "Collisions count crashed drones by cause over all episodes. Values: mean ± std over episodes."
+        "Crashed drones by cause over all episodes (region: left the field). Values: mean ± std over episodes."
     )
     settings = ", ".join(f"{k}={v}" for k, v in meta.items() if k not in ("argv",))
     return f"# Evaluation report\n\n{settings}\n\n{markdown_table(report)}\n{notes}\n"

@@ -39,7 +39,7 @@ def test_report_json_schema(small_run):
     assert pairs == {("apf", "static"), ("apf", "dynamic"), ("random", "static"), ("random", "dynamic")}
     for e in report["results"]:
         assert e["episodes"] == 2 and 0.0 <= e["success_rate"] <= 1.0
-        assert set(e["collisions"]) == {"obstacle", "drone", "other"}
+        assert set(e["collisions"]) == {"obstacle", "drone", "floor", "region"}
         for key in STAT_KEYS:
             assert set(e[key]) == {"mean", "std", "n"}
         assert isinstance(e["min_obstacle_clearance"]["mean"], float)

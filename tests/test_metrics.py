@@ -86,7 +86,7 @@ def test_collision_counts_by_kind():
     kinds[1, 1] = kinds[1, 2] = C.CRASH_DRONE
     kinds[4, 3] = C.CRASH_FLOOR
     kinds[4, 4] = C.CRASH_REGION
-    assert M.collision_counts(kinds) == {"obstacle": 1, "drone": 2, "other": 2}
+    assert M.collision_counts(kinds) == {"obstacle": 1, "drone": 2, "floor": 1, "region": 1}
 
 
 def test_bearing_gap_perfect_ring_is_72():
@@ -110,7 +110,7 @@ def test_episode_metrics_and_aggregate():
     assert m["min_obstacle_clearance"] == pytest.approx(3.0)
     assert m["min_inter_uav_distance"] == pytest.approx(1.0)
     assert m["mean_specific_thrust"] == pytest.approx(9.81)
-    assert m["collisions"] == {"obstacle": 0, "drone": 0, "other": 0}
+    assert m["collisions"] == {"obstacle": 0, "drone": 0, "floor": 0, "region": 0}
     assert m["steps"] == 6
     # Lanes seen from (10,0): bearings 180, 180-atan(1/7.5)... all on one side: gap > 300.
     assert m["max_bearing_gap_deg"] > 300
@@ -125,7 +125,7 @@ def test_episode_metrics_and_aggregate():
 
     agg = M.aggregate([m, f])
     assert agg["episodes"] == 2 and agg["success_rate"] == 0.5
-    assert agg["collisions"] == {"obstacle": 1, "drone": 0, "other": 0}
+    assert agg["collisions"] == {"obstacle": 1, "drone": 0, "floor": 0, "region": 0}
     assert agg["crash_free_rate"] == 0.5  # one of the two episodes lost a drone
     assert agg["efficiency_steps"] == {"mean": 5.0, "std": 0.0, "n": 1}
     assert agg["min_obstacle_clearance"]["mean"] == pytest.approx(2.0)
