@@ -53,8 +53,21 @@ def depth_to_metres(buffer: np.ndarray, model: mujoco.MjModel) -> np.ndarray:
     """
     extent = model.stat.extent
     near, far = model.vis.map.znear * extent, model.vis.map.zfar * extent
-    z = buffer.astype(np.float64)
-    return far * near / (z * (far - near) + near)
+    z = buffer.astype(np.float64)  # a copy, worked on in place: the same operations, fewer arrays
+    z *= far - near
+    z += near
+    return np.divide(far * near, z, out=z)
+
+
+def luma(rgb: np.ndarray) -> np.ndarray:
+    """(..., 3) uint8 RGB -> uint8 gray, BT.601 in integer math: (77 R + 150 G + 29 B + 128) >> 8.
+    Three products into one uint16 array: half the time of a matmul over the channel axis."""
+    acc = np.multiply(rgb[..., 0], LUMA[0], dtype=np.uint16)
+    acc += np.multiply(rgb[..., 1], LUMA[1], dtype=np.uint16)
+    acc += np.multiply(rgb[..., 2], LUMA[2], dtype=np.uint16)
+    acc += 128
+    acc >>= 8
+    return acc.astype(np.uint8)
 
 
 class PlainFloor:
@@ -191,9 +204,12 @@ class DroneCameras:
         listed drones' are drawn, the others' images are 0 (absent drones: EnvConfig.swarm_size_mix)."""
         self._gl.make_current()
         self._draw(data, drones)
-        gray = ((self._images(self._rgb).astype(np.uint16) @ LUMA + 128) >> 8).astype(np.uint8)
+        gray = luma(self._images(self._rgb))
         metres = depth_to_metres(self._images(self._zbuf), self.model)
-        depth = (np.minimum(metres, self.depth_max) * (255.0 / self.depth_max) + 0.5).astype(np.uint8)
+        np.minimum(metres, self.depth_max, out=metres)
+        metres *= 255.0 / self.depth_max
+        metres += 0.5
+        depth = metres.astype(np.uint8)
         if drones is not None:
             gray[~drones], depth[~drones] = 0, 0
         return gray, depth
