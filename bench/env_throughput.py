@@ -78,7 +78,7 @@ def steps_per_second(observation: str, dynamics: str, extra: dict | None, steps:
 
 
 # The batched cases: the state env on both dynamics, and the ring of three 40 x 40 cameras, rendered
-# every step, with the checker floor and as the `pixels` preset's cameras draw (hulls, plain floor).
+# every step: the checker floor, and the `pixels` preset's visible hulls with the plain floor.
 RING = {"camera_size": (40, 40), "num_cameras": 3, "camera_fovy_deg": 120.0}
 BATCHED = [
     ("state", "quadrotor", None),
