@@ -8,8 +8,8 @@ draws now, and the bare render loop of the plain scene (bench/references.py) in 
 Cases: `before` is what the cameras drew until sites were hidden (every drone's five 5 mm site spheres,
 and the airframe mesh inside the opaque hull); `sites_hidden` keeps the airframe; `checker` hides both
 but keeps the floor's checker texture (the `pixels` preset's cameras); `now` is the cheapest the env
-draws, the same with the floor in one flat colour (camera_floor="plain"); `stacks_4` (now with spheres of 4 stacks, cylinders keep their
-24 slices) is a candidate measured, not adopted (BENCHMARKS.md says why).
+draws, the same with the floor in one flat colour (camera_floor="plain"); `stacks_4` (now with spheres
+of 4 stacks, cylinders keep their 24 slices) is a candidate measured, not adopted (BENCHMARKS.md says why).
 """
 
 from __future__ import annotations
