@@ -390,6 +390,14 @@ def test_a_plain_floor_changes_the_floor_pixels_only_and_keeps_depth_and_the_ove
             view.close()
 
 
+@pytest.mark.parametrize("name", ["no_such_geom", "border_south"])  # absent; a geom without a material
+def test_a_plain_floor_needs_a_geom_with_a_material(point, name):
+    from swarm_mj.sim.cameras import PlainFloor
+
+    with pytest.raises(ValueError, match=f"no geom '{name}' with a material"):
+        PlainFloor(point.model, name)
+
+
 @pytest.mark.parametrize("visible_hulls", [False, True])
 def test_the_airframe_mesh_is_built_only_where_the_hull_does_not_hide_it(visible_hulls):
 

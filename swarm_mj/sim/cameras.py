@@ -76,8 +76,8 @@ class PlainFloor:
 
     def __init__(self, model: mujoco.MjModel, name: str = "floor"):
         self.geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
-        mat = model.geom_matid[self.geom]
-        if self.geom < 0 or mat < 0:
+        mat = model.geom_matid[self.geom] if self.geom >= 0 else -1
+        if mat < 0:
             raise ValueError(f"the model has no geom {name!r} with a material to draw plain")
         tex = model.mat_texid[mat, mujoco.mjtTextureRole.mjTEXROLE_RGB]
         rgb = model.mat_rgba[mat, :3].copy()
