@@ -30,6 +30,7 @@ from references import references  # noqa: E402
 
 import swarm_mj  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
+from swarm_mj.training.presets import RING as PRESET_RING  # noqa: E402
 
 CASES = [
     ("state", "point_mass", None),
@@ -79,7 +80,7 @@ def steps_per_second(observation: str, dynamics: str, extra: dict | None, steps:
 
 # The batched cases: the state env on both dynamics, and the ring of three 40 x 40 cameras, rendered
 # every step: the checker floor, and the `pixels` preset's visible hulls with the plain floor.
-RING = {"camera_size": (40, 40), "num_cameras": 3, "camera_fovy_deg": 120.0}
+RING = {**PRESET_RING, "render_every": 1}  # the preset's ring of three 40 x 40 cameras, drawn every step
 BATCHED = [
     ("state", "quadrotor", None),
     ("state", "point_mass", None),

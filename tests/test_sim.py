@@ -361,13 +361,12 @@ def test_a_plain_floor_changes_the_floor_pixels_only_and_keeps_depth_and_the_ove
 
     sim = make("point_mass", num_cameras=3, camera_fovy_deg=120.0)
     sim.reset(SPREAD, FAR_OBSTACLES, [2.0, -1.0], np.radians([0.0, 30.0, 100.0, -70.0, 180.0]))
+    overview = OverviewRenderer(sim.model, 120, 160)
+    frame_before = overview.render(sim.data)  # before any plain-floor camera exists or draws
     checker = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max)
     plain = DroneCameras(sim.model, (40, 40), (40, 40), sim.cfg.depth_max, plain_floor=True)
-    overview = OverviewRenderer(sim.model, 120, 160)
     try:
         (gray_c, depth_c), (gray_p, depth_p) = checker.render(sim.data), plain.render(sim.data)
-        frame_before = overview.render(sim.data)
-        plain.render(sim.data)
         frame_after = overview.render(sim.data)
         floor_rows = gray_c[:, 25:]  # below the horizon of these level cameras: floor and obstacles
         np.testing.assert_array_equal(depth_p, depth_c)
