@@ -15,6 +15,7 @@ import numpy as np
 
 from swarm_mj.constants import DRONE_PREFIX, EYE_CAMERA, OVERVIEW_CAMERA
 from swarm_mj.sim.arena import camera_names
+from swarm_mj.sim.culling import FrustumCull
 from swarm_mj.sim.gl import gl_context, renderer
 
 LUMA = np.array([77, 150, 29], dtype=np.uint16)  # ITU-R BT.601 luma weights, x256 for integer math
@@ -110,7 +111,8 @@ class DroneCameras:
     Images are top row first.
     """
 
-    def __init__(self, model: mujoco.MjModel, gray_hw, depth_hw, depth_max: float, plain_floor: bool = False):
+    def __init__(self, model: mujoco.MjModel, gray_hw, depth_hw, depth_max: float, plain_floor: bool = False,
+                 cull: bool = True):
         self.model = model
         self.gray_hw, self.depth_hw = tuple(gray_hw), tuple(depth_hw)
         self.depth_max = float(depth_max)
@@ -131,6 +133,10 @@ class DroneCameras:
         self._option = drone_view_option()
         # EnvConfig.camera_floor "plain": the floor drawn untextured in its texture's mean colour.
         self._floor = PlainFloor(model) if plain_floor else None
+        # Each camera draws only the geoms it can see (swarm_mj.sim.culling): the same pixels, fewer passes.
+        # Its horizontal view is the widest of the images it renders (fovy is vertical).
+        aspect = max(self.gray_hw[1] / self.gray_hw[0], self.depth_hw[1] / self.depth_hw[0])
+        self._cull = FrustumCull(model, self.cam_ids, aspect) if cull else None
         self._cams = []
         for cid in self.cam_ids.ravel():  # drone-major, strip order within a drone
             cam = mujoco.MjvCamera()
@@ -173,11 +179,15 @@ class DroneCameras:
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         if self._floor is not None:
             self._floor.apply(self._scene)
+        if self._cull is not None:
+            self._cull.plan(self._scene, data)
         for i, cam in enumerate(self._cams):
             if drones is not None and not drones[i // self.ring]:
                 continue
             if i:
                 mujoco.mjv_updateCamera(self.model, data, cam, self._scene)
+            if self._cull is not None:
+                self._cull.show(i)
             if self._one_pass:
                 mujoco.mjr_render(self._tiles[i], self._scene, self._con)
                 continue
@@ -185,6 +195,8 @@ class DroneCameras:
             mujoco.mjr_readPixels(self._rgb[i], None, self._gray_rect, self._con)
             mujoco.mjr_render(self._depth_rect, self._scene, self._con)
             mujoco.mjr_readPixels(None, self._zbuf[i], self._depth_rect, self._con)
+        if self._cull is not None:
+            self._cull.restore()
         if self._one_pass:
             mujoco.mjr_readPixels(self._rgb, self._zbuf, self._whole_rect, self._con)
 

@@ -17,6 +17,8 @@ from swarm_mj.constants import GRAVITY
 from swarm_mj.sim.worlds import Worlds
 
 TRAVEL_SPEED = 0.3  # m/s: above this the drone yaws toward its velocity; below it keeps its heading
+# The attitude loop's constants as 0-d arrays: numpy multiplies by one faster than by a Python float.
+_ONE, _TWO, _MINUS_ONE, _TINY = (np.array(v) for v in (1.0, 2.0, -1.0, 1e-9))
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -105,8 +107,8 @@ class QuadrotorController:
         shape = (worlds.b, worlds.n)
         self.mass = phys.mass
         j = phys.inertia
-        self.k_att = j[:, :2] * self.W_ATT ** 2  # (N,2): roll, pitch
-        self.d_att = j[:, :2] * 2.0 * self.Z_ATT * self.W_ATT
+        self.k_roll, self.k_pitch = j[:, 0] * self.W_ATT ** 2, j[:, 1] * self.W_ATT ** 2  # (N,) each
+        self.d_roll, self.d_pitch = (j[:, 0] * 2.0 * self.Z_ATT * self.W_ATT, j[:, 1] * 2.0 * self.Z_ATT * self.W_ATT)
         self.k_yaw = j[:, 2] * self.W_YAW ** 2
         self.d_yaw = j[:, 2] * 2.0 * self.Z_YAW * self.W_YAW
         # Mixer: rotor i at (x_i, y_i) gives thrust f_i, roll torque y_i f_i, pitch torque -x_i f_i.
@@ -120,7 +122,6 @@ class QuadrotorController:
         self.v_ref = np.zeros((*shape, 2))
         self.accel = np.zeros((*shape, 2))  # outer-loop output: world horizontal m/s^2
         self.up = np.full(shape, GRAVITY)  # outer-loop output: vertical specific force
-        self._err = np.zeros((*shape, 2))
         self._ax, self._ay = np.zeros(shape), np.zeros(shape)
         self._tilt_up, self._mass_up = self.tan_tilt * self.up, self.mass * self.up
 
@@ -158,27 +159,28 @@ class QuadrotorController:
     def inner(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every substep: (B,N,4) rotor thrusts in N and (B,N) yaw torques in N m, clipped to the
         actuator ranges, realising the outer loop's acceleration at the current attitude."""
-        rates = qvel[..., 3:]
-        w, x, y, z = qpos[..., 3], qpos[..., 4], qpos[..., 5], qpos[..., 6]
+        # On a swarm's few drones each numpy call costs its dispatch, not its arithmetic: the quaternion
+        # and rates as contiguous (B,N) planes (one copy each) and constants as 0-d arrays make every
+        # call below cheaper than on strided views and Python floats, with the same bits.
+        w, x, y, z = qpos[..., 3:].transpose(2, 0, 1).copy()
+        rate_x, rate_y, rate_z = qvel[..., 3:].transpose(2, 0, 1).copy()
         xx, yy = x * x, y * y
-        r_zz = 1.0 - 2.0 * (xx + yy)  # = cos(roll) cos(pitch)
-        roll = np.arctan2(2.0 * (w * x + y * z), r_zz)
-        pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
-        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (yy + z * z))
+        r_zz = _ONE - _TWO * (xx + yy)  # = cos(roll) cos(pitch)
+        roll = np.arctan2(_TWO * (w * x + y * z), r_zz)
+        pitch = np.arcsin(np.minimum(np.maximum(_TWO * (w * y - z * x), _MINUS_ONE), _ONE))
+        yaw = np.arctan2(_TWO * (w * z + x * y), _ONE - _TWO * (yy + z * z))
         # Command in the heading frame; tilt-limited so a sustained push never tips the airframe.
         ax, ay = self._ax, self._ay
         c, s = np.cos(yaw), np.sin(yaw)
         fwd, left = c * ax + s * ay, c * ay - s * ax
-        scale = np.minimum(1.0, self._tilt_up / np.maximum(np.hypot(fwd, left), 1e-9)) / self.up
+        scale = np.minimum(_ONE, self._tilt_up / np.maximum(np.hypot(fwd, left), _TINY)) / self.up
         pitch_d = np.arctan(fwd * scale)
-        err = self._err
-        err[..., 0] = np.arctan(-left * scale * np.cos(pitch_d)) - roll  # exact for R = Rz Ry Rx
-        err[..., 1] = pitch_d - pitch
-        tau = self.k_att * err - self.d_att * rates[..., :2]
-        tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * rates[..., 2]
+        roll_err = np.arctan(-left * scale * np.cos(pitch_d)) - roll  # exact for R = Rz Ry Rx
+        tau_x = self.k_roll * roll_err - self.d_roll * rate_x
+        tau_y = self.k_pitch * (pitch_d - pitch) - self.d_pitch * rate_y
+        tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * rate_z
         m = self.mixer_t
-        rotors = ((self._mass_up / r_zz)[..., None] * m[0] + tau[..., 0, None] * m[1]
-                  + tau[..., 1, None] * m[2])
+        rotors = ((self._mass_up / r_zz)[..., None] * m[0] + tau_x[..., None] * m[1] + tau_y[..., None] * m[2])
         # minimum/maximum rather than np.clip: same result, a third of the call overhead.
         rotors = np.minimum(np.maximum(rotors, self.rotor_lo), self.rotor_hi)
         return rotors, np.minimum(np.maximum(tau_z, self.yaw_lo), self.yaw_hi)
