@@ -14,6 +14,7 @@ Prints JSON (one row per round).
 
     MUJOCO_GL=egl python bench/apf_student.py --reassign --rounds 16 --updates-per-round 12000 --out runs/apf_student
     MUJOCO_GL=egl python bench/apf_student.py --reassign --scenarios static dynamic --out runs/apf_student_mix
+    MUJOCO_GL=egl python bench/apf_student.py --reassign --swarm-size-mix 3 4 5 6 8 --out runs/apf_student_sizes
     MUJOCO_GL=egl python evaluate.py runs/apf_student --episodes 100 --seed 160000 --scenario static
 """
 
@@ -59,6 +60,9 @@ class Args:
     scenarios: tuple[str, ...] = ("static",)
     """the targets the rounds fly: one scenario, or several for each episode to draw one of them
     (EnvConfig.scenario_mix), e.g. static dynamic; the APF's slots move with a moving target"""
+    swarm_size_mix: tuple[int, ...] = ()
+    """swarm sizes for each episode to draw one of (EnvConfig.swarm_size_mix), e.g. 3 4 5 6 8: the env then
+    holds the largest, the others sit out; the APF rings the drones that fly. Empty: the preset's swarm"""
     reassign: bool = False
     """label with slots assigned afresh at every decision, from where the drones are then, instead of once
     at the episode's start: the labels become a function of the present state, which is all a memoryless
@@ -120,7 +124,9 @@ def teach(args: Args) -> dict:
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
     # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
     # cannot see): a camera preset's teacher stage does not apply to it.
-    cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix),
+    sizes = tuple(args.swarm_size_mix)
+    swarm = dict(num_drones=max(sizes), swarm_size_mix=sizes) if sizes else {}
+    cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix, **swarm),
                       dagger=dataclasses.replace(cfg.dagger, teacher_steps=0), total_steps=args.rounds * args.steps_per_round,
                       out=args.out, seed=args.seed)
     out = Path(args.out)
@@ -151,7 +157,8 @@ def teach(args: Args) -> dict:
         save_student(out / "checkpoints" / "latest.pt", cfg, env, student, counters, rng)
     save_student(out / "policy.pt", cfg, env, student, counters, rng)
     env.close()
-    return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "reassign": args.reassign,
+    return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
+            "reassign": args.reassign,
             "preset": args.preset, "seed": args.seed,
             "updates_per_round": args.updates_per_round, "rounds": rows,
             "policy": str(out / "policy.pt")}

@@ -13,6 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from apf_student import Args, teach  # noqa: E402
 
 from swarm_mj.evaluate import resolve_policy  # noqa: E402
+from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.checkpoint import load_checkpoint  # noqa: E402
 
 
@@ -38,6 +39,23 @@ def test_the_rounds_fly_the_scenarios_asked_for(tmp_path):
                         out=str(tmp_path / "student")))
     env = load_checkpoint(tmp_path / "student" / "policy.pt")["env_kwargs"]
     assert result["scenarios"] == ["static", "dynamic"] and tuple(env["scenario_mix"]) == ("static", "dynamic")
+
+
+def test_a_swarm_size_mix_flies_every_size_and_labels_only_the_drones_that_fly(tmp_path):
+    """With --swarm-size-mix the env holds the largest swarm and each episode flies one of the sizes; the
+    decisions stored are those of the flying drones only, so a round's count is below what the full
+    swarm would give, and the saved policy's env keeps the mix (distillation reads it from there)."""
+    result = teach(Args(rounds=1, steps_per_round=1200, updates_per_round=5, swarm_size_mix=(3, 6),
+                        out=str(tmp_path / "student")))
+    env = load_checkpoint(tmp_path / "student" / "policy.pt")["env_kwargs"]
+    assert env["num_drones"] == 6 and tuple(env["swarm_size_mix"]) == (3, 6)
+    assert result["swarm_size_mix"] == [3, 6]
+    (round_0,) = result["rounds"]
+    repeat = presets.preset("state").action_repeat  # a decision every `repeat` steps of an episode
+    decision_steps = round_0["env_steps"] / repeat + round_0["episodes"]  # at most, each episode rounded up
+    # Seed 0 draws both sizes among these few episodes: fewer decisions than six drones would give.
+    assert 0 < round_0["decisions"] < 6 * decision_steps - 3 * repeat
+    assert round_0["decisions"] < 5.5 * round_0["env_steps"] / repeat
 
 
 def test_a_student_of_the_pixels_presets_env_is_a_teacher_for_its_cameras(tmp_path):
