@@ -72,8 +72,6 @@
     <motor name="yaw" site="imu" gear="0 0 0 0 0 1" ctrllimited="true" ctrlrange="-0.5 0.5"/>
   </actuator>
 
-  <sensor>
-    <gyro name="gyro" site="imu"/>
-    <accelerometer name="accel" site="imu"/>
-  </sensor>
+  <!-- No sensors: the controller reads the body's state from qpos and qvel. An accelerometer alone would
+       make every mj_step run the post-constraint RNE pass for all bodies (about 11% of a step here). -->
 </mujoco>
