@@ -73,5 +73,5 @@
   </actuator>
 
   <!-- No sensors: the controller reads the body's state from qpos and qvel. An accelerometer alone would
-       make every mj_step run the post-constraint RNE pass for all bodies (about 11% of a step here). -->
+       make every mj_step run the post-constraint RNE pass for all bodies. -->
 </mujoco>
