@@ -89,3 +89,11 @@ def test_culling_refuses_a_reflective_material():
     sim.model.mat_reflectance[0] = 0.3
     with pytest.raises(ValueError, match="mat_reflectance"):
         FrustumCull(sim.model, np.zeros(1, dtype=int), 1.0)
+
+
+def test_culling_refuses_a_camera_whose_view_it_does_not_compute():
+    sim = Simulator(EnvConfig(dynamics="point_mass"))
+    eye = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, "uav_0/eye")
+    sim.model.cam_projection[eye] = mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC
+    with pytest.raises(ValueError, match="uav_0/eye"):
+        FrustumCull(sim.model, np.array([eye]), 1.0)

@@ -8,8 +8,8 @@ are set to mjGEOM_NONE, which mjr_render skips, and put back afterwards. A geom 
 has no pixel in the image, so the images are the same bytes (tests/test_sim.py checks it).
 
 Planes, height fields and anything not a model geom (decorations) are always drawn. Culling is only
-exact without reflections (a mirror floor shows what is behind the camera): a model with a reflective
-material is refused.
+exact without reflections (a mirror floor shows what is behind the camera) and for pinhole cameras set
+by fovy, whose view volume is computed here: other models are refused.
 """
 
 from __future__ import annotations
@@ -31,6 +31,12 @@ class FrustumCull:
             raise ValueError("frustum culling needs a model without reflective materials "
                              f"(mat_reflectance {model.mat_reflectance.tolist()}); a mirror shows culled geoms")
         self.cam_ids = np.asarray(cam_ids, dtype=int).ravel()
+        pinhole = (model.cam_projection[self.cam_ids] == mujoco.mjtProjection.mjPROJ_PERSPECTIVE) & (
+            model.cam_sensorsize[self.cam_ids] == 0).all(axis=-1)
+        if not pinhole.all():
+            bad = [model.camera(int(c)).name for c in self.cam_ids[~pinhole]]
+            raise ValueError(f"frustum culling needs perspective cameras set by fovy; {bad} are not "
+                             "(orthographic, fisheye, or a sensorsize and focal length)")
         tan_y = np.tan(np.radians(model.cam_fovy[self.cam_ids]) / 2.0)
         self.tan = np.stack([aspect * tan_y, tan_y], axis=-1)[:, None, :]  # (C, 1, 2): x, y half-widths a metre out
         self.sec = np.sqrt(1.0 + self.tan ** 2)  # a side plane's distance is (|x| - tan depth) / sec
