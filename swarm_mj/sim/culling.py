@@ -1,11 +1,11 @@
 """Frustum culling for the drones' cameras: each camera draws only the geoms that can reach its image.
 
-On llvmpipe every drawn geom costs a pass of its own through the rasteriser, whatever it covers: in the
-`pixels` preset's ring (three 120-degree cameras a drone) a 40 x 40 camera spent about 65 us on each of
-the scene's eleven geoms, most of them behind or beside it. MuJoCo draws every geom of a scene for every
-camera, so here, per camera, the geoms whose bounding sphere lies wholly outside the camera's view volume
-are set to mjGEOM_NONE, which mjr_render skips, and put back afterwards. A geom outside the volume
-has no pixel in the image, so the images are the same bytes (tests/test_sim.py checks it).
+On llvmpipe every drawn geom costs its vertices and triangle setup even where none of it lands in the
+image, and in the `pixels` preset's ring (three 120-degree cameras a drone) most of the scene's geoms lie
+behind or beside any one camera. MuJoCo draws every geom of a scene for every camera, so here, per
+camera, the geoms whose bounding sphere lies wholly outside the camera's view volume are set to
+mjGEOM_NONE, which mjr_render skips, and put back afterwards. A geom outside the volume has no pixel in
+the image, so the images are the same bytes (tests/test_culling.py checks it).
 
 Planes, height fields and anything not a model geom (decorations) are always drawn. Culling is only
 exact without reflections (a mirror floor shows what is behind the camera) and for pinhole cameras set
