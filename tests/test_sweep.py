@@ -64,9 +64,14 @@ def test_a_stopped_sweep_checkpoints_every_running_run_before_it_exits(tmp_path)
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     latest = [tmp_path / f"seed{s}" / "checkpoints" / "latest.pt" for s in (0, 1)]
     try:
-        deadline = time.time() + 240
+        # About 35 s on a quiet 2-core machine; beside other jobs on the same cores it has taken over 240 s.
+        deadline = time.time() + 600
         while not all(p.is_file() for p in latest):  # both runs are past their first periodic checkpoint
-            assert proc.poll() is None and time.time() < deadline, "".join(proc.communicate(timeout=30))[-3000:]
+            ended = proc.poll() is not None
+            if ended or time.time() > deadline:
+                kill_tree(proc)
+                out, err = proc.communicate(timeout=30)
+                pytest.fail(f"the sweep {'ended' if ended else 'wrote no checkpoint in 600 s'}:\n{(out + err)[-3000:]}")
             time.sleep(0.2)
         time.sleep(2)  # flying on towards the next one, at 2,000 env steps
         signalled = time.time()
