@@ -46,6 +46,10 @@ def measure(tree: Path, case: str, worlds: int, steps: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+
+
 def summary(runs: list[dict]) -> dict:
     rate = [r["world_steps_per_s"] for r in runs]
     keys = [k for k in runs[0] if k.endswith("_ratio") or k == "cost_vs_bare_physics"]
@@ -62,13 +66,10 @@ def main() -> None:
     parser.add_argument("--state-steps", type=int, default=8000)
     parser.add_argument("--pixel-steps", type=int, default=800)
     args = parser.parse_args()
-    base_rev = subprocess.run(["git", "rev-parse", "--short", args.base], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    head_rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
+    base_rev, head_rev = git("rev-parse", "--short", args.base), git("rev-parse", "--short", "HEAD")
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "base"
-        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(base), base_rev], cwd=ROOT, check=True)
+        git("worktree", "add", "--detach", "-q", str(base), base_rev)
         try:
             runs = {case: {"base": [], "this": []} for case in args.cases}
             for _ in range(args.rounds):
@@ -85,9 +86,9 @@ def main() -> None:
                         "speedup_of_medians": round(this_s["median"] / base_s["median"], 3),
                         "speedup_by_round": [round(t / b, 3) for t, b in zip(this_s["world_steps_per_s"],
                                                                              base_s["world_steps_per_s"])]})
-    emit({"benchmark": "env_ab", "base": base_rev, "this": head_rev, "dirty_tree": bool(subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True).stdout),
-        "rounds": args.rounds, "results": results})
+    emit({"benchmark": "env_ab", "base": base_rev, "this": head_rev,
+          "dirty_tree": bool(git("status", "--porcelain", "--untracked-files=no")), "rounds": args.rounds,
+          "results": results})
 
 
 if __name__ == "__main__":

@@ -38,9 +38,9 @@ def test_culled_cameras_draw_the_same_bytes_as_drawing_every_geom(cameras, gray_
     try:
         for _ in range(60):
             sim.step(rng.uniform(-4.0, 4.0, (5, 2)))
-            for (gray_a, depth_a), (gray_b, depth_b) in [(everything.render(sim.data), culled.render(sim.data))]:
-                np.testing.assert_array_equal(gray_b, gray_a)
-                np.testing.assert_array_equal(depth_b, depth_a)
+            (gray_a, depth_a), (gray_b, depth_b) = everything.render(sim.data), culled.render(sim.data)
+            np.testing.assert_array_equal(gray_b, gray_a)
+            np.testing.assert_array_equal(depth_b, depth_a)
             outside = culled._cull._outside
             assert outside.any() and not outside.all()
     finally:

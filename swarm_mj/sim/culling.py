@@ -52,15 +52,11 @@ class FrustumCull:
     def plan(self, scene: mujoco.MjvScene, data: mujoco.MjData) -> None:
         """Which of the scene's geoms each camera cannot see, from the data's geom and camera poses."""
         self._geoms = scene.geoms
-        slots, ids = [], []
-        for slot, geom in enumerate(self._geoms[:scene.ngeom]):
-            if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and self.cullable[geom.objid]:
-                slots.append(slot)
-                ids.append(geom.objid)
-        self._slots, self._ids = np.array(slots, dtype=int), np.array(ids, dtype=int)
+        rows = [(slot, geom.objid, geom.type) for slot, geom in enumerate(self._geoms[:scene.ngeom])
+                if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and self.cullable[geom.objid]]
+        self._slots, self._ids, self._types = np.array(rows, dtype=int).reshape(-1, 3).T
         ids = self._ids
-        self._types = np.array([self._geoms[s].type for s in slots], dtype=int)
-        self._hidden = np.zeros(len(slots), dtype=bool)
+        self._hidden = np.zeros(len(ids), dtype=bool)
         offset = data.geom_xpos[ids][None] - data.cam_xpos[self.cam_ids][:, None]  # (C, G, 3), world axes
         # In camera axes (cam_xmat's columns): x right, y up, the view along -z.
         local = np.einsum("cgi,cij->cgj", offset, data.cam_xmat[self.cam_ids].reshape(-1, 3, 3))
