@@ -2,13 +2,16 @@
 500 (paper) and pixel mode (64 x 64 gray+depth CNN actor, privileged critic) at batch 256, on CPU and,
 when present, CUDA. Sampling from a filled shared pool is included. `--compile` also measures each case
 with the actor and critics under torch.compile, alternating with the eager learner in the same run
-(`compiled_ratio`: compiled updates/s over eager). Prints one JSON line."""
+(`compiled_ratio`: compiled updates/s over eager). `--encoders 32,64,64 16,32,32` measures pixel
+learners of those encoder widths alternately in the same run (`--fit` also the DAgger stage's
+imitation fit of the actor alone, swarm_mj.training.distill.fit), each beside the first encoder
+(`ratio_to_first`). Prints one JSON line."""
 
 from __future__ import annotations
 
 import json
 import os
-import platform
+import sys
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -19,6 +22,9 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import tyro  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import machine  # noqa: E402
 
 from swarm_mj.rl.buffer import make_pool  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig  # noqa: E402
@@ -36,7 +42,9 @@ class Args:
     algo: str = "sac"
     modes: tuple[Literal["state", "pixels"], ...] = ("state", "pixels")
     compile: bool = False  # also measure torch.compile'd networks beside the eager ones
-    rounds: int = 2  # with --compile: eager and compiled measured alternately, this many times each
+    rounds: int = 2  # with --compile or several --encoders: the variants measured alternately, this many times each
+    encoders: tuple[str, ...] = ("32,64,64",)  # pixel encoders' channels, each "c1,c2,c3"
+    fit: bool = False  # with --encoders: also the DAgger imitation fit (actor only, batch pixel_batch)
 
 
 def spaces(n: int, pixels: bool, hw: int, cameras: int = 1):
@@ -48,9 +56,17 @@ def spaces(n: int, pixels: bool, hw: int, cameras: int = 1):
     return gym.spaces.Dict(d), gym.spaces.Box(-1, 1, (n, 2), np.float32)
 
 
-def build(args: Args, pixels: bool, device: str, compiled: bool):
+def channels(text: str) -> tuple[int, int, int]:
+    try:
+        return OffPolicyConfig(encoder_channels=tuple(int(c) for c in text.split(","))).encoder_channels
+    except ValueError as err:
+        raise SystemExit(f"--encoders {text!r}: {err}") from err
+
+
+def build(args: Args, pixels: bool, device: str, compiled: bool, encoder: str = "32,64,64"):
     obs_space, act_space = spaces(args.drones, pixels, args.image, args.cameras)
-    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=args.algo), device)
+    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(algo=args.algo, encoder_channels=channels(encoder)),
+                           device)
     if compiled:
         for net in (agent.actor, agent.critic, agent.critic_target):
             net.compile()
@@ -75,14 +91,55 @@ def rate(args: Args, agent, pool, batch: int, device: str) -> tuple[float, int]:
     return n / (time.time() - start), n
 
 
+def fit_rate(args: Args, agent, device: str) -> float:
+    """Imitation updates/s of the actor alone on 2,000 random decisions, as the DAgger stage fits it."""
+    from swarm_mj.training.distill import STUDENT_KEYS, DecisionSet, fit
+
+    shapes = {k: agent.obs_shapes[k] for k in STUDENT_KEYS}
+    data, rng, rows = DecisionSet(2000, shapes, agent.act_dim), np.random.default_rng(0), np.arange(2000)
+    obs = {k: rng.integers(0, 256, (2000, *s), np.uint8) if k != "proprio" else rng.standard_normal((2000, *s))
+           for k, s in shapes.items()}
+    labels = rng.standard_normal((2, 2000, agent.act_dim))
+    data.add(obs, rows, *labels)
+    optimiser = torch.optim.Adam(agent.actor.parameters(), lr=3e-4)
+    fit(agent, optimiser, data, 3, args.pixel_batch, rng)  # warm-up
+    n, start = 0, time.time()
+    while time.time() - start < args.seconds:
+        fit(agent, optimiser, data, 5, args.pixel_batch, rng)
+        n += 5
+    if device == "cuda":
+        torch.cuda.synchronize()
+    return n / (time.time() - start)
+
+
+def measure_encoders(args: Args, device: str) -> dict:
+    """Pixel learners of each encoder width, measured in turn `rounds` times (the machine's drift falls
+    on all of them alike)."""
+    built = {enc: build(args, True, device, compiled=False, encoder=enc) for enc in args.encoders}
+    rates = {enc: {"updates_per_second": [], **({"fit_updates_per_second": []} if args.fit else {})}
+             for enc in args.encoders}
+    for _ in range(args.rounds):
+        for enc, (agent, pool, batch, _) in built.items():
+            rates[enc]["updates_per_second"].append(round(rate(args, agent, pool, batch, device)[0], 1))
+            if args.fit:
+                rates[enc]["fit_updates_per_second"].append(round(fit_rate(args, agent, device), 1))
+    first = rates[args.encoders[0]]
+    for r in rates.values():
+        r["ratio_to_first"] = {k: round(sum(v) / sum(first[k]), 2) for k, v in r.items() if k != "ratio_to_first"}
+    return {"mode": "pixels", "device": device, "batch": args.pixel_batch, "image": [args.image, args.image * args.cameras],
+            "encoders": rates}
+
+
 def measure(args: Args, pixels: bool, device: str) -> dict:
-    eager = build(args, pixels, device, compiled=False)
+    if pixels and (len(args.encoders) > 1 or args.fit):
+        return measure_encoders(args, device)
+    eager = build(args, pixels, device, compiled=False, encoder=args.encoders[0])
     head = {"mode": "pixels" if pixels else "state", "device": device, "batch": eager[2],
             **({"image": [args.image, args.image * args.cameras]} if pixels else {})}
     if not args.compile:
         ups, n = rate(args, *eager[:3], device)
         return head | {"updates_per_second": round(ups, 1), "updates": n}
-    compiled = build(args, pixels, device, compiled=True)
+    compiled = build(args, pixels, device, compiled=True, encoder=args.encoders[0])
     rates = {"eager": [], "compiled": []}
     for _ in range(args.rounds):
         for name, (agent, pool, batch, _) in (("eager", eager), ("compiled", compiled)):
@@ -97,9 +154,7 @@ def main(args: Args) -> dict:
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     results = [measure(args, mode == "pixels", d) for d in devices for mode in args.modes]
     return {"bench": "sac_throughput", "algo": args.algo, "results": results,
-            "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "torch": torch.__version__,
-                        "threads": args.threads, "load_avg_1m": round(os.getloadavg()[0], 2),
-                        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None}}
+            "machine": machine() | {"threads": args.threads, "load_avg_1m": round(os.getloadavg()[0], 2)}}
 
 
 if __name__ == "__main__":

@@ -65,6 +65,34 @@ def test_round_trip_and_load_policy(tmp_path, algo):
     assert policy.env_kwargs["num_drones"] == N
 
 
+def pixel_spaces():
+    box = gym.spaces.Box(0, 255, (N, 36, 36), np.uint8)
+    return (gym.spaces.Dict({"state": gym.spaces.Box(-5, 5, (N, 18), np.float32), "gray": box, "depth": box,
+                             "proprio": gym.spaces.Box(-5, 5, (N, 6), np.float32)}), gym.spaces.Box(-1, 1, (N, 2), np.float32))
+
+
+def test_encoder_channels_reach_the_convolutions_and_a_checkpoint_keeps_them(tmp_path):
+    obs_space, act_space = pixel_spaces()
+    agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(encoder_channels=(8, 12, 4)))
+    convs = [m for m in agent.actor.encoder.convs if isinstance(m, torch.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [8, 12, 4] and convs[0].in_channels == 2
+    state = agent.state_dict()
+    save_checkpoint(tmp_path / "p.pt", algo="sac", env_kwargs={"observation": "pixels", "dynamics": "point_mass",
+                    "num_drones": N}, obs_space=obs_space, act_space=act_space, train_config={}, agent=state,
+                    counters={"env_steps": 1})
+    policy = load_policy(tmp_path / "p.pt")
+    obs = obs_space.sample()
+    np.testing.assert_allclose(policy.act(obs), agent.act(obs, eval_mode=True), rtol=1e-6)
+    # A config saved before the field existed builds Nature DQN's 32 64 64, which its weights fit.
+    old = OffPolicyAgent(obs_space, act_space, OffPolicyConfig())
+    old_state = old.state_dict()
+    del old_state["config"]["encoder_channels"]
+    save_checkpoint(tmp_path / "old.pt", algo="sac", env_kwargs={"observation": "pixels", "dynamics": "point_mass",
+                    "num_drones": N}, obs_space=obs_space, act_space=act_space, train_config={}, agent=old_state,
+                    counters={"env_steps": 1})
+    np.testing.assert_allclose(load_policy(tmp_path / "old.pt").act(obs), old.act(obs, eval_mode=True), rtol=1e-6)
+
+
 def test_a_layer_norm_critic_survives_train_and_resume(tmp_path):
     cfg = small_config(tmp_path, critic_layer_norm=True, total_steps=100)
     train(cfg)
@@ -135,7 +163,8 @@ def test_bad_config_values_and_cli_flags_raise():
                        (dict(action_repeat=0), "action_repeat"), (dict(n_step=1.5), "n_step"),
                        (dict(render_every=3), "render_every=3"), (dict(save_pool="no"), "save_pool='no'"),
                        (dict(augment=1), "augment=1"), (dict(critic_layer_norm="yes"), "critic_layer_norm"),
-                       (dict(camera_fovy_deg=0.0), "camera_fovy_deg=0.0")):
+                       (dict(camera_fovy_deg=0.0), "camera_fovy_deg=0.0"),
+                       (dict(encoder_channels=(16, 32)), "encoder_channels=\\(16, 32\\)")):
         with pytest.raises(ValueError, match=field):
             flat_config(**bad)
     with pytest.raises(ValueError, match="unknown train config keys"):

@@ -17,6 +17,7 @@ from torch import nn
 
 ACTOR_HIDDEN = (128, 128, 64)
 CRITIC_HIDDEN = (128, 128, 64, 32)
+ENCODER_CHANNELS = (32, 64, 64)  # Nature DQN's convolutions
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 PIXEL_KEYS = ("gray", "depth")
 
@@ -104,14 +105,16 @@ class PixelEncoder(nn.Module):
     Linear + LayerNorm to `feature_dim`. The flatten width is measured with a dummy forward, so any
     camera size works (64 x 64 default, the paper's 224 x 224 too)."""
 
-    def __init__(self, image_hw: tuple[int, int], in_channels: int = 2, feature_dim: int = 64, augment: bool = False) -> None:
+    def __init__(self, image_hw: tuple[int, int], in_channels: int = 2, feature_dim: int = 64, augment: bool = False,
+                 channels: tuple[int, int, int] = ENCODER_CHANNELS) -> None:
         super().__init__()
         self.image_hw = tuple(image_hw)
         self.augment = augment
+        c1, c2, c3 = channels
         self.convs = nn.Sequential(
-            nn.Conv2d(in_channels, 32, 8, stride=4), nn.ReLU(),
-            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
-            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(),
+            nn.Conv2d(in_channels, c1, 8, stride=4), nn.ReLU(),
+            nn.Conv2d(c1, c2, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(c2, c3, 3, stride=1), nn.ReLU(),
             nn.Flatten(),
         )
         with torch.no_grad():
@@ -144,11 +147,13 @@ class Actor(nn.Module):
     features with `proprio`. Returns the pre-tanh mean and (stochastic only) the clamped log-std."""
 
     def __init__(self, obs_shapes: dict[str, tuple[int, ...]], act_dim: int, stochastic: bool,
-                 feature_dim: int = 64, augment: bool = False, hidden: tuple[int, ...] = ACTOR_HIDDEN) -> None:
+                 feature_dim: int = 64, augment: bool = False, hidden: tuple[int, ...] = ACTOR_HIDDEN,
+                 encoder_channels: tuple[int, int, int] = ENCODER_CHANNELS) -> None:
         super().__init__()
         self.pixels = all(k in obs_shapes for k in PIXEL_KEYS)
         if self.pixels:
-            self.encoder: PixelEncoder | None = PixelEncoder(obs_shapes["depth"][-2:], len(PIXEL_KEYS), feature_dim, augment)
+            self.encoder: PixelEncoder | None = PixelEncoder(obs_shapes["depth"][-2:], len(PIXEL_KEYS), feature_dim, augment,
+                                                                 encoder_channels)
             self.vector_key = "proprio"
             in_dim = self.encoder.feature_dim + obs_shapes["proprio"][-1]
         else:

@@ -25,7 +25,7 @@ import tyro
 
 from swarm_mj.config import check_positive
 from swarm_mj.rl.buffer import Batch
-from swarm_mj.rl.networks import Actor, Critic, squashed_sample
+from swarm_mj.rl.networks import ENCODER_CHANNELS, Actor, Critic, squashed_sample
 from swarm_mj.rl.symmetry import mirror_batch
 
 ALGOS = ("sac", "ddpg")
@@ -87,6 +87,9 @@ class OffPolicyConfig:
     a 2 m/s^2 command moves the velocity by 0.1 m/s, and the critic could not tell actions apart."""
     n_step: int = 3  # decisions summed into each critic target before bootstrapping (not in the paper)
     feature_dim: int = 64  # pixel encoder output width
+    encoder_channels: tuple[int, int, int] = ENCODER_CHANNELS
+    """output channels of the pixel encoder's three convolutions (8x8 stride 4, 4x4 stride 2, 3x3 stride 1;
+    Nature DQN's). The update's time is these convolutions' arithmetic: 16 32 32 halves it on a 2-core CPU"""
     augment: bool = True  # random-shift the actor's images in updates (pixel mode; DrQ)
     critic_layer_norm: bool = False
     """LayerNorm in the critic's hidden layers (not in the paper; RLPD's guard for many updates per env
@@ -105,6 +108,10 @@ class OffPolicyConfig:
             raise ValueError(f"algo={self.algo!r} is not allowed by the off-policy core; choose one of {list(ALGOS)}")
         for name in ("batch_size", "action_repeat", "n_step", "feature_dim"):
             check_positive(name, getattr(self, name), integer=True)
+        if not isinstance(self.encoder_channels, tuple | list) or len(self.encoder_channels) != 3 or not all(
+                isinstance(c, int) and not isinstance(c, bool) and c > 0 for c in self.encoder_channels):
+            raise ValueError(f"encoder_channels={self.encoder_channels!r} is not allowed; "
+                             "expected three positive integers (one per convolution)")
         for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "updates_per_step", "reward_scale"):
             check_positive(name, getattr(self, name))
         if not isinstance(self.learning_starts, int) or isinstance(self.learning_starts, bool) or self.learning_starts < 0:
@@ -158,7 +165,7 @@ class OffPolicyAgent:
         dev = self.device
 
         self.actor = Actor(self.obs_shapes, self.act_dim, stochastic=self.sac, feature_dim=cfg.feature_dim,
-                           augment=cfg.augment).to(dev)
+                           augment=cfg.augment, encoder_channels=cfg.encoder_channels).to(dev)
         self.critic = Critic(self.obs_shapes["state"][-1], self.act_dim, n_q=2 if self.sac else 1,
                              layer_norm=cfg.critic_layer_norm).to(dev)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
