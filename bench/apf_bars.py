@@ -9,6 +9,8 @@ with perfect knowledge says how hard each bar is; it is no claim about learning.
 
     MUJOCO_GL=egl python bench/apf_bars.py --episodes 100 --seed 900000
     MUJOCO_GL=egl python bench/apf_bars.py --scenario evasive --variants apf apf:ring_radius=1.85,v_cap=1.95,drone_range=2.1
+    MUJOCO_GL=egl python bench/apf_bars.py --num-drones 8 --episodes 20 --seed 900300 \
+        --variants apf:ring_radius=1.85,v_cap=1.95,drone_range=2.1,chord_range=0.97
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class Args:
     variants: tuple[str, ...] = VARIANTS
     scenario: str = "static"  # static, dynamic or evasive (the bound and its ratio are defined on static)
     dynamics: str = "quadrotor"
+    num_drones: int = 5  # the swarm flown (the bars were set for 5; the bound is each swarm's own ring)
     out: str = "runs/apf_bars"
 
 
@@ -64,14 +67,14 @@ def summary(entry: dict) -> dict:
 
 def main(args: Args) -> dict:
     argv = [*args.variants, "--scenario", args.scenario, "--dynamics", args.dynamics, "--episodes", str(args.episodes),
-            "--seed", str(args.seed), "--out", args.out, "--no-progress"]
+            "--seed", str(args.seed), "--num-drones", str(args.num_drones), "--out", args.out, "--no-progress"]
     with contextlib.redirect_stdout(sys.stderr):  # stdout is the JSON alone
         code = eval_cli.main(argv)
     if code != 0:
         raise SystemExit("apf_bars: evaluate.py failed (its error is printed above)")
     report = json.loads((Path(args.out) / "report.json").read_text())
     result = {"benchmark": "apf_bars", "scenario": args.scenario, "episodes": args.episodes, "seed": args.seed,
-              "dynamics": args.dynamics,
+              "dynamics": args.dynamics, "num_drones": args.num_drones,
               "bars": {k: {"bar": b, "at_least": a} for k, (b, a) in BARS.items()},
               "results": [summary(e) for e in report["results"]]}
     emit(result)

@@ -8,8 +8,8 @@ its numbers are not comparable to an observation-limited policy's in what they a
 The field, per drone (pure function `apf_actions`):
   - each drone owns a slot on a ring of radius `ring_radius` (< d_goal, with margin) around the target;
     slots are 360/N apart, and the ring phase and drone-to-slot assignment minimise total travel
-    (brute force over permutations, fine for N <= 7; greedy beyond), fixed per episode so drones do
-    not swap targets mid-flight;
+    (brute force over permutations for N <= 7, the Hungarian method beyond), fixed per episode so drones
+    do not swap targets mid-flight; a travel-minimising assignment never crosses two drones' paths;
   - a desired velocity: target velocity (feed-forward, so a moving ring is tracked) + P-term to the slot,
     plus repulsive velocities from obstacle surfaces, other drones and the region edge; obstacle
     repulsion has a tangential part so a drone directly behind a cylinder slides around it instead of
@@ -20,11 +20,13 @@ The field, per drone (pure function `apf_actions`):
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from swarm_mj.constants import DRONE_PREFIX, TARGET_BODY
 
@@ -41,6 +43,10 @@ class APFGains:
     k_obstacle: float = 0.5
     drone_range: float = 1.6  # m centre to centre; just under the 1.65 m slot spacing so a settled ring is calm
     k_drone: float = 1.0
+    chord_range: float = 0.0
+    """> 0: the drone repulsion reaches at most this fraction of the ring's slot spacing, 2 R sin(pi / N) for
+    the N drones flying, so one setting rings any swarm size (8 slots on a 1.85 m ring are 1.42 m apart,
+    inside a 2.1 m range); 0: drone_range whatever N"""
     edge_range: float = 2.0  # m from the region boundary
     k_edge: float = 1.5
 
@@ -66,17 +72,19 @@ def assign_slots(pos_xy: np.ndarray, target_xy: np.ndarray, radius: float, phase
 
 def _best_permutation(cost: np.ndarray) -> np.ndarray:
     n = len(cost)
-    if n <= 7:
+    if n <= 7:  # kept for the swarms the published figures flew (the same optimum, ties broken as before)
         perms = np.array(list(itertools.permutations(range(n))))
         return perms[cost[np.arange(n)[None, :], perms].sum(axis=1).argmin()]
-    # Greedy: cheapest remaining pair first. Good enough for a reference at large N.
-    perm, free = -np.ones(n, int), set(range(n))
-    for flat in np.argsort(cost, axis=None):
-        i, j = divmod(int(flat), n)
-        if perm[i] < 0 and j in free:
-            perm[i] = j
-            free.discard(j)
-    return perm
+    # A greedy cheapest-pair-first assignment crossed paths: 55% and 21 drone-drone crashes in 20 episodes of 8.
+    return linear_sum_assignment(cost)[1]
+
+
+def for_ring(gains: APFGains, flying: int) -> APFGains:
+    """The gains for a ring of `flying` slots: chord_range resolved into drone_range."""
+    if gains.chord_range <= 0 or flying < 2:
+        return gains
+    chord = 2 * gains.ring_radius * np.sin(np.pi / flying)
+    return dataclasses.replace(gains, drone_range=min(gains.drone_range, gains.chord_range * chord), chord_range=0.0)
 
 
 def _repulsion(offset: np.ndarray, gap: np.ndarray, rng: float, k: float) -> np.ndarray:
@@ -151,6 +159,7 @@ class APFController:
         self.env = env
         self.gains = gains
         self._slots_offset = None
+        self._ring_gains = gains  # the gains for this episode's ring (for_ring)
 
     def reset(self) -> None:
         self._slots_offset = None
@@ -194,10 +203,11 @@ class APFController:
             # this episode (swarm_size_mix) takes none, so the ring is the flying swarm's.
             self._slots_offset = pos - target[None, :]
             self._slots_offset[present] = assign_slots(pos[present], target, self.gains.ring_radius) - target[None, :]
+            self._ring_gains = for_ring(self.gains, int(present.sum()))
         alive = ~np.asarray(getattr(env, "crashed", np.zeros(len(pos), bool)), bool) & present
         target_vel = np.asarray(getattr(env, "target_velocity", np.zeros(2)), float)[:2]
         return apf_actions(pos, vel, target[None, :] + self._slots_offset, target_vel,
-                           np.asarray(env.obstacle_xy, float).reshape(-1, 2), alive, cfg, self.gains)
+                           np.asarray(env.obstacle_xy, float).reshape(-1, 2), alive, cfg, self._ring_gains)
 
 
 class RandomController:
