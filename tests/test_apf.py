@@ -28,16 +28,21 @@ def test_a_swarm_of_three_in_an_eight_drone_model_takes_a_ring_of_three():
     env.close()
 
 
-def test_the_apf_rounds_up_three_of_eight_drones():
-    env = RoundUpEnv(num_drones=8, swarm_size_mix=(3,), observation="state")
-    env.reset(seed=4)
-    apf = APFController(env, APFGains(ring_radius=1.85, v_cap=1.95, drone_range=2.1))
+def last_info(env, apf: APFController) -> dict:
+    """The info of the last step of one episode the APF flies from the env's current state."""
     over, info = False, {}
     while not over:
         _, _, terminated, truncated, info = env.step(apf.act())
         over = terminated or truncated
-    assert info["rounded_up"] and not info["crashed"].any()
     env.close()
+    return info
+
+
+def test_the_apf_rounds_up_three_of_eight_drones():
+    env = RoundUpEnv(num_drones=8, swarm_size_mix=(3,), observation="state")
+    env.reset(seed=4)
+    info = last_info(env, APFController(env, APFGains(ring_radius=1.85, v_cap=1.95, drone_range=2.1)))
+    assert info["rounded_up"] and not info["crashed"].any()
 
 
 def test_eight_or_more_drones_take_the_assignment_of_least_total_travel():
@@ -68,10 +73,5 @@ def test_chord_range_keeps_the_drone_repulsion_inside_the_ring_s_slot_spacing():
 def test_the_apf_rounds_up_eight_drones_with_the_chord_range():
     env = RoundUpEnv(num_drones=8, observation="state")
     env.reset(seed=5)
-    apf = APFController(env, APFGains(ring_radius=1.85, v_cap=1.95, drone_range=2.1, chord_range=0.92))
-    over, info = False, {}
-    while not over:
-        _, _, terminated, truncated, info = env.step(apf.act())
-        over = terminated or truncated
+    info = last_info(env, APFController(env, APFGains(ring_radius=1.85, v_cap=1.95, drone_range=2.1, chord_range=0.92)))
     assert info["rounded_up"] and not info["crashed"].any()
-    env.close()
