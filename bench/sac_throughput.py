@@ -91,17 +91,23 @@ def rate(args: Args, agent, pool, batch: int, device: str) -> tuple[float, int]:
     return n / (time.time() - start), n
 
 
-def fit_rate(args: Args, agent, device: str) -> float:
-    """Imitation updates/s of the actor alone on 2,000 random decisions, as the DAgger stage fits it."""
-    from swarm_mj.training.distill import STUDENT_KEYS, DecisionSet, fit
+def decisions(agent):
+    """2,000 random decisions (images, proprio, labels) of the agent's shapes, as the DAgger stage keeps them."""
+    from swarm_mj.training.distill import STUDENT_KEYS, DecisionSet
 
     shapes = {k: agent.obs_shapes[k] for k in STUDENT_KEYS}
-    data, rng, rows = DecisionSet(2000, shapes, agent.act_dim), np.random.default_rng(0), np.arange(2000)
+    data, rng = DecisionSet(2000, shapes, agent.act_dim), np.random.default_rng(0)
     obs = {k: rng.integers(0, 256, (2000, *s), np.uint8) if k != "proprio" else rng.standard_normal((2000, *s))
            for k, s in shapes.items()}
-    labels = rng.standard_normal((2, 2000, agent.act_dim))
-    data.add(obs, rows, *labels)
-    optimiser = torch.optim.Adam(agent.actor.parameters(), lr=3e-4)
+    data.add(obs, np.arange(2000), *rng.standard_normal((2, 2000, agent.act_dim)))
+    return data
+
+
+def fit_rate(args: Args, agent, optimiser, data, device: str) -> float:
+    """Imitation updates/s of the actor alone, as the DAgger stage fits it (swarm_mj.training.distill.fit)."""
+    from swarm_mj.training.distill import fit
+
+    rng = np.random.default_rng(0)
     fit(agent, optimiser, data, 3, args.pixel_batch, rng)  # warm-up
     n, start = 0, time.time()
     while time.time() - start < args.seconds:
@@ -116,13 +122,16 @@ def measure_encoders(args: Args, device: str) -> dict:
     """Pixel learners of each encoder width, measured in turn `rounds` times (the machine's drift falls
     on all of them alike)."""
     built = {enc: build(args, True, device, compiled=False, encoder=enc) for enc in args.encoders}
+    if args.fit:  # the widths share the observation shapes, so one decision set serves them all
+        data = decisions(next(iter(built.values()))[0])
+        optimisers = {enc: torch.optim.Adam(agent.actor.parameters(), lr=3e-4) for enc, (agent, *_) in built.items()}
     rates = {enc: {"updates_per_second": [], **({"fit_updates_per_second": []} if args.fit else {})}
              for enc in args.encoders}
     for _ in range(args.rounds):
         for enc, (agent, pool, batch, _) in built.items():
             rates[enc]["updates_per_second"].append(round(rate(args, agent, pool, batch, device)[0], 1))
             if args.fit:
-                rates[enc]["fit_updates_per_second"].append(round(fit_rate(args, agent, device), 1))
+                rates[enc]["fit_updates_per_second"].append(round(fit_rate(args, agent, optimisers[enc], data, device), 1))
     first = rates[args.encoders[0]]
     for r in rates.values():
         r["ratio_to_first"] = {k: round(sum(v) / sum(first[k]), 2) for k, v in r.items() if k != "ratio_to_first"}

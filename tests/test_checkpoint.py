@@ -76,21 +76,20 @@ def test_encoder_channels_reach_the_convolutions_and_a_checkpoint_keeps_them(tmp
     agent = OffPolicyAgent(obs_space, act_space, OffPolicyConfig(encoder_channels=(8, 12, 4)))
     convs = [m for m in agent.actor.encoder.convs if isinstance(m, torch.nn.Conv2d)]
     assert [c.out_channels for c in convs] == [8, 12, 4] and convs[0].in_channels == 2
-    state = agent.state_dict()
-    save_checkpoint(tmp_path / "p.pt", algo="sac", env_kwargs={"observation": "pixels", "dynamics": "point_mass",
-                    "num_drones": N}, obs_space=obs_space, act_space=act_space, train_config={}, agent=state,
-                    counters={"env_steps": 1})
-    policy = load_policy(tmp_path / "p.pt")
+
+    def saved(name: str, state: dict):
+        save_checkpoint(tmp_path / name, algo="sac", env_kwargs={"observation": "pixels", "dynamics": "point_mass",
+                        "num_drones": N}, obs_space=obs_space, act_space=act_space, train_config={}, agent=state,
+                        counters={"env_steps": 1})
+        return load_policy(tmp_path / name)
+
     obs = obs_space.sample()
-    np.testing.assert_allclose(policy.act(obs), agent.act(obs, eval_mode=True), rtol=1e-6)
+    np.testing.assert_allclose(saved("p.pt", agent.state_dict()).act(obs), agent.act(obs, eval_mode=True), rtol=1e-6)
     # A config saved before the field existed builds Nature DQN's 32 64 64, which its weights fit.
     old = OffPolicyAgent(obs_space, act_space, OffPolicyConfig())
     old_state = old.state_dict()
     del old_state["config"]["encoder_channels"]
-    save_checkpoint(tmp_path / "old.pt", algo="sac", env_kwargs={"observation": "pixels", "dynamics": "point_mass",
-                    "num_drones": N}, obs_space=obs_space, act_space=act_space, train_config={}, agent=old_state,
-                    counters={"env_steps": 1})
-    np.testing.assert_allclose(load_policy(tmp_path / "old.pt").act(obs), old.act(obs, eval_mode=True), rtol=1e-6)
+    np.testing.assert_allclose(saved("old.pt", old_state).act(obs), old.act(obs, eval_mode=True), rtol=1e-6)
 
 
 def test_a_layer_norm_critic_survives_train_and_resume(tmp_path):

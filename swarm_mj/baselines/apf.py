@@ -20,9 +20,8 @@ The field, per drone (pure function `apf_actions`):
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -84,7 +83,7 @@ def for_ring(gains: APFGains, flying: int) -> APFGains:
     if gains.chord_range <= 0 or flying < 2:
         return gains
     chord = 2 * gains.ring_radius * np.sin(np.pi / flying)
-    return dataclasses.replace(gains, drone_range=min(gains.drone_range, gains.chord_range * chord), chord_range=0.0)
+    return replace(gains, drone_range=min(gains.drone_range, gains.chord_range * chord), chord_range=0.0)
 
 
 def _repulsion(offset: np.ndarray, gap: np.ndarray, rng: float, k: float) -> np.ndarray:

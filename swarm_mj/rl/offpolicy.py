@@ -89,7 +89,8 @@ class OffPolicyConfig:
     feature_dim: int = 64  # pixel encoder output width
     encoder_channels: tuple[int, int, int] = ENCODER_CHANNELS
     """output channels of the pixel encoder's three convolutions (8x8 stride 4, 4x4 stride 2, 3x3 stride 1;
-    Nature DQN's). The update's time is these convolutions' arithmetic: 16 32 32 halves it on a 2-core CPU"""
+    Nature DQN's). Most of a pixel update is these convolutions' arithmetic: 16 32 32 made it 1.7-2.0x faster on
+    a 2-core CPU"""
     augment: bool = True  # random-shift the actor's images in updates (pixel mode; DrQ)
     critic_layer_norm: bool = False
     """LayerNorm in the critic's hidden layers (not in the paper; RLPD's guard for many updates per env
