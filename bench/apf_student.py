@@ -154,8 +154,8 @@ def teach(args: Args) -> dict:
                      "bc_loss": round(loss, 5), "wall_seconds": round(time.time() - start, 1)})
         print(json.dumps(rows[-1]), flush=True)
         counters = {"env_steps": steps, "episodes": 0, "wall_seconds": time.time() - start}
-        save_student(out / "checkpoints" / "latest.pt", cfg, env, student, counters, rng)
-    save_student(out / "policy.pt", cfg, env, student, counters, rng)
+        save_student(out / "checkpoints" / "latest.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
+    save_student(out / "policy.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
     env.close()
     return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
             "reassign": args.reassign,

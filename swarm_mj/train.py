@@ -46,20 +46,21 @@ def make_env(env_id: str, kwargs: dict) -> gym.Env:
     return gym.make(env_id, **kwargs)
 
 
-def make_envs(cfg: TrainConfig) -> gym.vector.VectorEnv:
+def make_envs(cfg: TrainConfig, autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP) -> gym.vector.VectorEnv:
+    """The run's worlds as one vector env. SAME_STEP (training): a finished env is reset inside step() and
+    its true last obs arrives in info["final_obs"], so no transition ever spans two episodes. DISABLED
+    (the DAgger flights): the caller restarts worlds itself, each from a seed of its own."""
     if cfg.num_worlds > 1:  # B worlds in this process: the env id's own batched vector env
         import swarm_mj  # noqa: F401
 
         return gym.make_vec(cfg.env_id, num_envs=cfg.num_worlds, vectorization_mode="vector_entry_point",
-                            autoreset_mode=AutoresetMode.SAME_STEP, **cfg.env_kwargs())
+                            autoreset_mode=autoreset_mode, **cfg.env_kwargs())
     fns = [functools.partial(make_env, cfg.env_id, cfg.env_kwargs()) for _ in range(cfg.num_envs)]
-    # SAME_STEP: a finished env is reset inside step() and its true last obs arrives in info["final_obs"],
-    # so no transition ever spans two episodes.
     if cfg.num_envs == 1:
-        return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+        return gym.vector.SyncVectorEnv(fns, autoreset_mode=autoreset_mode)
     # spawn, not fork: AsyncVectorEnv builds a throw-away env in this process to read the spaces, and a
     # forked worker inheriting that env's EGL renderer hangs on its first frame.
-    return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP, context="spawn")
+    return gym.vector.AsyncVectorEnv(fns, autoreset_mode=autoreset_mode, context="spawn")
 
 
 def seed_everything(seed: int) -> np.random.Generator:

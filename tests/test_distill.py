@@ -10,6 +10,8 @@ import torch
 from configs import flat_config
 
 from swarm_mj.training.checkpoint import CheckpointError, load_checkpoint, load_policy
+from gymnasium.vector import AutoresetMode
+
 from swarm_mj.training.distill import (
     DecisionSet,
     DistillConfig,
@@ -20,10 +22,11 @@ from swarm_mj.training.distill import (
     imitation_loss,
     load_teacher,
     student_config,
+    teacher_label,
 )
 from swarm_mj.rl.offpolicy import per_agent_shapes
 from swarm_mj.training.train_config import DaggerConfig, TrainConfig
-from swarm_mj.train import make_env, train
+from swarm_mj.train import make_env, make_envs, train
 
 SMALL_ENV = dict(dynamics="point_mass", num_drones=2, num_obstacles=1, max_steps=30)
 
@@ -121,13 +124,14 @@ def test_imitation_lowers_the_students_error_to_the_teacher(teacher_dir, tmp_pat
     cfg = small_distill(teacher_dir, tmp_path / "s")
     teacher_ckpt = load_teacher(cfg.teacher)
     train_cfg = student_config(teacher_ckpt, cfg)
-    env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
-    teacher, student = build_student(teacher_ckpt, env.observation_space, env.action_space, torch.device("cpu"))
-    data = DecisionSet(200, per_agent_shapes(env.observation_space), 2)
+    envs = make_envs(train_cfg, AutoresetMode.DISABLED)
+    teacher, student = build_student(teacher_ckpt, envs.single_observation_space, envs.single_action_space,
+                                     torch.device("cpu"))
+    data = DecisionSet(200, per_agent_shapes(envs.single_observation_space), 2)
     from tqdm import tqdm
 
-    collect(env, teacher, student, data, 60, train_cfg.action_repeat, False, np.random.default_rng(0), tqdm(disable=True))
-    env.close()
+    collect(envs, teacher, student, data, 60, train_cfg.action_repeat, False, np.random.default_rng(0), tqdm(disable=True))
+    envs.close()
     obs, mean, log_std = data.sample(np.arange(data.size), student.device)
 
     def error() -> float:
@@ -138,6 +142,50 @@ def test_imitation_lowers_the_students_error_to_the_teacher(teacher_dir, tmp_pat
     before = error()
     fit(student, torch.optim.Adam(student.actor.parameters(), lr=1e-3), data, 150, 16, np.random.default_rng(1))
     assert error() < 0.3 * before
+
+
+def test_batched_flights_record_the_decisions_of_each_episode_flown_alone(teacher_dir, tmp_path):
+    """DAgger over B = 3 worlds (train.py --num-worlds 3): every episode it starts, each from its own
+    seed, gives the decisions and labels that episode gives in a single env, and each runs to its end."""
+    from tqdm import tqdm
+
+    teacher_ckpt = load_teacher(str(teacher_dir))
+    train_cfg = student_config(teacher_ckpt, small_distill(teacher_dir, tmp_path / "s")).replace(num_worlds=3)
+    envs = make_envs(train_cfg, AutoresetMode.DISABLED)
+    space = envs.single_observation_space
+    teacher, student = build_student(teacher_ckpt, space, envs.single_action_space, torch.device("cpu"))
+    seeds, reset = [], envs.reset
+
+    def recording_reset(seed=None, options=None):
+        mask = np.ones(3, bool) if options is None else options["reset_mask"]
+        seeds.extend(s for s, m in zip(seed, mask) if m)
+        return reset(seed=seed, options=options)
+
+    envs.reset = recording_reset
+    data = DecisionSet(2000, per_agent_shapes(space), 2)
+    stats = collect(envs, teacher, student, data, 100, train_cfg.action_repeat, False, np.random.default_rng(0),
+                    tqdm(disable=True))
+    envs.close()
+    alone, steps = DecisionSet(2000, per_agent_shapes(space), 2), 0
+    env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        out, age, over = ~info["present"], 0, False
+        while not over:
+            if age % train_cfg.action_repeat == 0:
+                mean, log_std = teacher_label(teacher, obs["state"])
+                alone.add(obs, np.flatnonzero(~out), mean, log_std)
+                action = np.tanh(mean)
+            obs, _, terminated, truncated, info = env.step(action)
+            out, age, steps, over = info["crashed"] | ~info["present"], age + 1, steps + 1, terminated or truncated
+    env.close()
+    assert stats["episodes"] == len(seeds) > 3 and stats["env_steps"] == steps >= 100
+    assert data.size == alone.size
+
+    def rows(d):  # every decision as bytes, in a fixed order (the worlds interleave them)
+        return sorted(b"".join(v[i].tobytes() for v in (d.obs | d.labels).values()) for i in range(d.size))
+
+    assert rows(data) == rows(alone)
 
 
 def test_train_resumes_a_distilled_student(teacher_dir, tmp_path):

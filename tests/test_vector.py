@@ -76,6 +76,45 @@ def test_every_world_flies_the_single_envs_episodes_step_for_step(mode, scenario
     single.close()
 
 
+@pytest.mark.parametrize("observation", ["state", "pixels"])
+def test_without_autoreset_a_masked_reset_restarts_only_the_marked_worlds(observation):
+    """AutoresetMode.DISABLED: the caller restarts ended worlds with reset(options={"reset_mask": ...}),
+    each from its own seed, and every world flies what SyncVectorEnv over single envs flies."""
+    kw = dict(observation=observation, max_steps=12, **({"camera_size": (16, 16)} if observation == "pixels" else {}))
+    batched, single = pair(3, AutoresetMode.DISABLED, **kw)
+    assert_same(batched.reset(seed=[4, 5, 6]), single.reset(seed=[4, 5, 6]), "reset")
+    rng, restarts = np.random.default_rng(3), 0
+    for t in range(40):
+        actions = rng.uniform(-1, 1, batched.action_space.shape).astype(np.float32)
+        got, want = batched.step(actions), single.step(actions)
+        for name, a, b in zip(("obs", "reward", "terminated", "truncated", "info"), got, want):
+            assert_same(a, b, f"step {t} {name}")
+        ended = want[2] | want[3]
+        if ended.any():
+            seeds = [int(s) if e else None for s, e in zip(rng.integers(1000, size=3), ended)]
+            got = batched.reset(seed=seeds, options={"reset_mask": ended.copy()})
+            assert_same(got, single.reset(seed=seeds, options={"reset_mask": ended.copy()}), f"reset at {t}")
+            for w in np.flatnonzero(ended):  # a restarted world's episode is the single env's for its seed
+                alone = gym.make(swarm_mj.ENV_ID, **kw)
+                np.testing.assert_array_equal(got[0]["state"][w], alone.reset(seed=seeds[w])[0]["state"])
+                alone.close()
+            restarts += int(ended.sum())
+    assert restarts >= 6
+    batched.close()
+    single.close()
+
+
+def test_a_bad_reset_mask_is_one_clear_error():
+    envs = RoundUpVectorEnv(num_envs=2, observation="state", autoreset_mode=AutoresetMode.DISABLED)
+    with pytest.raises(ValueError, match="reset every world first"):
+        envs.reset(options={"reset_mask": np.array([True, False])})
+    envs.reset(seed=0)
+    for mask in (np.array([1, 0]), np.array([False, False]), np.array([True])):
+        with pytest.raises(ValueError, match=r"reset_mask=.* is not allowed; expected a bool numpy array"):
+            envs.reset(options={"reset_mask": mask})
+    envs.close()
+
+
 @pytest.mark.parametrize("threads", [1, 3, 0])
 def test_threaded_quadrotor_physics_flies_the_single_envs_episodes(threads):
     """Each physics thread steps its own block of worlds: the batch still flies, bit for bit, what one

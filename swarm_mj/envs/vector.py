@@ -8,6 +8,10 @@ The physics steps on `physics_threads` threads (default 1: every world on the ca
 available core), at most one per world. Threads change nothing in what the worlds compute; they pay
 where a world-step's physics outweighs waking a thread each substep (many worlds, idle cores).
 
+With `autoreset_mode=AutoresetMode.DISABLED` no world restarts by itself: the caller restarts the ones
+it chooses with `reset(seed=..., options={"reset_mask": mask})`, as with SyncVectorEnv, and each
+restarted world's episode is the single env's `reset(seed=...)` episode.
+
 Seeds, autoreset and `info` follow SyncVectorEnv over B single envs: world w is seeded with seed + w,
 resets on its own generator, and its episodes are the single env's for the same seed, step for step.
 """
@@ -23,7 +27,7 @@ from gymnasium.vector.utils import batch_space
 from swarm_mj.config import EnvConfig
 from swarm_mj.envs.batch import RoundUpBatch
 
-AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED)
 
 
 def with_masks(info: dict, mask: np.ndarray) -> dict:
@@ -68,24 +72,45 @@ class RoundUpVectorEnv(gym.vector.VectorEnv):
                          "autoreset_mode": self.autoreset_mode}
         self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
         self._ended = np.zeros(self.num_envs, bool)
+        self._obs: dict | None = None  # the last observation of every world (what a masked reset keeps)
         self._overview = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
-        every = np.arange(self.num_envs)
+        options = dict(options or {})
+        mask = self._reset_mask(options.pop("reset_mask", None))
         seeds = [None if seed is None else seed + w for w in range(self.num_envs)] \
             if seed is None or isinstance(seed, int) else list(seed)
         if len(seeds) != self.num_envs:
             raise ValueError(f"{len(seeds)} seeds given; expected one per world ({self.num_envs}) or a single int")
-        for w, s in enumerate(seeds):
-            if s is not None:
-                self._rngs[w] = seeding.np_random(s)[0]
-        self._ended[:] = False
-        obs, info = self.batch.reset(every, self._rngs, options)
-        return obs, with_masks(info, np.ones(self.num_envs, bool))
+        worlds = np.flatnonzero(mask)
+        for w in worlds:
+            if seeds[w] is not None:
+                self._rngs[w] = seeding.np_random(seeds[w])[0]
+        self._ended[worlds] = False
+        obs, info = self.batch.reset(worlds, self._rngs, options or None)
+        if len(worlds) < self.num_envs:  # the other worlds keep their last observation; info is the reset ones'
+            obs, info = _spread(self._obs, obs, worlds), _spread(None, info, worlds, self.num_envs)
+        self._obs = obs
+        return obs, with_masks(info, mask)
+
+    def _reset_mask(self, mask) -> np.ndarray:
+        """Which worlds a reset restarts: every one, or (Gymnasium's `reset_mask` option) those marked."""
+        if mask is None:
+            return np.ones(self.num_envs, bool)
+        if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_envs,)
+                and mask.any()):
+            raise ValueError(f"reset_mask={mask!r} is not allowed; expected a bool numpy array of shape "
+                             f"({self.num_envs},) with at least one True")
+        if self._obs is None and not mask.all():
+            raise ValueError("reset_mask before the first reset is not allowed; reset every world first")
+        return mask
 
     def step(self, actions):
         obs, rewards, terminated, truncated, info = self.batch.step(actions)
+        self._obs = obs
         every = np.ones(self.num_envs, bool)
+        if self.autoreset_mode == AutoresetMode.DISABLED:  # the caller restarts worlds (reset_mask)
+            return obs, rewards, terminated, truncated, with_masks(info, every)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             # Worlds that ended last step return their reset instead; the step they flew is discarded.
             restart = self._ended
@@ -132,6 +157,18 @@ class RoundUpVectorEnv(gym.vector.VectorEnv):
         if self._overview is not None:
             self._overview.close()
         self._overview = None
+
+
+def _spread(base: dict | None, rows: dict, worlds: np.ndarray, num_worlds: int = 0) -> dict:
+    """`rows` (of the listed worlds) written over a copy of `base`, or over zeros of num_worlds rows."""
+    out = {}
+    for key, value in rows.items():
+        if isinstance(value, dict):
+            out[key] = _spread(None if base is None else base[key], value, worlds, num_worlds)
+        else:
+            out[key] = base[key].copy() if base is not None else np.zeros((num_worlds, *value.shape[1:]), value.dtype)
+            out[key][worlds] = value
+    return out
 
 
 def _write_rows(batched: dict, rows: dict, worlds: np.ndarray) -> None:

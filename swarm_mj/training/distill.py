@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 import torch
 import torch.nn.functional as F
+from gymnasium.vector import AutoresetMode
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -161,29 +162,53 @@ def teacher_label(teacher: OffPolicyAgent, state: np.ndarray) -> tuple[np.ndarra
     return mean.cpu().numpy(), log_std.cpu().numpy()
 
 
-def collect(env, teacher: OffPolicyAgent, student: OffPolicyAgent, data: DecisionSet, steps: int, repeat: int,
+def collect(envs, teacher: OffPolicyAgent, student: OffPolicyAgent, data: DecisionSet, steps: int, repeat: int,
             fly_student: bool, rng: np.random.Generator, bar: tqdm) -> dict[str, float]:
-    """Fly `steps` env steps (the student or the teacher deciding every `repeat` steps, deterministic),
-    recording every flying drone's decision with the teacher's label. Episodes run to their end."""
-    done_steps, successes, crashes = 0, [], []
-    while done_steps < steps:
-        obs, info = env.reset(seed=int(rng.integers(2**31)))
-        crashed = ~info["present"]  # a drone absent this episode (swarm_size_mix) flies nothing to label
-        age, action, over = 0, None, False
-        while not over:
-            if age % repeat == 0:
-                t_mean, t_log_std = teacher_label(teacher, obs["state"])
-                data.add(obs, np.flatnonzero(~crashed), t_mean, t_log_std)
-                action = student.act(obs, eval_mode=True) if fly_student else np.tanh(t_mean)
-            obs, _, terminated, truncated, info = env.step(action)
-            crashed = info["crashed"] | ~info["present"]
-            age, done_steps = age + 1, done_steps + 1
-            bar.update(1)
-            over = terminated or truncated
-        successes.append(float(info["rounded_up"]))
-        crashes.append(float(info["crashed"].sum()))
+    """Fly `steps` env steps over the vector env's B worlds (autoreset DISABLED: each episode starts from
+    its own seed drawn from `rng`), the student or the teacher deciding every `repeat` steps of each
+    world, deterministic, recording every flying drone's decision with the teacher's label. Worlds start
+    episodes until `steps` are flown; every episode runs to its end."""
+    b = envs.num_envs
+    obs, info = envs.reset(seed=[int(rng.integers(2**31)) for _ in range(b)])
+    flying = np.ones(b, bool)  # worlds whose episode counts
+    out = ~info["present"]  # a drone absent this episode (swarm_size_mix) or crashed flies nothing to label
+    age, done_steps, successes, crashes = np.zeros(b, np.int64), 0, [], []
+    actions = np.zeros(envs.action_space.shape, np.float32)  # worlds past the round's end hover idle
+    while flying.any():
+        deciding = np.flatnonzero(flying & (age % repeat == 0))
+        if len(deciding):
+            actions[deciding] = decide(teacher, student, data, obs, out, deciding, fly_student)
+        obs, _, terminated, truncated, info = envs.step(actions)
+        out = info["crashed"] | ~info["present"]
+        age += flying
+        done_steps += int(flying.sum())
+        bar.update(int(flying.sum()))
+        ended = flying & (terminated | truncated)
+        for w in np.flatnonzero(ended):
+            successes.append(float(info["rounded_up"][w]))
+            crashes.append(float(info["crashed"][w].sum()))
+        flying &= ~ended
+        if ended.any() and done_steps < steps:
+            seeds = [int(rng.integers(2**31)) if e else None for e in ended]
+            obs, reset_info = envs.reset(seed=seeds, options={"reset_mask": ended})
+            out[ended], age[ended], flying[ended] = ~reset_info["present"][ended], 0, True
     return {"env_steps": done_steps, "episodes": len(successes), "success": float(np.mean(successes)),
             "crashes": float(np.mean(crashes))}
+
+
+def decide(teacher: OffPolicyAgent, student: OffPolicyAgent, data: DecisionSet, obs: dict, out: np.ndarray,
+           worlds: np.ndarray, fly_student: bool) -> np.ndarray:
+    """The listed worlds' decisions, each flying drone's recorded with the teacher's label; returns the
+    actions (len(worlds), N, act_dim) of the student or, if not fly_student, the teacher. World by
+    world: a batch of other rows would change the networks' last bits, and so the flight, against one
+    world alone; and the networks cost little beside the cameras and the physics."""
+    actions = []
+    for w in worlds:
+        world_obs = {key: value[w] for key, value in obs.items()}
+        t_mean, t_log_std = teacher_label(teacher, world_obs["state"])
+        data.add(world_obs, np.flatnonzero(~out[w]), t_mean, t_log_std)
+        actions.append(student.act(world_obs, eval_mode=True) if fly_student else np.tanh(t_mean))
+    return np.stack(actions)
 
 
 def imitation_loss(student: OffPolicyAgent, obs, mean, log_std) -> torch.Tensor:
@@ -207,10 +232,11 @@ def fit(student: OffPolicyAgent, optimiser: torch.optim.Optimizer, data: Decisio
     return float(np.mean(losses[-100:]))
 
 
-def save_student(path: Path, train_cfg: TrainConfig, env, student: OffPolicyAgent, counters: dict,
+def save_student(path: Path, train_cfg: TrainConfig, spaces: tuple, student: OffPolicyAgent, counters: dict,
                  rng: np.random.Generator) -> None:
-    save_checkpoint(path, algo="sac", env_kwargs=train_cfg.env_kwargs(), obs_space=env.observation_space,
-                    act_space=env.action_space, train_config=train_cfg.to_dict(),
+    """The student as a pixel-mode SAC checkpoint; `spaces`: one world's (observation, action) spaces."""
+    save_checkpoint(path, algo="sac", env_kwargs=train_cfg.env_kwargs(), obs_space=spaces[0], act_space=spaces[1],
+                    train_config=train_cfg.to_dict(),
                     agent=student.state_dict() | {"update_debt": 0.0}, counters=counters, rng=rng_state(rng))
 
 
@@ -230,7 +256,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     """Run every round; the student is checkpointed after each (checkpoints/latest.pt), policy.pt at the end.
     `train_cfg`: the student run's own config (a staged train.py run passes its own), else the teacher's
     in pixel mode. With cfg.resume, a stage stopped in `out` goes on at its next round (dagger_state)."""
-    from swarm_mj.train import make_env, seed_everything  # swarm_mj.train imports the learners: only when run
+    from swarm_mj.train import make_envs, seed_everything  # swarm_mj.train imports the learners: only when run
 
     teacher_ckpt = load_teacher(cfg.teacher)
     train_cfg = train_cfg or student_config(teacher_ckpt, cfg)
@@ -239,17 +265,19 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     atomic_write_text(out / "config.json", json.dumps(train_cfg.to_dict(), indent=2))
     torch.set_num_threads(cfg.torch_threads)
     rng = seed_everything(cfg.seed)
-    env = make_env(train_cfg.env_id, train_cfg.env_kwargs())
-    teacher, student = build_student(teacher_ckpt, env.observation_space, env.action_space, train_cfg.torch_device())
+    # The run's worlds (train_cfg.num_worlds of them batched, or its one env), restarted by collect itself.
+    envs = make_envs(train_cfg, AutoresetMode.DISABLED)
+    spaces = obs_space, _ = envs.single_observation_space, envs.single_action_space
+    teacher, student = build_student(teacher_ckpt, *spaces, train_cfg.torch_device())
     taught = teacher_ckpt["counters"]
     if cfg.init_actor:
-        taught = start_from(student, cfg.init_actor, env.observation_space)
-    repeat, n = train_cfg.action_repeat, env.unwrapped.num_drones
-    # At most one decision per drone and env step, and a round runs its last episode to the end. The
+        taught = start_from(student, cfg.init_actor, obs_space)
+    repeat, n = train_cfg.action_repeat, obs_space["state"].shape[0]
+    # At most one decision per drone and env step, and a round runs each world's last episode to its end. The
     # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
     # space, not memory (a round of 20,000 steps fills about 200 MB at 64 x 64).
-    bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + train_cfg.env.max_steps) * n
-    data = DecisionSet(bound, per_agent_shapes(env.observation_space), student.act_dim)
+    bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + envs.num_envs * train_cfg.env.max_steps) * n
+    data = DecisionSet(bound, per_agent_shapes(obs_space), student.act_dim)
     optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.dagger.lr)
     # What the stage's rounds depend on: the policy it starts from (known by its counters, not its path,
     # which a resume may spell otherwise), the seed and the DAgger settings.
@@ -280,7 +308,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
         for r in range(len(rows), cfg.dagger.rounds):
             flown = r > 0 or cfg.init_actor is not None
             first = data.size
-            stats = collect(env, teacher, student, data, cfg.dagger.steps_per_round, repeat, flown, rng, bar)
+            stats = collect(envs, teacher, student, data, cfg.dagger.steps_per_round, repeat, flown, rng, bar)
             dagger_state.save_round(out, r, data.rows(first, data.size))
             loss = fit(student, optimiser, data, cfg.dagger.updates_per_round, cfg.dagger.batch_size, rng)
             steps += stats["env_steps"]
@@ -289,7 +317,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
             for name in ("success", "crashes", "bc_loss"):
                 writer.add_scalar(f"distill/{name}", rows[-1][name], steps)
             bar.set_postfix(round=r, flown=rows[-1]["flown_by"], success=f"{stats['success']:.2f}", loss=f"{loss:.4f}")
-            save_student(out / "checkpoints" / "latest.pt", train_cfg, env, student, counters(), rng)
+            save_student(out / "checkpoints" / "latest.pt", train_cfg, spaces, student, counters(), rng)
             dagger_state.save_progress(out, {"settings": settings, "actor": student.actor.state_dict(),
                                              "optimiser": optimiser.state_dict(), "rng": rng_state(rng), "rows": rows,
                                              "steps": steps, "wall_seconds": time.time() - start})
@@ -297,8 +325,8 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     finally:
         bar.close()
         writer.close()
-        env.close()
+        envs.close()
     write_csv(out / "distill.csv", rows, ROUND_FIELDS)  # also when a resumed stage had no round left
-    save_student(out / "policy.pt", train_cfg, env, student, counters(), rng)
+    save_student(out / "policy.pt", train_cfg, spaces, student, counters(), rng)
     dagger_state.clear(out)
     return out
