@@ -59,3 +59,15 @@ def test_a_policys_recorded_actions_replay_its_own_flight():
     envs.close()
     out = world_steps_per_second(observation, dynamics, extra, worlds=2, steps=40, policy=str(SHIPPED_STATE))
     assert out["actions"] == str(SHIPPED_STATE) and out["cost_vs_bare_physics"] > 0
+
+
+def test_dagger_flights_bench_flies_the_shipped_camera_policy_on_each_world_count():
+    from dagger_flights import Args, main
+
+    student = Path(__file__).resolve().parents[1] / "results" / "pixels_quadrotor.pt"
+    out = main(Args(student=str(student), worlds=(1, 2), steps=30, rounds=1, torch_threads=1))
+    one, two = out["results"]
+    assert (one["worlds"], two["worlds"], one["ratio_to_first"]) == (1, 2, 1.0)
+    for r in (one, two):  # every world's episode runs to its end, so a round flies at least its steps
+        assert r["env_steps_per_s"][0] > 0 and r["rounds"][0]["env_steps"] >= 30 and r["rounds"][0]["episodes"] >= r["worlds"]
+    assert two["ratio_to_first"] == round(two["env_steps_per_s"][0] / one["env_steps_per_s"][0], 2)
