@@ -150,7 +150,8 @@ def test_batched_flights_record_the_decisions_of_each_episode_flown_alone(teache
     from tqdm import tqdm
 
     teacher_ckpt = load_teacher(str(teacher_dir))
-    train_cfg = student_config(teacher_ckpt, small_distill(teacher_dir, tmp_path / "s")).replace(num_worlds=3)
+    train_cfg = student_config(teacher_ckpt, dataclasses.replace(small_distill(teacher_dir, tmp_path / "s"), num_worlds=3))
+    assert train_cfg.num_worlds == 3
     envs = make_envs(train_cfg, AutoresetMode.DISABLED)
     space = envs.single_observation_space
     teacher, student = build_student(teacher_ckpt, space, envs.single_action_space, torch.device("cpu"))
@@ -209,6 +210,12 @@ def test_a_pixel_or_missing_teacher_is_refused(teacher_dir, tmp_path):
 def test_bad_distill_settings_name_the_field(field, value, teacher_dir):
     with pytest.raises(ValueError, match=field):
         DaggerConfig(**{field: value})
+
+
+@pytest.mark.parametrize("value", [0, 2.5])
+def test_a_bad_world_count_names_the_field(value):
+    with pytest.raises(ValueError, match="num_worlds"):
+        DistillConfig(teacher="run", num_worlds=value)
 
 
 def test_more_rounds_continue_a_finished_student(teacher_dir, tmp_path):
