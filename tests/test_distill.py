@@ -159,7 +159,7 @@ def test_batched_flights_record_the_decisions_of_each_episode_flown_alone(teache
 
     def recording_reset(seed=None, options=None):
         mask = np.ones(3, bool) if options is None else options["reset_mask"]
-        seeds.extend(s for s, m in zip(seed, mask) if m)
+        seeds.extend(s for s, m in zip(seed, mask) if m and s is not None)  # None: an idle world's restart
         return reset(seed=seed, options=options)
 
     envs.reset = recording_reset

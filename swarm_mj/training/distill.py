@@ -195,10 +195,15 @@ def collect(envs, teacher: OffPolicyAgent, student: OffPolicyAgent, data: Decisi
             successes.append(float(info["rounded_up"][w]))
             crashes.append(float(info["crashed"][w].sum()))
         flying &= ~ended
-        if ended.any() and done_steps < steps:
-            seeds = [int(rng.integers(2**31)) if e else None for e in ended]
+        if ended.any() and (done_steps < steps or flying.any()):
+            # Past the round's steps an ended world restarts uncounted, on its own generator: it idles
+            # through a fresh episode (cameras every render_every steps) instead of drawing its last
+            # frame again every step until the other worlds' episodes end.
+            more = done_steps < steps
+            seeds = [int(rng.integers(2**31)) if e and more else None for e in ended]
             obs, reset_info = envs.reset(seed=seeds, options={"reset_mask": ended})
-            out[ended], age[ended], flying[ended] = ~reset_info["present"][ended], 0, True
+            if more:
+                out[ended], age[ended], flying[ended] = ~reset_info["present"][ended], 0, True
     return {"env_steps": done_steps, "episodes": len(successes), "success": float(np.mean(successes)),
             "crashes": float(np.mean(crashes))}
 
