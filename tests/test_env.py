@@ -261,6 +261,25 @@ def test_absent_drones_cameras_are_not_drawn_and_the_others_see_as_before():
     env.close()
 
 
+def test_a_crashed_drones_cameras_are_off_and_the_others_see_as_before():
+    env = make(observation="pixels", camera_size=(16, 16))
+    drones = [[-10, -5], [-12, -18], [-9, -18], [-6, -18], [-3, -18]]
+    env.reset(seed=0, options={"drones": drones, "obstacles": [[-7, -5], [-15, 5], [5, 5], [5, -10]], "target": [5, -5]})
+    push = np.zeros((5, 2), np.float32)
+    push[0] = [1, 0]
+    for _ in range(100):
+        obs, _, _, _, info = env.step(push)
+        if info["crashed"][0]:
+            break
+    assert info["crashed"][0] and not info["crashed"][1:].any()
+    assert not obs["gray"][0].any() and not obs["depth"][0].any()  # from the crash step on
+    gray, depth = env.unwrapped.batch.cameras.render(env.unwrapped.data)  # every camera drawn
+    np.testing.assert_array_equal(obs["gray"][1:], gray[1:])
+    np.testing.assert_array_equal(obs["depth"][1:], depth[1:])
+    assert depth[0].std() > 0  # drawn, it would see
+    env.close()
+
+
 def test_an_obstacle_count_mix_stands_the_drawn_number_and_the_rest_read_as_missing():
     env, plain = make(num_obstacles=4, obstacle_count_mix=(0, 2)), make(num_obstacles=4)
     standing = set()

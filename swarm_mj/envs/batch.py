@@ -205,9 +205,9 @@ class RoundUpBatch:
         if self.cameras is not None:
             obs["proprio"] = proprio_from_state(state, cfg)
             gray, depth = self.frames
-            for w in worlds[render]:  # absent drones' cameras are not drawn
-                flying = None if self.present[w].all() else self.present[w]
-                gray[w], depth[w] = self.cameras.render(sim.worlds.datas[w], flying)
+            for w in worlds[render]:  # absent and crashed drones' cameras are off: their images are 0
+                flying = self.present[w] & ~self.crashed[w]
+                gray[w], depth[w] = self.cameras.render(sim.worlds.datas[w], None if flying.all() else flying)
             obs["gray"], obs["depth"] = gray[worlds], depth[worlds]
         zeros = np.zeros(pos.shape[:-1])
         target = np.concatenate([sim.target_xy[worlds], np.full((len(worlds), 1), cfg.altitude)], axis=-1)
