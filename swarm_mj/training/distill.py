@@ -180,7 +180,7 @@ def collect(envs, teacher: OffPolicyAgent, student: OffPolicyAgent, data: Decisi
     flying = np.ones(b, bool)  # worlds whose episode counts
     out = ~info["present"]  # a drone absent this episode (swarm_size_mix) or crashed flies nothing to label
     age, done_steps, successes, crashes = np.zeros(b, np.int64), 0, [], []
-    actions = np.zeros(envs.action_space.shape, np.float32)  # worlds past the round's end hover idle
+    actions = np.zeros(envs.action_space.shape, np.float32)
     while flying.any():
         deciding = np.flatnonzero(flying & (age % repeat == 0))
         if len(deciding):
@@ -195,6 +195,7 @@ def collect(envs, teacher: OffPolicyAgent, student: OffPolicyAgent, data: Decisi
             successes.append(float(info["rounded_up"][w]))
             crashes.append(float(info["crashed"][w].sum()))
         flying &= ~ended
+        actions[ended] = 0.0  # an idle world hovers; a flying one decides afresh at its restart
         if ended.any() and (done_steps < steps or flying.any()):
             # Past the round's steps an ended world restarts uncounted, on its own generator: it idles
             # through a fresh episode (cameras every render_every steps) instead of drawing its last
