@@ -3,7 +3,9 @@ the paper's camera sizes, with a ring of 3 cameras and rendering every 4th step,
 One process, random actions (the batched cases also a trained policy's: --policies). Beside each case,
 measured in the same run, the bare-MuJoCo references of bench/references.py (physics of the env's
 model; the same frames rendered from the env's model and from a plain scene) and the case's rate as a
-fraction of each. Prints JSON.
+fraction of each. Prints JSON. A crashed drone's cameras are off, so once random actions crash drones
+the pixel cases draw fewer frames than their references do; a policy's flight (--policies) draws what
+training and evaluation draw.
 
     MUJOCO_GL=egl python bench/env_throughput.py [--steps 2000]
     MUJOCO_GL=egl python bench/env_throughput.py --batched-only --steps 20000 --worlds 16 \
