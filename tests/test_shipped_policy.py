@@ -14,7 +14,7 @@ RESULTS = Path(__file__).resolve().parents[1] / "results"
 # thread count; results/eval_pixels_quadrotor/layouts).
 ALL = ("up", "down", "left", "right")
 SHIPPED = {
-    "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ALL),  # `python train.py`, seed 0
+    "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ALL),  # `python train.py --agent.encoder-channels 32 64 64`, seed 0
 
     "state_quadrotor.pt": ("state", "quadrotor", None, ALL),  # `python train.py state`, seed 0
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3, ALL),  # camera-only asymmetric SAC from scratch
