@@ -108,17 +108,24 @@ def test_team_reward_is_sum_of_agent_rewards_which_is_sum_of_terms():
     env.close()
 
 
-@pytest.mark.parametrize("dynamics", ["point_mass", "quadrotor"])
-def test_flying_into_an_obstacle_crashes_and_freezes_the_drone(dynamics):
-    env = make(dynamics=dynamics)
+def fly_drone_0_into_an_obstacle(env):
+    """Drone 0 starts 2 m from an obstacle's surface and is pushed into it, the others hover far off;
+    returns the push and the crash step's obs and info."""
     drones = [[-10, -5], [-12, -18], [-9, -18], [-6, -18], [-3, -18]]
     env.reset(seed=0, options={"drones": drones, "obstacles": [[-7, -5], [-15, 5], [5, 5], [5, -10]], "target": [5, -5]})
     push = np.zeros((5, 2), np.float32)
     push[0] = [1, 0]
     for _ in range(100):
-        _, _, term, _, info = env.step(push)
+        obs, _, _, _, info = env.step(push)
         if info["crashed"][0]:
             break
+    return push, obs, info
+
+
+@pytest.mark.parametrize("dynamics", ["point_mass", "quadrotor"])
+def test_flying_into_an_obstacle_crashes_and_freezes_the_drone(dynamics):
+    env = make(dynamics=dynamics)
+    push, _, info = fly_drone_0_into_an_obstacle(env)
     assert info["crashed"][0] and info["crash_kind"][0] == CRASH_OBSTACLE and not info["crashed"][1:].any()
     frozen = info["positions"][0].copy()
     for _ in range(5):
@@ -263,14 +270,7 @@ def test_absent_drones_cameras_are_not_drawn_and_the_others_see_as_before():
 
 def test_a_crashed_drones_cameras_are_off_and_the_others_see_as_before():
     env = make(observation="pixels", camera_size=(16, 16))
-    drones = [[-10, -5], [-12, -18], [-9, -18], [-6, -18], [-3, -18]]
-    env.reset(seed=0, options={"drones": drones, "obstacles": [[-7, -5], [-15, 5], [5, 5], [5, -10]], "target": [5, -5]})
-    push = np.zeros((5, 2), np.float32)
-    push[0] = [1, 0]
-    for _ in range(100):
-        obs, _, _, _, info = env.step(push)
-        if info["crashed"][0]:
-            break
+    _, obs, info = fly_drone_0_into_an_obstacle(env)
     assert info["crashed"][0] and not info["crashed"][1:].any()
     assert not obs["gray"][0].any() and not obs["depth"][0].any()  # from the crash step on
     gray, depth = env.unwrapped.batch.cameras.render(env.unwrapped.data)  # every camera drawn
