@@ -272,7 +272,7 @@ def test_a_crashed_drones_cameras_are_off_and_the_others_see_as_before():
     env = make(observation="pixels", camera_size=(16, 16))
     _, obs, info = fly_drone_0_into_an_obstacle(env)
     assert info["crashed"][0] and not info["crashed"][1:].any()
-    assert not obs["gray"][0].any() and not obs["depth"][0].any()  # from the crash step on
+    assert not obs["gray"][0].any() and not obs["depth"][0].any()  # drawn every step: off from the crash step
     gray, depth = env.unwrapped.batch.cameras.render(env.unwrapped.data)  # every camera drawn
     np.testing.assert_array_equal(obs["gray"][1:], gray[1:])
     np.testing.assert_array_equal(obs["depth"][1:], depth[1:])
