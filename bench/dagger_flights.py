@@ -44,9 +44,8 @@ class Args:
     seed: int = 0
 
 
-def flights(args: Args, worlds: int):
+def flights(args: Args, ckpt: dict, worlds: int):
     """The student's env as B batched worlds, the student, a teacher of its spaces, and a decision set."""
-    ckpt = load_checkpoint(resolve_checkpoint(args.student), map_location="cpu")
     cfg = TrainConfig.from_dict(ckpt["train_config"]).replace(num_worlds=worlds, num_envs=1)
     envs = make_envs(cfg, AutoresetMode.DISABLED)
     agent_cfg = OffPolicyConfig(**ckpt["agent"]["config"])
@@ -62,7 +61,8 @@ def flights(args: Args, worlds: int):
 
 def main(args: Args) -> dict:
     torch.set_num_threads(args.torch_threads)
-    built = {b: flights(args, b) for b in args.worlds}
+    ckpt = load_checkpoint(resolve_checkpoint(args.student), map_location="cpu")
+    built = {b: flights(args, ckpt, b) for b in args.worlds}
     rng = np.random.default_rng(args.seed)
     rates = {b: [] for b in args.worlds}
     episodes = {b: [] for b in args.worlds}

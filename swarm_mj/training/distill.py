@@ -188,8 +188,9 @@ def collect(envs, teacher: OffPolicyAgent, student: OffPolicyAgent, data: Decisi
         obs, _, terminated, truncated, info = envs.step(actions)
         out = info["crashed"] | ~info["present"]
         age += flying
-        done_steps += int(flying.sum())
-        bar.update(int(flying.sum()))
+        flown = int(flying.sum())
+        done_steps += flown
+        bar.update(flown)
         ended = flying & (terminated | truncated)
         for w in np.flatnonzero(ended):
             successes.append(float(info["rounded_up"][w]))

@@ -21,7 +21,7 @@ RECIPE_AGENT = OffPolicyConfig(gamma=0.99, actor_lr=1e-3, critic_lr=1e-3, alpha_
 # Nearer training starts (evaluation stays at 16-21 m) and the neighbours' relative velocities.
 RECIPE_ENV = EnvConfig(approach_range=(4.0, 21.0), neighbour_velocities=True)
 # The camera actor's encoder at half Nature DQN's widths: its updates and the DAgger fit 1.7-2.0x faster,
-# and the preset rounds up as often (94% and 96% of 100 held-out on seeds 0 and 1; BENCHMARKS.md,
+# and the preset rounds up as often (94% and 95% of 100 held-out on seeds 0 and 1; BENCHMARKS.md,
 # "A narrower camera encoder").
 PIXELS_AGENT = dataclasses.replace(RECIPE_AGENT, encoder_channels=(16, 32, 32))
 # A ring of three 120-degree 40 x 40 cameras sees all around; a forward camera cannot see the drone
