@@ -38,7 +38,7 @@ import tyro  # noqa: E402
 from common import emit  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController  # noqa: E402
-from swarm_mj.rl.offpolicy import OffPolicyAgent, per_agent_shapes  # noqa: E402
+from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.distill import DecisionSet, save_student  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
@@ -136,7 +136,7 @@ def teach(args: Args) -> dict:
     apf = APFController(env.unwrapped, parse_gains(f"apf:{args.gains}"))
     student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
-    optimiser = torch.optim.Adam(student.actor.parameters(), lr=args.lr)
+    optimiser = adam(student.actor.parameters(), args.lr)
     # At most one decision per flying drone and env step; a round runs its last episode to the end. The
     # rows are np.zeros, whose pages are only touched as they are written.
     bound = args.rounds * (args.steps_per_round + cfg.env.max_steps) * env.unwrapped.num_drones

@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import machine  # noqa: E402
 
 from swarm_mj.rl.buffer import make_pool  # noqa: E402
-from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig  # noqa: E402
+from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, adam  # noqa: E402
 
 
 @dataclass
@@ -124,7 +124,7 @@ def measure_encoders(args: Args, device: str) -> dict:
     built = {enc: build(args, True, device, compiled=False, encoder=enc) for enc in args.encoders}
     if args.fit:  # the widths share the observation shapes, so one decision set serves them all
         data = decisions(next(iter(built.values()))[0])
-        optimisers = {enc: torch.optim.Adam(agent.actor.parameters(), lr=3e-4) for enc, (agent, *_) in built.items()}
+        optimisers = {enc: adam(agent.actor.parameters(), 3e-4) for enc, (agent, *_) in built.items()}
     rates = {enc: {"updates_per_second": [], **({"fit_updates_per_second": []} if args.fit else {})}
              for enc in args.encoders}
     for _ in range(args.rounds):

@@ -84,20 +84,23 @@ _PACKED = {2: torch.int16, 4: torch.int32, 8: torch.int64}  # a pixel's channels
 
 def random_shift(x: torch.Tensor, pad: int = 4) -> torch.Tensor:
     """DrQ augmentation: replicate-pad by `pad`, crop back at a random integer offset per image.
-    One gather of whole pixels with clamped row and column indices (clamping IS replicate padding):
-    a pixel's channels (gray+depth, 2 bytes) move as one int16, so the gather moves n h w elements
-    rather than n c h w, about 2x cheaper on CPU than gathering per channel and ~10x than grid_sample.
+    Clamped row and column indices (clamping IS replicate padding), applied as a gather of whole rows
+    and then one of columns within them: a pixel's channels (gray+depth, 2 bytes) move as one int16.
+    About 2.4x cheaper on CPU than one gather of single pixels by flat index, ~20x than grid_sample.
     Returns (n, c, h, w), channels-last in memory."""
     n, c, h, w = x.shape
     shift = torch.randint(-pad, pad + 1, (n, 2), device=x.device)
     rows = (torch.arange(h, device=x.device) + shift[:, :1]).clamp_(0, h - 1)  # (n, h)
     cols = (torch.arange(w, device=x.device) + shift[:, 1:]).clamp_(0, w - 1)  # (n, w)
-    flat = (torch.arange(n, device=x.device)[:, None, None] * (h * w) + rows[:, :, None] * w + cols[:, None, :])
     pixels = x.permute(0, 2, 3, 1).contiguous()  # (n, h, w, c): free for the encoder's channels-last stack
     packed = _PACKED.get(c * x.element_size())
+    if packed is not None:  # one integer a pixel
+        pixels = pixels.view(packed).squeeze(-1)
+    pixels = pixels[torch.arange(n, device=x.device)[:, None], rows]  # whole rows: (n, h, w[, c])
+    index = cols[:, None, :].expand(n, h, w)
     if packed is None:  # channels that do not fill one integer: gather them as a trailing axis
-        return pixels.view(n * h * w, c)[flat].permute(0, 3, 1, 2)
-    return pixels.view(packed).view(-1)[flat].unsqueeze(-1).view(x.dtype).permute(0, 3, 1, 2)
+        return pixels.gather(2, index[..., None].expand(n, h, w, c)).permute(0, 3, 1, 2)
+    return pixels.gather(2, index).unsqueeze(-1).view(x.dtype).permute(0, 3, 1, 2)
 
 
 class PixelEncoder(nn.Module):

@@ -145,8 +145,10 @@ def per_agent_shapes(obs_space: gym.spaces.Dict) -> dict[str, tuple[int, ...]]:
     return {k: tuple(s.shape[1:]) for k, s in obs_space.spaces.items()}
 
 
-def _adam(params, lr: float) -> torch.optim.Adam:
-    # Fused Adam (one kernel for all tensors) exists on CPU and CUDA in recent torch; foreach otherwise.
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam over `params` (any iterable: it is read once into a list, so the fallback sees them too).
+    Fused Adam (one kernel for all tensors) exists on CPU and CUDA in recent torch; foreach otherwise."""
+    params = list(params)
     try:
         return torch.optim.Adam(params, lr=lr, fused=True)
     except (RuntimeError, TypeError):
@@ -173,11 +175,11 @@ class OffPolicyAgent:
         self.actor_target = None if self.sac else copy.deepcopy(self.actor).requires_grad_(False)
         self.state_head = self._state_head(cfg.aux_state_weight)
         head_params = [] if self.state_head is None else list(self.state_head.parameters())
-        self.actor_opt = _adam([*self.actor.parameters(), *head_params], cfg.actor_lr)
-        self.critic_opt = _adam(self.critic.parameters(), cfg.critic_lr)
+        self.actor_opt = adam([*self.actor.parameters(), *head_params], cfg.actor_lr)
+        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr)
         if self.sac:
             self.log_alpha = torch.tensor(float(np.log(cfg.init_alpha)), device=dev, requires_grad=True)
-            self.alpha_opt = _adam([self.log_alpha], cfg.alpha_lr)
+            self.alpha_opt = adam([self.log_alpha], cfg.alpha_lr)
             self.target_entropy = -float(self.act_dim) if cfg.target_entropy is None else cfg.target_entropy
         else:
             self.log_alpha, self.alpha_opt = None, None

@@ -45,7 +45,7 @@ from swarm_mj.training.checkpoint import (
 )
 from swarm_mj.training.loop_parts import write_csv
 from swarm_mj.rl.networks import PIXEL_KEYS
-from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, per_agent_shapes
+from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, adam, per_agent_shapes
 from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 
 STUDENT_KEYS = (*PIXEL_KEYS, "proprio")
@@ -292,7 +292,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # space, not memory (a round of 20,000 steps fills about 200 MB at 64 x 64).
     bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + envs.num_envs * train_cfg.env.max_steps) * n
     data = DecisionSet(bound, per_agent_shapes(obs_space), student.act_dim)
-    optimiser = torch.optim.Adam(student.actor.parameters(), lr=cfg.dagger.lr)
+    optimiser = adam(student.actor.parameters(), cfg.dagger.lr)
     # What the stage's rounds depend on: the policy it starts from (known by its counters, not its path,
     # which a resume may spell otherwise), the seed and the DAgger settings.
     settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dataclasses.asdict(cfg.dagger)}
