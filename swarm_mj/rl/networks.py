@@ -86,7 +86,8 @@ def random_shift(x: torch.Tensor, pad: int = 4) -> torch.Tensor:
     """DrQ augmentation: replicate-pad by `pad`, crop back at a random integer offset per image.
     Clamped row and column indices (clamping IS replicate padding), applied as a gather of whole rows
     and then one of columns within them: a pixel's channels (gray+depth, 2 bytes) move as one int16.
-    About 2.4x cheaper on CPU than one gather of single pixels by flat index, ~20x than grid_sample.
+    About 2.4x cheaper on CPU than one gather of single pixels by flat index (itself ~10x cheaper than
+    grid_sample); one gather over a trailing axis of 1 would serve both branches but costs 1.4x more.
     Returns (n, c, h, w), channels-last in memory."""
     n, c, h, w = x.shape
     shift = torch.randint(-pad, pad + 1, (n, 2), device=x.device)
