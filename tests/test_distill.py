@@ -145,12 +145,12 @@ def test_imitation_lowers_the_students_error_to_the_teacher(teacher_dir, tmp_pat
 
 
 def test_batched_flights_record_the_decisions_of_each_episode_flown_alone(teacher_dir, tmp_path):
-    """DAgger over B = 3 worlds (train.py --num-worlds 3): every episode it starts, each from its own
+    """DAgger over B = 3 worlds (--dagger.num-worlds 3): every episode it starts, each from its own
     seed, gives the decisions and labels that episode gives in a single env, and each runs to its end."""
     from tqdm import tqdm
 
     teacher_ckpt = load_teacher(str(teacher_dir))
-    train_cfg = student_config(teacher_ckpt, dataclasses.replace(small_distill(teacher_dir, tmp_path / "s"), num_worlds=3))
+    train_cfg = student_config(teacher_ckpt, small_distill(teacher_dir, tmp_path / "s", num_worlds=3))
     assert train_cfg.num_worlds == 3
     envs = make_envs(train_cfg, AutoresetMode.DISABLED)
     space = envs.single_observation_space
@@ -215,7 +215,7 @@ def test_bad_distill_settings_name_the_field(field, value, teacher_dir):
 @pytest.mark.parametrize("value", [0, 2.5])
 def test_a_bad_world_count_names_the_field(value):
     with pytest.raises(ValueError, match="num_worlds"):
-        DistillConfig(teacher="run", num_worlds=value)
+        DaggerConfig(num_worlds=value)
 
 
 def test_more_rounds_continue_a_finished_student(teacher_dir, tmp_path):

@@ -1,5 +1,7 @@
 """A pixel run with a teacher stage: state teacher -> DAgger -> asymmetric SAC, as one train() call."""
 
+import dataclasses
+
 import pytest
 from configs import flat_config
 
@@ -44,6 +46,23 @@ def test_num_worlds_flies_the_teacher_and_the_dagger_rounds_on_batched_worlds(tm
     assert TrainConfig.from_dict(load_checkpoint(out / "teacher" / "policy.pt")["train_config"]).num_worlds == 3
     assert flown == [3] * DAGGER.rounds
     assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] >= DAGGER.env_steps
+
+
+def test_dagger_num_worlds_flies_only_the_rounds_on_batched_worlds(tmp_path, monkeypatch):
+    import swarm_mj.training.distill as distill
+
+    flown = []
+    collect = distill.collect
+
+    def counting(envs, *args, **kwargs):
+        flown.append(envs.num_envs)
+        return collect(envs, *args, **kwargs)
+
+    monkeypatch.setattr(distill, "collect", counting)
+    cfg = staged(tmp_path, DAGGER.env_steps)
+    out = train(cfg.replace(dagger=dataclasses.replace(DAGGER, num_worlds=3)))
+    assert TrainConfig.from_dict(load_checkpoint(out / "teacher" / "policy.pt")["train_config"]).num_worlds == 1
+    assert flown == [3] * DAGGER.rounds
 
 
 def test_an_interrupted_staged_run_resumes_without_retraining_the_teacher(tmp_path):

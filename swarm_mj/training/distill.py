@@ -70,17 +70,12 @@ class DistillConfig:
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     torch_threads: int = 2
-    num_worlds: int | None = None
-    """batched worlds the rounds fly in this process (each world's episodes are a single env's); None:
-    the teacher run's --num-worlds"""
     resume: bool = False
     """go on at the next round of a stage stopped in `out` (its rounds, student and generators are kept
     in <out>/dagger until the stage finishes); the settings must be the stopped stage's"""
 
     def __post_init__(self) -> None:
         check_positive("torch_threads", self.torch_threads, integer=True)
-        if self.num_worlds is not None:
-            check_positive("num_worlds", self.num_worlds, integer=True)
 
     def out_dir(self) -> Path:
         return Path(self.out) if self.out else Path(str(Path(self.teacher)).rstrip("/") + "_pixels")
@@ -104,8 +99,8 @@ def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
     saved = TrainConfig.from_dict(teacher["train_config"])
     return saved.replace(env=saved.env.replace(observation="pixels"), out=str(cfg.out_dir()), resume=None,
                          save_pool=False, device=cfg.device, torch_threads=cfg.torch_threads,
-                         num_worlds=cfg.num_worlds or saved.num_worlds,
-                         num_envs=saved.num_envs if cfg.num_worlds is None else 1)
+                         num_worlds=cfg.dagger.num_worlds or saved.num_worlds,
+                         num_envs=saved.num_envs if cfg.dagger.num_worlds is None else 1)
 
 
 def build_student(teacher: dict, obs_space, act_space, device: torch.device) -> tuple[OffPolicyAgent, OffPolicyAgent]:
@@ -279,8 +274,9 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     atomic_write_text(out / "config.json", json.dumps(train_cfg.to_dict(), indent=2))
     torch.set_num_threads(cfg.torch_threads)
     rng = seed_everything(cfg.seed)
-    # The run's worlds (train_cfg.num_worlds of them batched, or its one env), restarted by collect itself.
-    envs = make_envs(train_cfg.replace(num_envs=1), AutoresetMode.DISABLED)  # the rounds fly in this process
+    # The rounds' worlds (dagger.num_worlds, else the run's, batched; or one env), restarted by collect itself.
+    worlds = cfg.dagger.num_worlds or train_cfg.num_worlds
+    envs = make_envs(train_cfg.replace(num_envs=1, num_worlds=worlds), AutoresetMode.DISABLED)  # in this process
     spaces = obs_space, _ = envs.single_observation_space, envs.single_action_space
     teacher, student = build_student(teacher_ckpt, *spaces, train_cfg.torch_device())
     taught = teacher_ckpt["counters"]
@@ -295,8 +291,11 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     optimiser = adam(student.actor.parameters(), cfg.dagger.lr)
     # What the stage's rounds depend on: the policy it starts from (known by its counters, not its path,
     # which a resume may spell otherwise), the seed and the DAgger settings.
-    settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dataclasses.asdict(cfg.dagger)}
-    if envs.num_envs > 1:  # batched flights fly other episodes (a stage saved before the field still resumes)
+    # The worlds flown count as num_worlds, however they were asked for, and only when batched (a stage
+    # saved before either field still resumes).
+    dagger = {k: v for k, v in dataclasses.asdict(cfg.dagger).items() if k != "num_worlds"}
+    settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dagger}
+    if envs.num_envs > 1:  # batched flights fly other episodes
         settings["num_worlds"] = envs.num_envs
     rows, steps, elapsed = [], 0, 0.0
     progress = dagger_state.load_progress(out, settings) if cfg.resume else None

@@ -55,7 +55,9 @@ def pixels() -> TrainConfig:
     # depend on nothing the camera-only student cannot know; the cameras draw the drones as their 0.25 m
     # colliders (visible_hulls), without which a level neighbour covers no pixel of a 40 x 40 image.
     env = dataclasses.replace(RECIPE_ENV, observation="pixels", visible_neighbours=True, visible_hulls=True, **RING)
-    dagger = DaggerConfig(teacher_steps=150_000, rounds=8, updates_per_round=4_000)
+    # The teacher learns on one world (an 8-world teacher flew the near starts worse: BENCHMARKS.md); the
+    # rounds fly 8 batched worlds, each world's episodes a single env's.
+    dagger = DaggerConfig(teacher_steps=150_000, rounds=6, updates_per_round=4_000, num_worlds=8)
     return TrainConfig(env=env, agent=PIXELS_AGENT, dagger=dagger, total_steps=dagger.env_steps)
 
 
@@ -64,10 +66,11 @@ def paper() -> TrainConfig:
 
 
 PRESETS = {
-    "pixels": (pixels, "camera-only CNN actor on the quadrotor: a state teacher (150k env steps), then 8 "
-                       "DAgger rounds into a ring of three 120-degree cameras that see the drones as their "
-                       "colliders, seen by a 16 32 32 CNN; no privileged input when acting. 94% and 95% of 100 "
-                       "held-out static episodes on two seeds, 86-88 minutes on the slower (Intel Xeon) 2-core VM"),
+    "pixels": (pixels, "camera-only CNN actor on the quadrotor: a state teacher (150k env steps, one world), "
+                       "then 6 DAgger rounds flown on 8 batched worlds into a ring of three 120-degree cameras "
+                       "that see the drones as their colliders, seen by a 16 32 32 CNN; no privileged input when "
+                       "acting. 96% of 100 held-out static episodes (seed 0) in 61 minutes on the slower "
+                       "(Intel Xeon) 2-core VM"),
     "state": (state, "state SAC on the quadrotor, the 150,000-step recipe (lr 1e-3, mirror augmentation, "
                      "near starts, neighbour velocities): 96% of 100 held-out episodes (seed 0), 100% of 20 "
                      "on three seeds; about 10 minutes on a 2-core CPU"),

@@ -45,12 +45,17 @@ class DaggerConfig:
     batch_size: int = 256
     lr: float = 3e-4
     teacher_threads: int = 1  # torch threads of the state teacher (its small MLPs are faster on one)
+    num_worlds: int | None = None
+    """batched worlds the rounds fly in one process (each world's episodes are a single env's); None: the
+    run's --num-worlds (distill.py: the teacher run's). The teacher keeps the run's own."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.teacher_steps, int) or isinstance(self.teacher_steps, bool) or self.teacher_steps < 0:
             raise ValueError(f"teacher_steps={self.teacher_steps!r} is not allowed; it must be a non-negative integer")
         for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "teacher_threads"):
             check_positive(name, getattr(self, name), integer=True)
+        if self.num_worlds is not None:
+            check_positive("num_worlds", self.num_worlds, integer=True)
         check_positive("lr", self.lr)
 
     @property
