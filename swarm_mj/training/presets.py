@@ -69,8 +69,8 @@ PRESETS = {
     "pixels": (pixels, "camera-only CNN actor on the quadrotor: a state teacher (150k env steps, one world), "
                        "then 6 DAgger rounds flown on 8 batched worlds into a ring of three 120-degree cameras "
                        "that see the drones as their colliders, seen by a 16 32 32 CNN; no privileged input when "
-                       "acting. 96% of 100 held-out static episodes (seed 0) in 61 minutes on the slower "
-                       "(Intel Xeon) 2-core VM"),
+                       "acting. 96% and 91% of 100 held-out static episodes on two seeds; 57-61 minutes on the "
+                       "slower (Intel Xeon) 2-core VM"),
     "state": (state, "state SAC on the quadrotor, the 150,000-step recipe (lr 1e-3, mirror augmentation, "
                      "near starts, neighbour velocities): 96% of 100 held-out episodes (seed 0), 100% of 20 "
                      "on three seeds; about 10 minutes on a 2-core CPU"),
