@@ -31,38 +31,34 @@ def test_one_call_trains_a_teacher_distils_it_and_goes_on_with_sac(tmp_path):
     assert TrainConfig.from_dict(final["train_config"]).dagger == DAGGER
 
 
-def test_num_worlds_flies_the_teacher_and_the_dagger_rounds_on_batched_worlds(tmp_path, monkeypatch):
+@pytest.fixture
+def worlds_flown(monkeypatch) -> list[int]:
+    """The number of worlds each DAgger round flies, appended as the rounds run."""
     import swarm_mj.training.distill as distill
 
-    flown = []
-    collect = distill.collect
+    flown, collect = [], distill.collect
 
     def counting(envs, *args, **kwargs):
         flown.append(envs.num_envs)
         return collect(envs, *args, **kwargs)
 
     monkeypatch.setattr(distill, "collect", counting)
+    return flown
+
+
+def teacher_worlds(out) -> int:
+    return TrainConfig.from_dict(load_checkpoint(out / "teacher" / "policy.pt")["train_config"]).num_worlds
+
+
+def test_num_worlds_flies_the_teacher_and_the_dagger_rounds_on_batched_worlds(tmp_path, worlds_flown):
     out = train(staged(tmp_path, DAGGER.env_steps).replace(num_worlds=3))
-    assert TrainConfig.from_dict(load_checkpoint(out / "teacher" / "policy.pt")["train_config"]).num_worlds == 3
-    assert flown == [3] * DAGGER.rounds
+    assert teacher_worlds(out) == 3 and worlds_flown == [3] * DAGGER.rounds
     assert load_checkpoint(out / "policy.pt")["counters"]["env_steps"] >= DAGGER.env_steps
 
 
-def test_dagger_num_worlds_flies_only_the_rounds_on_batched_worlds(tmp_path, monkeypatch):
-    import swarm_mj.training.distill as distill
-
-    flown = []
-    collect = distill.collect
-
-    def counting(envs, *args, **kwargs):
-        flown.append(envs.num_envs)
-        return collect(envs, *args, **kwargs)
-
-    monkeypatch.setattr(distill, "collect", counting)
-    cfg = staged(tmp_path, DAGGER.env_steps)
-    out = train(cfg.replace(dagger=dataclasses.replace(DAGGER, num_worlds=3)))
-    assert TrainConfig.from_dict(load_checkpoint(out / "teacher" / "policy.pt")["train_config"]).num_worlds == 1
-    assert flown == [3] * DAGGER.rounds
+def test_dagger_num_worlds_flies_only_the_rounds_on_batched_worlds(tmp_path, worlds_flown):
+    out = train(staged(tmp_path, DAGGER.env_steps).replace(dagger=dataclasses.replace(DAGGER, num_worlds=3)))
+    assert teacher_worlds(out) == 1 and worlds_flown == [3] * DAGGER.rounds
 
 
 def test_an_interrupted_staged_run_resumes_without_retraining_the_teacher(tmp_path):
