@@ -114,6 +114,31 @@ def test_quadrotor_yaws_toward_travel(quad):
     assert np.all(np.abs(quad.positions[:, 2] - 2.0) < 0.1)
 
 
+def test_attitude_loop_levels_a_tilted_drone_and_leaves_held_drones_off(quad):
+    """The compiled inner loop at hover terms: drone 0 rolled +0.2 rad gets a roll torque back toward
+    level (rotors on +y push less), its rotors sum to mass g / cos(roll), the yaw torque turns it toward
+    its yaw reference; drone 1 is held (on = 0): all its controls and thrust are 0."""
+    ctrl_loop = quad.batch.dynamics.ctrl
+    quad.reset(SPREAD, FAR_OBSTACLES, [5.0, 5.0], np.zeros(5))
+    qpos, qvel = quad.batch.worlds.state()
+    ctrl_loop.outer(np.zeros((1, 5, 2)), np.ones((1, 5), bool), qpos, qvel)  # at rest at the altitude: hover
+    roll = 0.2
+    qpos[0, 0, 3:] = [np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0]
+    ctrl_loop.yaw_ref[0, 0] = 0.3
+    on = np.ones((1, 5))
+    on[0, 1] = 0.0
+    ctrl, thrust = np.full((1, 5, 5), np.nan), np.zeros((1, 5))
+    ctrl_loop.inner(qpos, qvel, on, ctrl, thrust)
+    rotors, yaw_torque = ctrl[0, 0, :4], ctrl[0, 0, 4]
+    rotor_y = quad.batch.worlds.index.rotor_xy[:, 1]
+    assert (rotors * rotor_y).sum() < 0.0  # roll torque sum y_i f_i < 0: back toward level
+    np.testing.assert_allclose(rotors.sum(), ctrl_loop.mass[0] * GRAVITY / np.cos(roll), rtol=1e-9)
+    assert yaw_torque > 0.0
+    np.testing.assert_array_equal(ctrl[0, 1], 0.0)
+    np.testing.assert_allclose(thrust[0], ctrl[0, :, :4].sum(axis=-1))
+    assert thrust[0, 1] == 0.0 and np.all(np.isfinite(ctrl))
+
+
 # --- contacts and crashed drones ---------------------------------------------------------------------
 @pytest.mark.parametrize("dynamics", ["quadrotor", "point_mass"])
 def test_crash_into_obstacle_and_drone(dynamics):

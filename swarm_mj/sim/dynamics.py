@@ -14,21 +14,10 @@ import numpy as np
 
 from swarm_mj.config import EnvConfig
 from swarm_mj.constants import GRAVITY
+from swarm_mj.sim.control_kernels import attitude_controls, outer_loop
 from swarm_mj.sim.worlds import Worlds
 
 TRAVEL_SPEED = 0.3  # m/s: above this the drone yaws toward its velocity; below it keeps its heading
-# The attitude loop's constants as 0-d arrays: numpy multiplies by one faster than by a Python float.
-_ONE, _TWO, _MINUS_ONE, _TINY = (np.array(v) for v in (1.0, 2.0, -1.0, 1e-9))
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _norm(v: np.ndarray) -> np.ndarray:
-    """Length over the last axis of 2; sqrt of the sum keeps every world's value bit-equal to a batch of one."""
-    return np.sqrt((v * v).sum(axis=-1))
-
 
 class PointMass:
     """The paper's kinematic model, eq. (1), written into MuJoCo kinematically.
@@ -107,83 +96,51 @@ class QuadrotorController:
         shape = (worlds.b, worlds.n)
         self.mass = phys.mass
         j = phys.inertia
-        self.k_roll, self.k_pitch = j[:, 0] * self.W_ATT ** 2, j[:, 1] * self.W_ATT ** 2  # (N,) each
-        self.d_roll, self.d_pitch = (j[:, 0] * 2.0 * self.Z_ATT * self.W_ATT, j[:, 1] * 2.0 * self.Z_ATT * self.W_ATT)
-        self.k_yaw = j[:, 2] * self.W_YAW ** 2
-        self.d_yaw = j[:, 2] * 2.0 * self.Z_YAW * self.W_YAW
+        # (6, N): k_roll, k_pitch, d_roll, d_pitch, k_yaw, d_yaw, the attitude PD's gains
+        # as attitude_controls reads them.
+        self.gains = np.stack([j[:, 0] * self.W_ATT ** 2, j[:, 1] * self.W_ATT ** 2,
+                               j[:, 0] * 2.0 * self.Z_ATT * self.W_ATT, j[:, 1] * 2.0 * self.Z_ATT * self.W_ATT,
+                               j[:, 2] * self.W_YAW ** 2, j[:, 2] * 2.0 * self.Z_YAW * self.W_YAW])
         # Mixer: rotor i at (x_i, y_i) gives thrust f_i, roll torque y_i f_i, pitch torque -x_i f_i.
         # The minimum-norm inverse of that 3x4 map splits (T, tau_x, tau_y) over the rotors.
         x, y = phys.rotor_xy[:, 0], phys.rotor_xy[:, 1]
         self.mixer_t = np.linalg.pinv(np.stack([np.ones(4), y, -x])).T  # (3,4)
         self.tan_tilt = np.tan(self.MAX_TILT)
         self.rotor_lo, self.rotor_hi = phys.rotor_range[:, 0], phys.rotor_range[:, 1]
-        self.yaw_lo, self.yaw_hi = phys.yaw_range
-        self.yaw_ref = np.zeros(shape)
+        self.yaw_lo, self.yaw_hi = (float(v) for v in phys.yaw_range)
         self.v_ref = np.zeros((*shape, 2))
-        self.accel = np.zeros((*shape, 2))  # outer-loop output: world horizontal m/s^2
-        self.up = np.full(shape, GRAVITY)  # outer-loop output: vertical specific force
-        self._ax, self._ay = np.zeros(shape), np.zeros(shape)
-        self._tilt_up, self._mass_up = self.tan_tilt * self.up, self.mass * self.up
+        # The outer loop's output, what the inner loop reads every substep: (6, B, N) rows a_x, a_y (world
+        # horizontal m/s^2), up (vertical specific force), tan(MAX_TILT) up, mass up, and the yaw reference.
+        self.terms = np.zeros((6, *shape))
+        self._ax, self._ay, self.up, self._tilt_up, self._mass_up, self.yaw_ref = self.terms  # views of its rows
+        self.up[:] = GRAVITY
+        self._tilt_up[:], self._mass_up[:] = self.tan_tilt * self.up, self.mass * self.up
+        # The altitude PD as outer_loop takes it: gravity, w^2, 2 zeta w, and the floor of `up`.
+        self._alt_terms = (GRAVITY, self.W_ALT ** 2, 2 * self.Z_ALT * self.W_ALT, 0.2 * GRAVITY)
 
     def reset(self, w: int, heading: np.ndarray) -> None:
         self.yaw_ref[w] = heading
         self.v_ref[w] = 0.0
-        self.accel[w] = 0.0
+        self._ax[w] = self._ay[w] = 0.0
         self.up[w] = GRAVITY
 
     def outer(self, accel: np.ndarray, active: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        """Once per control step (20 Hz is plenty for these slow loops): velocity reference,
-        speed guard, altitude PD and yaw reference. The inner loop runs every substep."""
-        cfg, dt = self.cfg, self.cfg.dt
-        vel = qvel[..., :2]
-        speed = _norm(vel)
-        # Reference velocity: the point mass's own update, cap included.
-        v_end = self.v_ref + accel * dt
-        v_end *= np.minimum(1.0, cfg.v_max / np.maximum(_norm(v_end), 1e-12))[..., None]
-        a_ff = (v_end - self.v_ref) / dt
-        slip = self.v_ref - vel
-        slip *= np.minimum(1.0, self.MAX_SLIP / np.maximum(_norm(slip), 1e-12))[..., None]
-        a = a_ff + self.K_VEL * slip
-        self.v_ref = np.where(active[..., None], v_end, 0.0)
-        # Guard: drop the part of a that would push the measured speed past v_max.
-        vhat = vel / np.maximum(speed, 1e-9)[..., None]
-        excess = np.maximum((a * vhat).sum(axis=-1) - self.K_SPEED * (cfg.v_max - speed), 0.0)
-        self.accel = a - excess[..., None] * vhat
-        up = GRAVITY + self.W_ALT ** 2 * (cfg.altitude - qpos[..., 2]) - 2 * self.Z_ALT * self.W_ALT * qvel[..., 2]
-        self.up = np.maximum(up, 0.2 * GRAVITY)
-        # What the inner loop reads of these every substep, computed once here.
-        self._ax, self._ay = self.accel[..., 0].copy(), self.accel[..., 1].copy()
-        self._tilt_up, self._mass_up = self.tan_tilt * self.up, self.mass * self.up
-        self.yaw_ref = np.where(speed > TRAVEL_SPEED, np.arctan2(vel[..., 1], vel[..., 0]), self.yaw_ref)
+        """Once per control step (20 Hz is plenty for these slow loops): velocity reference, speed guard,
+        altitude PD and yaw reference, into self.terms. The inner loop runs every substep. Compiled
+        (swarm_mj.sim.control_kernels.outer_loop)."""
+        cfg = self.cfg
+        outer_loop(qpos, qvel, np.asarray(accel, dtype=float), np.asarray(active, dtype=bool), cfg.dt, cfg.v_max,
+                   self.MAX_SLIP, self.K_VEL, self.K_SPEED, cfg.altitude, self._alt_terms, self.tan_tilt, TRAVEL_SPEED,
+                   self.mass, self.v_ref, self.terms)
 
-    def inner(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every substep: (B,N,4) rotor thrusts in N and (B,N) yaw torques in N m, clipped to the
-        actuator ranges, realising the outer loop's acceleration at the current attitude."""
-        # On a swarm's few drones each numpy call costs its dispatch, not its arithmetic: the quaternion
-        # and rates as contiguous (B,N) planes (one copy each) and constants as 0-d arrays make every
-        # call below cheaper than on strided views and Python floats, with the same bits.
-        w, x, y, z = qpos[..., 3:].transpose(2, 0, 1).copy()
-        rate_x, rate_y, rate_z = qvel[..., 3:].transpose(2, 0, 1).copy()
-        xx, yy = x * x, y * y
-        r_zz = _ONE - _TWO * (xx + yy)  # = cos(roll) cos(pitch)
-        roll = np.arctan2(_TWO * (w * x + y * z), r_zz)
-        pitch = np.arcsin(np.minimum(np.maximum(_TWO * (w * y - z * x), _MINUS_ONE), _ONE))
-        yaw = np.arctan2(_TWO * (w * z + x * y), _ONE - _TWO * (yy + z * z))
-        # Command in the heading frame; tilt-limited so a sustained push never tips the airframe.
-        ax, ay = self._ax, self._ay
-        c, s = np.cos(yaw), np.sin(yaw)
-        fwd, left = c * ax + s * ay, c * ay - s * ax
-        scale = np.minimum(_ONE, self._tilt_up / np.maximum(np.hypot(fwd, left), _TINY)) / self.up
-        pitch_d = np.arctan(fwd * scale)
-        roll_err = np.arctan(-left * scale * np.cos(pitch_d)) - roll  # exact for R = Rz Ry Rx
-        tau_x = self.k_roll * roll_err - self.d_roll * rate_x
-        tau_y = self.k_pitch * (pitch_d - pitch) - self.d_pitch * rate_y
-        tau_z = self.k_yaw * _wrap(self.yaw_ref - yaw) - self.d_yaw * rate_z
-        m = self.mixer_t
-        rotors = ((self._mass_up / r_zz)[..., None] * m[0] + tau_x[..., None] * m[1] + tau_y[..., None] * m[2])
-        # minimum/maximum rather than np.clip: same result, a third of the call overhead.
-        rotors = np.minimum(np.maximum(rotors, self.rotor_lo), self.rotor_hi)
-        return rotors, np.minimum(np.maximum(tau_z, self.yaw_lo), self.yaw_hi)
+    def inner(self, qpos: np.ndarray, qvel: np.ndarray, on: np.ndarray, ctrl: np.ndarray, thrust_sum: np.ndarray) -> None:
+        """Every substep: writes ctrl (B,N,5), each drone's four rotor thrusts in N and yaw torque in N m,
+        clipped to the actuator ranges and zero where `on` is 0, realising the outer loop's acceleration
+        at the current attitude; adds the rotors' sum to thrust_sum (B,N). Compiled
+        (swarm_mj.sim.control_kernels.attitude_controls)."""
+        attitude_controls(qpos, qvel, self._ax, self._ay, self._tilt_up, self.up, self._mass_up, self.yaw_ref, on,
+                          self.gains, self.mixer_t, self.rotor_lo, self.rotor_hi, self.yaw_lo, self.yaw_hi, ctrl,
+                          thrust_sum)
 
 
 class Quadrotor:
@@ -251,16 +208,14 @@ class Quadrotor:
         state = worlds.state()
         self.ctrl.outer(accel, active, *state)
         on = active.astype(float)  # a held drone's rotors are off
+        ctrl = np.empty((*active.shape, 5))  # per drone: four rotor thrusts, then the yaw torque
         for k in range(0, self.substeps, self.ctrl_every):
             if k:  # held drones are pinned after every step: the state the next substep reads
                 state = worlds.state()
-            rotors, tau_z = self.ctrl.inner(*state)
-            rotors *= on[..., None]
-            tau_z *= on
-            worlds.set_controls(rotors, tau_z)
+            self.ctrl.inner(*state, on, ctrl, thrust_sum)  # parallel rotor axes: ||sum of vectors|| = sum
+            worlds.set_controls(ctrl)
             worlds.step(self.ctrl_every)
             self._pin(pins)
-            thrust_sum += rotors.sum(axis=-1)  # parallel rotor axes: ||sum of vectors|| = sum
             touching += worlds.touching()
             ticks += 1
         worlds.pose()

@@ -64,10 +64,9 @@ class Worlds:
         return (np.concatenate(self.qpos_views).reshape(self.b, self.n, 7),
                 np.concatenate(self.qvel_views).reshape(self.b, self.n, 6))
 
-    def set_controls(self, rotors: np.ndarray, yaw_torque: np.ndarray) -> None:
-        """(B, N, 4) rotor thrusts and (B, N) yaw torques into every world's data.ctrl."""
-        ctrl = np.concatenate([rotors, yaw_torque[..., None]], axis=-1).reshape(self.b, -1)
-        for data_ctrl, row in zip(self.ctrl_views, ctrl):
+    def set_controls(self, ctrl: np.ndarray) -> None:
+        """(B, N, 5) controls, each drone's four rotor thrusts and yaw torque, into every world's data.ctrl."""
+        for data_ctrl, row in zip(self.ctrl_views, ctrl.reshape(self.b, -1)):
             data_ctrl[:] = row
 
     def step(self, nstep: int = 1) -> None:
