@@ -313,3 +313,26 @@ def test_rgb_array_render_gives_an_overview_frame():
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.std() > 1
     env.close()
+
+
+@pytest.mark.parametrize("k", [1, 3, 7])
+def test_nearest_lists_the_k_closest_unhidden_points_nearest_first_and_pads_the_rest(k):
+    """Against a stable argsort of the distances: 4 worlds of 5 origins and 6 points, some hidden, one
+    exact tie (the lower index lists first); fewer than k candidates pad with the far corner and -1."""
+    from swarm_mj.task.observations import FAR, _nearest
+
+    rng = np.random.default_rng(7)
+    origin, others = rng.uniform(-9, 9, (4, 5, 2)), rng.uniform(-9, 9, (4, 6, 2))
+    origin[0, 0], others[0, 1], others[0, 4] = (1.0, 2.0), (4.0, 6.0), (-2.0, -2.0)  # both exactly 5 m away
+    hidden = rng.random((4, 5, 6)) < 0.3
+    hidden[0, 0, [1, 4]] = False
+    offsets, index = _nearest(origin, others, k, hidden)
+    for w in range(4):
+        for i in range(5):
+            d = np.linalg.norm(others[w] - origin[w, i], axis=-1)
+            listed = [j for j in np.argsort(d, kind="stable") if not hidden[w, i, j]][:k]
+            np.testing.assert_array_equal(index[w, i, :len(listed)], listed)
+            np.testing.assert_array_equal(offsets[w, i, :len(listed)], others[w, listed] - origin[w, i])
+            assert np.all(index[w, i, len(listed):] == -1) and np.all(offsets[w, i, len(listed):] == FAR)
+    one_world = _nearest(origin[2], others[2], k)  # one world's (N, 2) and (M, 2), nothing hidden
+    assert one_world[0].shape == (5, k, 2) and np.all(one_world[1][:, :min(k, 6)] >= 0)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from swarm_mj.config import EnvConfig
@@ -53,28 +54,50 @@ def proprio_dim(cfg: EnvConfig) -> int:
 def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
     """(..., N, k, 2) offsets from each origin to its k nearest points not `hidden` ((..., N, M) bool),
-    nearest first, padded with far values, and (..., N, k) indices of those points (-1 for padding)."""
-    lead, m = origin_xy.shape[:-1], others_xy.shape[-2]
+    nearest first (a tie: the lower index first), padded with far values, and (..., N, k) indices of
+    those points (-1 for padding)."""
+    lead, n, m = origin_xy.shape[:-2], origin_xy.shape[-2], others_xy.shape[-2]
     rows = math.prod(lead)
-    out = np.full((rows, k, 2), FAR)
-    index = np.full((rows, k), -1)
-    take = min(k, m)
-    if take == 0:
-        return out.reshape(*lead, k, 2), index.reshape(*lead, k)
-    # One row per origin (every drone of every world), so plain fancy indexing picks the nearest.
-    offsets = (others_xy[..., None, :, :] - origin_xy[..., :, None, :]).reshape(rows, m, 2)
-    dist = norm(offsets)
-    if hidden is not None:
-        dist = np.where(hidden.reshape(rows, m), np.inf, dist)
-    order = np.argsort(dist, axis=-1)[:, :take]
-    row = np.arange(rows)[:, None]
-    index[:, :take], out[:, :take] = order, offsets[row, order]
-    if hidden is not None:  # a hidden point sorts last, at inf: never listed
-        found = np.isfinite(dist[row, order])
-        if not found.all():
-            index[:, :take] = np.where(found, order, -1)
-            out[:, :take] = np.where(found[..., None], out[:, :take], FAR)
-    return out.reshape(*lead, k, 2), index.reshape(*lead, k)
+    if others_xy.shape[:-2] != lead:
+        others_xy = np.broadcast_to(others_xy, (*lead, m, 2))
+    if hidden is None:
+        hidden = np.zeros((rows, n, m), bool)
+    elif hidden.shape[:-2] != lead:
+        hidden = np.broadcast_to(hidden, (*lead, n, m))
+    out, index = np.full((rows, n, k, 2), FAR), np.full((rows, n, k), -1)
+    _select_nearest(np.ascontiguousarray(origin_xy, dtype=float).reshape(rows, n, 2),
+                    np.ascontiguousarray(others_xy, dtype=float).reshape(rows, m, 2),
+                    np.ascontiguousarray(hidden).reshape(rows, n, m), out, index)
+    return out.reshape(*lead, n, k, 2), index.reshape(*lead, n, k)
+
+
+@numba.njit(cache=True, nogil=True)
+def _select_nearest(origin, others, hidden, out, index):
+    """_nearest's selection, compiled: on a swarm's few points numpy's sort and gathers cost their calls,
+    not their work. Per origin, an insertion into the k nearest so far, by the distance sqrt(dx^2 + dy^2)."""
+    rows, n, m = hidden.shape
+    k = index.shape[-1]
+    best = np.empty(k)
+    for r in range(rows):
+        for i in range(n):
+            found = 0
+            for j in range(m):
+                if hidden[r, i, j]:
+                    continue
+                dx, dy = others[r, j, 0] - origin[r, i, 0], others[r, j, 1] - origin[r, i, 1]
+                d = math.sqrt(dx * dx + dy * dy)
+                slot = found
+                while slot > 0 and best[slot - 1] > d:  # strictly farther: ties keep the lower index first
+                    slot -= 1
+                if slot >= k:
+                    continue
+                for q in range(min(found, k - 1), slot, -1):
+                    best[q] = best[q - 1]
+                    index[r, i, q] = index[r, i, q - 1]
+                    out[r, i, q, 0], out[r, i, q, 1] = out[r, i, q - 1, 0], out[r, i, q - 1, 1]
+                best[slot], index[r, i, slot] = d, j
+                out[r, i, slot, 0], out[r, i, slot, 1] = dx, dy
+                found = min(found + 1, k)
 
 
 def hidden_neighbours(cfg: EnvConfig, drone_xy: np.ndarray, yaw: np.ndarray | None) -> np.ndarray:
