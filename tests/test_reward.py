@@ -56,12 +56,28 @@ def test_total_is_sum_of_named_terms_eq11():
 def test_geometry_clearance_is_to_cylinder_surface_and_neighbour_is_centre_to_centre():
     drones = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]])
     obstacles = np.array([[0.0, -2.5], [10.0, 10.0]])
-    np.testing.assert_allclose(geometry.obstacle_clearance(drones, obstacles, 1.0), [1.5, np.hypot(3, 2.5) - 1, 5.5])
-    np.testing.assert_allclose(geometry.neighbor_distance(drones), [3.0, 3.0, 4.0])
+    g = geometry.drone_geometry(drones, np.zeros((3, 2)), np.array([0.0, 1.0]), obstacles, 1.0)
+    np.testing.assert_allclose(g["obstacle_clearance"], [1.5, np.hypot(3, 2.5) - 1, 5.5])
+    np.testing.assert_allclose(g["neighbor_distance"], [3.0, 3.0, 4.0])
+    np.testing.assert_allclose(g["distance_to_target"], [1.0, np.hypot(3, 1), 3.0])
+    lone = geometry.drone_geometry(drones[:1], np.zeros((1, 2)), np.zeros(2), np.zeros((0, 2)), 1.0)
+    assert lone["obstacle_clearance"][0] == np.inf and lone["neighbor_distance"][0] == np.inf
+
+
+def test_geometry_of_a_batch_is_each_world_s_own():
+    rng = np.random.default_rng(3)
+    xy, vel, target, obstacles = (rng.normal(size=s) for s in ((4, 5, 2), (4, 5, 2), (4, 2), (4, 3, 2)))
+    batch = geometry.drone_geometry(xy, vel, target, obstacles, 0.5)
+    for w in range(4):
+        one = geometry.drone_geometry(xy[w], vel[w], target[w], obstacles[w], 0.5)
+        for name in geometry.GEOMETRY_TERMS:
+            np.testing.assert_array_equal(batch[name][w], one[name])
+    np.testing.assert_allclose(batch["speed"], np.linalg.norm(vel, axis=-1))
 
 
 def test_heading_angle_toward_away_and_hovering():
     drones = np.zeros((3, 2))
     target = np.array([10.0, 0.0])
     vel = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-    np.testing.assert_allclose(geometry.heading_angle_deg(vel, drones, target), [0.0, 90.0, 180.0])
+    heading = geometry.drone_geometry(drones, vel, target, np.zeros((0, 2)), 1.0)["heading_deg"]
+    np.testing.assert_allclose(heading, [0.0, 90.0, 180.0])

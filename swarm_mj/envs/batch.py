@@ -186,13 +186,7 @@ class RoundUpBatch:
         """Per-drone geometry of the listed worlds' current state, shared by the reward, the tracker and info."""
         cfg, sim = self.config, self.sim
         xy, vel, target = sim.positions[worlds, :, :2], sim.velocities[worlds, :, :2], sim.target_xy[worlds]
-        return {
-            "distance_to_target": geometry.distance_to_target(xy, target),
-            "heading_deg": geometry.heading_angle_deg(vel, xy, target),
-            "obstacle_clearance": geometry.obstacle_clearance(xy, sim.obstacle_xy[worlds], cfg.obstacle_radius),
-            "neighbor_distance": geometry.neighbor_distance(xy),
-            "speed": geometry.norm(vel),
-        }
+        return geometry.drone_geometry(xy, vel, target, sim.obstacle_xy[worlds], cfg.obstacle_radius)
 
     def observe(self, worlds: np.ndarray, m: dict, rewards: np.ndarray, terms: dict, rounded_up: np.ndarray,
                 render: np.ndarray):
