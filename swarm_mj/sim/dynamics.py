@@ -1,4 +1,5 @@
-"""Two drone dynamics behind one interface, vectorised over worlds and drones with numpy.
+"""Two drone dynamics behind one interface, over every world and drone at once (numpy; the quadrotor's
+controller loops compiled, swarm_mj.sim.control_kernels).
 
 Both step B worlds of N drones (swarm_mj.sim.worlds.Worlds) at once. They take a commanded horizontal
 acceleration (B,N,2) in m/s^2 (already clipped to a_max by the caller) and an `active` mask (B,N);
@@ -78,8 +79,8 @@ class QuadrotorController:
     desired roll and pitch exactly for a ZYX attitude (tilts stay below MAX_TILT, far from gimbal
     lock), yaw tracks the direction of travel with a wrapped error. Inner loop (every substep): PD on
     the Euler errors with body rates as the derivative. Gains are natural frequencies times the model's inertia.
-    Written as flat (B, N) arithmetic over every world at once, elementwise only (no matmul), so that
-    one world of a batch computes exactly what a batch of one does.
+    Both loops are compiled scalar code over every drone of every world (swarm_mj.sim.control_kernels), so
+    one world of a batch computes exactly what a batch of one does; this class holds their constants and state.
     """
 
     K_VEL = 2.0  # 1/s: velocity-reference feedback
