@@ -19,6 +19,8 @@ SHIPPED = {
     "state_quadrotor.pt": ("state", "quadrotor", None, ALL),  # `python train.py state`, seed 0
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3, ALL),  # camera-only asymmetric SAC from scratch
     "state_ring_student.pt": ("state", "quadrotor", None, ALL),  # bench/apf_student.py --reassign, 16 rounds
+    # bench/apf_student.py --preset pixels --reassign --swarm-size-mix 3 4 5 6 8, 30 rounds: its layouts fly 8 drones
+    "state_ring_sizes_student.pt": ("state", "quadrotor", None, ALL),
 }
 
 
