@@ -17,15 +17,15 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def attitude_controls(qpos, qvel, ax, ay, tilt_up, up, mass_up, yaw_ref, on, gains, mixer_t, rotor_lo, rotor_hi,
+def attitude_controls(qpos, qvel, ax, ay, up, yaw_ref, on, tan_tilt, mass, gains, mixer_t, rotor_lo, rotor_hi,
                       yaw_lo, yaw_hi, ctrl, thrust_sum):
     """Writes ctrl (B, N, 5): four rotor thrusts (N) and the yaw torque (N m) of every drone, clipped
     to the actuator ranges and zero where `on` is 0 (a held drone), and adds the rotors' sum to
     thrust_sum (B, N).
 
     qpos (B, N, 7) position and quaternion (w x y z), qvel (B, N, 6) with body rates in 3:6; ax, ay, up,
-    tilt_up, mass_up, yaw_ref, on (B, N): the outer loop's terms; gains (6, N): k_roll, k_pitch, d_roll,
-    d_pitch, k_yaw, d_yaw; mixer_t (3, 4); rotor_lo, rotor_hi (4,)."""
+    yaw_ref (B, N): the outer loop's terms; on (B, N); tan_tilt = tan(MAX_TILT); mass (N,); gains (6, N):
+    k_roll, k_pitch, d_roll, d_pitch, k_yaw, d_yaw; mixer_t (3, 4); rotor_lo, rotor_hi (4,)."""
     b, n = ax.shape
     for i in range(b):
         for j in range(n):
@@ -38,14 +38,14 @@ def attitude_controls(qpos, qvel, ax, ay, tilt_up, up, mass_up, yaw_ref, on, gai
             # Command in the heading frame; tilt-limited so a sustained push never tips the airframe.
             c, s = math.cos(yaw), math.sin(yaw)
             fwd, left = c * ax[i, j] + s * ay[i, j], c * ay[i, j] - s * ax[i, j]
-            scale = min(1.0, tilt_up[i, j] / max(math.hypot(fwd, left), 1e-9)) / up[i, j]
+            scale = min(1.0, tan_tilt * up[i, j] / max(math.hypot(fwd, left), 1e-9)) / up[i, j]
             pitch_d = math.atan(fwd * scale)
             roll_err = math.atan(-left * scale * math.cos(pitch_d)) - roll  # exact for R = Rz Ry Rx
             tau_x = gains[0, j] * roll_err - gains[2, j] * qvel[i, j, 3]
             tau_y = gains[1, j] * (pitch_d - pitch) - gains[3, j] * qvel[i, j, 4]
             yaw_err = (yaw_ref[i, j] - yaw + np.pi) % (2.0 * np.pi) - np.pi
             tau_z = gains[4, j] * yaw_err - gains[5, j] * qvel[i, j, 5]
-            lift = mass_up[i, j] / r_zz
+            lift = mass[j] * up[i, j] / r_zz
             total = 0.0
             for k in range(4):
                 rotor = lift * mixer_t[0, k] + tau_x * mixer_t[1, k] + tau_y * mixer_t[2, k]
@@ -63,10 +63,10 @@ def _shrink(vx, vy, limit, floor):
 
 
 @numba.njit(cache=True, nogil=True)
-def outer_loop(qpos, qvel, accel, active, dt, v_max, max_slip, k_vel, k_speed, altitude, alt_terms, tan_tilt, travel,
-               mass, v_ref, out):
+def outer_loop(qpos, qvel, accel, active, dt, v_max, max_slip, k_vel, k_speed, altitude, alt_terms, travel, v_ref,
+               out):
     """One control step of the outer loop for every drone: updates v_ref (B, N, 2) and writes
-    out (6, B, N) = (a_x, a_y, up, tan_tilt * up, mass * up, yaw_ref), yaw_ref updated in place.
+    out (4, B, N) = (a_x, a_y, up, yaw_ref), yaw_ref updated in place.
 
     accel (B, N, 2) is the command, active (B, N) bool; alt_terms = (gravity, w^2, 2 zeta w, floor) of
     the altitude PD, up = max(gravity + w^2 (altitude - z) - 2 zeta w v_z, floor)."""
@@ -91,6 +91,6 @@ def outer_loop(qpos, qvel, accel, active, dt, v_max, max_slip, k_vel, k_speed, a
             excess = max((ax * hx + ay * hy) - k_speed * (v_max - speed), 0.0)
             up = max(gravity + w2 * (altitude - qpos[i, j, 2]) - damping * qvel[i, j, 2], floor)
             out[0, i, j], out[1, i, j] = ax - excess * hx, ay - excess * hy
-            out[2, i, j], out[3, i, j], out[4, i, j] = up, tan_tilt * up, mass[j] * up
+            out[2, i, j] = up
             if speed > travel:
-                out[5, i, j] = math.atan2(vy, vx)
+                out[3, i, j] = math.atan2(vy, vx)

@@ -110,12 +110,11 @@ class QuadrotorController:
         self.rotor_lo, self.rotor_hi = phys.rotor_range[:, 0], phys.rotor_range[:, 1]
         self.yaw_lo, self.yaw_hi = (float(v) for v in phys.yaw_range)
         self.v_ref = np.zeros((*shape, 2))
-        # The outer loop's output, what the inner loop reads every substep: (6, B, N) rows a_x, a_y (world
-        # horizontal m/s^2), up (vertical specific force), tan(MAX_TILT) up, mass up, and the yaw reference.
-        self.terms = np.zeros((6, *shape))
-        self._ax, self._ay, self.up, self._tilt_up, self._mass_up, self.yaw_ref = self.terms  # views of its rows
+        # The outer loop's output, what the inner loop reads every substep: (4, B, N) rows a_x, a_y (world
+        # horizontal m/s^2), up (vertical specific force) and the yaw reference.
+        self.terms = np.zeros((4, *shape))
+        self._ax, self._ay, self.up, self.yaw_ref = self.terms  # views of its rows
         self.up[:] = GRAVITY
-        self._tilt_up[:], self._mass_up[:] = self.tan_tilt * self.up, self.mass * self.up
         # The altitude PD as outer_loop takes it: gravity, w^2, 2 zeta w, and the floor of `up`.
         self._alt_terms = (GRAVITY, self.W_ALT ** 2, 2 * self.Z_ALT * self.W_ALT, 0.2 * GRAVITY)
 
@@ -131,15 +130,15 @@ class QuadrotorController:
         (swarm_mj.sim.control_kernels.outer_loop)."""
         cfg = self.cfg
         outer_loop(qpos, qvel, np.asarray(accel, dtype=float), np.asarray(active, dtype=bool), cfg.dt, cfg.v_max,
-                   self.MAX_SLIP, self.K_VEL, self.K_SPEED, cfg.altitude, self._alt_terms, self.tan_tilt, TRAVEL_SPEED,
-                   self.mass, self.v_ref, self.terms)
+                   self.MAX_SLIP, self.K_VEL, self.K_SPEED, cfg.altitude, self._alt_terms, TRAVEL_SPEED, self.v_ref,
+                   self.terms)
 
     def inner(self, qpos: np.ndarray, qvel: np.ndarray, on: np.ndarray, ctrl: np.ndarray, thrust_sum: np.ndarray) -> None:
         """Every substep: writes ctrl (B,N,5), each drone's four rotor thrusts in N and yaw torque in N m,
         clipped to the actuator ranges and zero where `on` is 0, realising the outer loop's acceleration
         at the current attitude; adds the rotors' sum to thrust_sum (B,N). Compiled
         (swarm_mj.sim.control_kernels.attitude_controls)."""
-        attitude_controls(qpos, qvel, self._ax, self._ay, self._tilt_up, self.up, self._mass_up, self.yaw_ref, on,
+        attitude_controls(qpos, qvel, self._ax, self._ay, self.up, self.yaw_ref, on, self.tan_tilt, self.mass,
                           self.gains, self.mixer_t, self.rotor_lo, self.rotor_hi, self.yaw_lo, self.yaw_hi, ctrl,
                           thrust_sum)
 
