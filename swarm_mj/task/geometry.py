@@ -34,14 +34,15 @@ def drone_geometry(drone_xy: np.ndarray, velocity_xy: np.ndarray, target_xy: np.
     lead, n, m = drone_xy.shape[:-2], drone_xy.shape[-2], obstacle_xy.shape[-2]
     rows = math.prod(lead)
     out = np.empty((len(GEOMETRY_TERMS), rows, n))
-    _drone_geometry(_rows(drone_xy, lead, n, rows), _rows(velocity_xy, lead, n, rows),
-                    _rows(target_xy[..., None, :], lead, 1, rows), _rows(obstacle_xy, lead, m, rows),
+    _drone_geometry(as_rows(drone_xy, lead, n, rows), as_rows(velocity_xy, lead, n, rows),
+                    as_rows(target_xy[..., None, :], lead, 1, rows), as_rows(obstacle_xy, lead, m, rows),
                     float(obstacle_radius), out)
     return {name: value.reshape(*lead, n) for name, value in zip(GEOMETRY_TERMS, out)}
 
 
-def _rows(points: np.ndarray, lead: tuple, k: int, rows: int) -> np.ndarray:
-    """(rows, k, 2) contiguous float64 of (..., k, 2) points broadcast to the drones' leading axes."""
+def as_rows(points: np.ndarray, lead: tuple, k: int, rows: int) -> np.ndarray:
+    """(rows, k, 2) contiguous float64 of (..., k, 2) points broadcast to the drones' leading axes `lead`
+    (rows = their product): the layout the compiled kernels read."""
     if points.shape[:-2] != lead:
         points = np.broadcast_to(points, (*lead, k, 2))
     return np.ascontiguousarray(points, dtype=float).reshape(rows, k, 2)

@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from swarm_mj.config import EnvConfig
-from swarm_mj.task.geometry import norm
+from swarm_mj.task.geometry import as_rows, norm
 
 STATE_DIM = 18
 PROPRIO_DIM = 8
@@ -58,15 +58,12 @@ def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.nd
     those points (-1 for padding)."""
     lead, n, m = origin_xy.shape[:-2], origin_xy.shape[-2], others_xy.shape[-2]
     rows = math.prod(lead)
-    if others_xy.shape[:-2] != lead:
-        others_xy = np.broadcast_to(others_xy, (*lead, m, 2))
     if hidden is None:
         hidden = np.zeros((rows, n, m), bool)
     elif hidden.shape[:-2] != lead:
         hidden = np.broadcast_to(hidden, (*lead, n, m))
     out, index = np.full((rows, n, k, 2), FAR), np.full((rows, n, k), -1)
-    _select_nearest(np.ascontiguousarray(origin_xy, dtype=float).reshape(rows, n, 2),
-                    np.ascontiguousarray(others_xy, dtype=float).reshape(rows, m, 2),
+    _select_nearest(as_rows(origin_xy, lead, n, rows), as_rows(others_xy, lead, m, rows),
                     np.ascontiguousarray(hidden).reshape(rows, n, m), out, index)
     return out.reshape(*lead, n, k, 2), index.reshape(*lead, n, k)
 
