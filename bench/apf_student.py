@@ -15,6 +15,8 @@ Prints JSON (one row per round).
     MUJOCO_GL=egl python bench/apf_student.py --reassign --rounds 16 --updates-per-round 12000 --out runs/apf_student
     MUJOCO_GL=egl python bench/apf_student.py --reassign --scenarios static dynamic --out runs/apf_student_mix
     MUJOCO_GL=egl python bench/apf_student.py --reassign --swarm-size-mix 3 4 5 6 8 --out runs/apf_student_sizes
+    MUJOCO_GL=egl python bench/apf_student.py --reassign --swarm-size-mix 3 4 5 6 8 8 --obstacle-count-mix 0 2 4 6 8 \
+        --init runs/apf_student_sizes --out runs/apf_student_fields
     MUJOCO_GL=egl python evaluate.py runs/apf_student --episodes 100 --seed 160000 --scenario static
 """
 
@@ -40,6 +42,7 @@ from common import emit  # noqa: E402
 from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
+from swarm_mj.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from swarm_mj.training.distill import DecisionSet, save_student  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 
@@ -63,12 +66,26 @@ class Args:
     swarm_size_mix: tuple[int, ...] = ()
     """swarm sizes for each episode to draw one of (EnvConfig.swarm_size_mix), e.g. 3 4 5 6 8: the env then
     holds the largest, the others sit out; the APF rings the drones that fly. Empty: the preset's swarm"""
+    obstacle_count_mix: tuple[int, ...] = ()
+    """obstacle counts for each episode to draw one of (EnvConfig.obstacle_count_mix), e.g. 0 2 4 6 8: the env
+    then holds the largest, the rest parked outside the field. Empty: the preset's obstacles"""
+    init: str | None = None
+    """a student (its run directory or .pt) to start from: every round is then flown by it, none by the APF"""
     reassign: bool = False
     """label with slots assigned afresh at every decision, from where the drones are then, instead of once
     at the episode's start: the labels become a function of the present state, which is all a memoryless
     student knows (the APF flying round 0 reassigns too)"""
     seed: int = 0
     out: str = "runs/apf_student"
+
+
+def start_from_student(student: OffPolicyAgent, path: str, obs_space) -> None:
+    """Load an earlier student's actor; refused unless it read the same observation shapes."""
+    ckpt = load_checkpoint(resolve_checkpoint(path))
+    shapes = {k: list(s.shape) for k, s in obs_space.spaces.items()}
+    if ckpt["obs_shapes"] != shapes:
+        raise SystemExit(f"--init {path}: its observation shapes {ckpt['obs_shapes']} are not this env's {shapes}")
+    student.actor.load_state_dict(ckpt["agent"]["actor"])
 
 
 def fly(env, apf: APFController, student: OffPolicyAgent, data: DecisionSet, steps: int, repeat: int,
@@ -126,6 +143,9 @@ def teach(args: Args) -> dict:
     # cannot see): a camera preset's teacher stage does not apply to it.
     sizes = tuple(args.swarm_size_mix)
     swarm = dict(num_drones=max(sizes), swarm_size_mix=sizes) if sizes else {}
+    counts = tuple(args.obstacle_count_mix)
+    if counts:
+        swarm |= dict(num_obstacles=max(counts), obstacle_count_mix=counts)
     cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix, **swarm),
                       dagger=dataclasses.replace(cfg.dagger, teacher_steps=0), total_steps=args.rounds * args.steps_per_round,
                       out=args.out, seed=args.seed)
@@ -136,6 +156,8 @@ def teach(args: Args) -> dict:
     apf = APFController(env.unwrapped, parse_gains(f"apf:{args.gains}"))
     student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
+    if args.init:
+        start_from_student(student, args.init, env.observation_space)
     optimiser = adam(student.actor.parameters(), args.lr)
     # At most one decision per flying drone and env step; a round runs its last episode to the end. The
     # rows are np.zeros, whose pages are only touched as they are written.
@@ -144,13 +166,15 @@ def teach(args: Args) -> dict:
                        keys=("state",), labels=("action",))
     rows, steps, start = [], 0, time.time()
     for r in range(args.rounds):
-        stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, r > 0, args.reassign, rng)
-        if r == 0:  # the yardstick for what fitting gained: the untrained actor on the APF's decisions
+        by_student = r > 0 or args.init is not None
+        stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, by_student, args.reassign, rng)
+        if r == 0:  # the yardstick for what fitting gained: the untrained (or --init) actor on the first labels
             with torch.no_grad():
-                stats["untrained_loss"] = round(bc_loss(student, *data.sample(np.arange(data.size), student.device)).item(), 5)
+                key = "untrained_loss" if args.init is None else "init_loss"
+                stats[key] = round(bc_loss(student, *data.sample(np.arange(data.size), student.device)).item(), 5)
         loss = fit(student, optimiser, data, args.updates_per_round, args.batch_size, rng)
         steps += stats["env_steps"]
-        rows.append({"round": r, "flown_by": "student" if r else "apf", **stats, "decisions": data.size,
+        rows.append({"round": r, "flown_by": "student" if by_student else "apf", **stats, "decisions": data.size,
                      "bc_loss": round(loss, 5), "wall_seconds": round(time.time() - start, 1)})
         print(json.dumps(rows[-1]), flush=True)
         counters = {"env_steps": steps, "episodes": 0, "wall_seconds": time.time() - start}
@@ -158,6 +182,7 @@ def teach(args: Args) -> dict:
     save_student(out / "policy.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
     env.close()
     return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
+            "obstacle_count_mix": list(counts), "init": args.init,
             "reassign": args.reassign,
             "preset": args.preset, "seed": args.seed,
             "updates_per_round": args.updates_per_round, "rounds": rows,

@@ -66,3 +66,33 @@ def test_a_student_of_the_pixels_presets_env_is_a_teacher_for_its_cameras(tmp_pa
     env = student_config(teacher, DistillConfig(teacher=str(tmp_path / "student"))).env
     # The student read only the neighbours the ring of cameras can see, and its cameras are the preset's.
     assert env.observation == "pixels" and env.visible_neighbours and env.num_cameras == 3
+
+
+def test_a_student_goes_on_from_an_earlier_one(tmp_path):
+    """--init loads an earlier student's actor, so every round is flown by it (none by the APF): at a
+    vanishing learning rate the saved actor is the earlier one."""
+    import torch
+
+    teach(Args(rounds=1, steps_per_round=200, updates_per_round=50, out=str(tmp_path / "first")))
+    result = teach(Args(rounds=1, steps_per_round=200, updates_per_round=1, lr=1e-12, seed=1,
+                        init=str(tmp_path / "first"), out=str(tmp_path / "next")))
+    (round_0,) = result["rounds"]
+    assert round_0["flown_by"] == "student" and "init_loss" in round_0
+    first, after = (load_checkpoint(tmp_path / name / "policy.pt")["agent"]["actor"] for name in ("first", "next"))
+    assert all(torch.allclose(first[k], after[k], atol=1e-6) for k in first)
+
+
+def test_an_obstacle_count_mix_gives_the_env_the_largest_count_and_is_kept_in_the_policy(tmp_path):
+    result = teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, obstacle_count_mix=(0, 6),
+                        out=str(tmp_path / "student")))
+    env = load_checkpoint(tmp_path / "student" / "policy.pt")["env_kwargs"]
+    assert result["obstacle_count_mix"] == [0, 6]
+    assert env["num_obstacles"] == 6 and tuple(env["obstacle_count_mix"]) == (0, 6)
+
+
+def test_init_refuses_a_student_of_other_observations(tmp_path):
+    teach(Args(preset="pixels", rounds=1, steps_per_round=100, updates_per_round=1, swarm_size_mix=(3, 6),
+               out=str(tmp_path / "six")))
+    with pytest.raises(SystemExit, match="observation shapes"):
+        teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, init=str(tmp_path / "six"),
+                   out=str(tmp_path / "five")))
