@@ -37,7 +37,9 @@ class Args:
     policy: tyro.conf.Positional[str]
     episodes: int = 100
     seed: int = 70_000  # first episode seed; use seeds the policy never trained or was tuned on
-    drones: tuple[int, ...] = (3, 4, 5, 6, 8)  # with the trained number of obstacles
+    drones: tuple[int, ...] = (3, 4, 5, 6, 8)  # with size_obstacles obstacles
+    size_obstacles: int | None = None  # obstacles in the swarm-size cases; None: the trained number (a policy
+    # trained on an obstacle_count_mix was trained with num_obstacles, the largest: fly it at 4, the paper's)
     obstacles: tuple[int, ...] = (0, 2, 6, 8)  # with field_drones drones
     field_drones: int | None = None  # drones in the obstacle cases; None: the trained number (a policy
     # trained on a swarm_size_mix was trained with num_drones, the largest: fly it at 5, the paper's, instead)
@@ -46,7 +48,9 @@ class Args:
 
 def cases(args: Args) -> list[tuple[str, list[str]]]:
     """(name, extra evaluate.py flags) for each swarm size, then each field."""
-    sizes = [(f"drones_{n}", ["--num-drones", str(n)]) for n in args.drones]
+    field = [] if args.size_obstacles is None else ["--num-obstacles", str(args.size_obstacles)]
+    sizes = [(f"drones_{n}{'' if args.size_obstacles is None else f'_obstacles_{args.size_obstacles}'}",
+              ["--num-drones", str(n), *field]) for n in args.drones]
     swarm = [] if args.field_drones is None else ["--num-drones", str(args.field_drones)]
     tag = "" if args.field_drones is None else f"_drones_{args.field_drones}"
     fields = [(f"obstacles_{m}{tag}", ["--num-obstacles", str(m), *swarm]) for m in args.obstacles]

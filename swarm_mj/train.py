@@ -12,6 +12,7 @@ import contextlib
 import functools
 import json
 import random
+import shutil
 import signal
 import threading
 import time
@@ -24,8 +25,8 @@ from gymnasium.vector import AutoresetMode
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from swarm_mj.training.checkpoint import (ActionHold, atomic_write_text, check_compatible, load_checkpoint, rng_state,
-                                          save_checkpoint, set_rng_state)
+from swarm_mj.training.checkpoint import (ActionHold, atomic_write, atomic_write_text, check_compatible, load_checkpoint,
+                                          rng_state, save_checkpoint, set_rng_state)
 from swarm_mj.training.learners import build_learner
 # Re-exported: bench/time_to_success.py imports read_metrics from here.
 from swarm_mj.training.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, Schedule, load_arrays,  # noqa: F401
@@ -33,8 +34,8 @@ from swarm_mj.training.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, Ep
 from swarm_mj.training.train_config import TrainConfig
 
 # A resume may change these.
-RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "num_worlds", "save_pool", "resume", "out", "workers", "ray_address",
-                  "push_every", "worker_steps")
+RUNTIME_FIELDS = ("total_steps", "device", "num_envs", "num_worlds", "save_pool", "keep_checkpoints", "resume", "out",
+                  "workers", "ray_address", "push_every", "worker_steps")
 
 
 # ---- construction ---------------------------------------------------------------------------------
@@ -107,7 +108,10 @@ def restore(out: Path, cfg: TrainConfig, envs, learner, np_rng, device: torch.de
 
 
 def save_all(out: Path, cfg: TrainConfig, envs, learner, counters: Counters, np_rng, rows: list[dict]) -> None:
-    checkpoint(out / "checkpoints" / "latest.pt", cfg, envs, learner, counters, np_rng)
+    latest = out / "checkpoints" / "latest.pt"
+    checkpoint(latest, cfg, envs, learner, counters, np_rng)
+    if cfg.keep_checkpoints:
+        atomic_write(latest.with_name(f"step_{counters.env_steps}.pt"), lambda tmp: shutil.copyfile(latest, tmp))
     pool = learner.pool_state() if cfg.save_pool else None
     if pool is not None:
         save_arrays(out / "checkpoints" / "pool.npz", pool)

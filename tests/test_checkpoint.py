@@ -146,6 +146,18 @@ def test_train_writes_outputs_and_resume_continues_counters(tmp_path):
     assert load_policy(out).act({"state": np.zeros((N, 18), np.float32)}).shape == (N, 2)
 
 
+def test_keep_checkpoints_keeps_each_one_by_its_env_steps(tmp_path):
+    out = train(small_config(tmp_path, keep_checkpoints=True))
+    kept = sorted((out / "checkpoints").glob("step_*.pt"))
+    assert [p.name for p in kept] == ["step_100.pt", "step_200.pt"]
+    early, last = (load_checkpoint(p) for p in kept)
+    assert early["counters"]["env_steps"] == 100 and last["counters"]["env_steps"] == 200
+    assert early["agent"]["num_updates"] < last["agent"]["num_updates"]
+    latest = load_checkpoint(out / "checkpoints" / "latest.pt")
+    assert latest["agent"]["num_updates"] == last["agent"]["num_updates"]
+    assert not list((train(small_config(tmp_path, out=str(tmp_path / "plain"))) / "checkpoints").glob("step_*"))
+
+
 def test_resume_without_pool_refills_before_updating(tmp_path):
     out = train(small_config(tmp_path))
     updates = load_checkpoint(out / "checkpoints" / "latest.pt")["agent"]["num_updates"]
@@ -161,6 +173,7 @@ def test_bad_config_values_and_cli_flags_raise():
                        (dict(pool_size=10), "pool_size"), (dict(camera_size=(2, 2)), "camera_size"),
                        (dict(action_repeat=0), "action_repeat"), (dict(n_step=1.5), "n_step"),
                        (dict(render_every=3), "render_every=3"), (dict(save_pool="no"), "save_pool='no'"),
+                       (dict(keep_checkpoints=1), "keep_checkpoints=1"),
                        (dict(augment=1), "augment=1"), (dict(critic_layer_norm="yes"), "critic_layer_norm"),
                        (dict(camera_fovy_deg=0.0), "camera_fovy_deg=0.0"),
                        (dict(encoder_channels=(16, 32)), "encoder_channels=\\(16, 32\\)")):

@@ -217,7 +217,7 @@ def test_every_policy_is_judged_from_the_default_start_distance_and_episode_limi
     assert "swarm_size_mix" not in kw and "obstacle_count_mix" not in kw  # every drone flies, every obstacle stands
 
 
-def test_swarm_sizes_bench_flies_its_obstacle_cases_at_the_swarm_size_asked_for():
+def test_swarm_sizes_bench_flies_its_cases_at_the_swarm_size_and_field_asked_for():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
     from swarm_sizes import Args, cases
 
@@ -226,3 +226,30 @@ def test_swarm_sizes_bench_flies_its_obstacle_cases_at_the_swarm_size_asked_for(
     five = dict(cases(Args("run", drones=(), obstacles=(0, 8), field_drones=5)))
     assert five == {"obstacles_0_drones_5": ["--num-obstacles", "0", "--num-drones", "5"],
                     "obstacles_8_drones_5": ["--num-obstacles", "8", "--num-drones", "5"]}
+    four = dict(cases(Args("run", drones=(3, 8), obstacles=(), size_obstacles=4)))
+    assert four == {"drones_3_obstacles_4": ["--num-drones", "3", "--num-obstacles", "4"],
+                    "drones_8_obstacles_4": ["--num-drones", "8", "--num-obstacles", "4"]}
+
+
+def test_checkpoint_curve_flies_each_kept_checkpoint_on_the_same_held_out_episodes(tmp_path):
+    from configs import flat_config
+
+    from swarm_mj.train import train
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from checkpoint_curve import Args, main
+
+    run = train(flat_config(obs="state", dynamics="point_mass", num_obstacles=0, max_steps=50, total_steps=200,
+                            learning_starts=60, batch_size=32, checkpoint_every=100, keep_checkpoints=True,
+                            torch_threads=1, out=str(tmp_path / "run")))
+    result = main(Args(str(run), episodes=2, seed=5))
+    rows = result["checkpoints"]
+    assert [r["env_steps"] for r in rows] == [100, 200] and all(r["episodes"] == 2 for r in rows)
+    assert rows[0]["train_wall_seconds"] <= rows[1]["train_wall_seconds"]
+    reports = [json.loads((run / "checkpoint_curve" / f"step_{s}" / "report.json").read_text()) for s in (100, 200)]
+    assert all(r["meta"]["seed"] == 5 for r in reports)
+    assert "| 200 |" in (run / "checkpoint_curve" / "table.md").read_text()
+    with pytest.raises(SystemExit, match=r"steps=\[150\] were not kept; kept: \[100, 200\]"):
+        main(Args(str(run), steps=(150,)))
+    with pytest.raises(SystemExit, match="no step_"):
+        main(Args(str(tmp_path), steps=()))

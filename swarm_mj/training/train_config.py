@@ -91,6 +91,9 @@ class TrainConfig:
     """worlds stepped together in this process by the batched vector env (swarm_mj.envs.vector), arrays
     over all of them at once: the cheap way to fly many episodes on one core. With workers, each has its own."""
     save_pool: bool = False  # also checkpoint the experience pool (so a resume need not refill it)
+    keep_checkpoints: bool = False
+    """also keep every checkpoint as checkpoints/step_<env steps>.pt (latest.pt is overwritten), so each
+    can be evaluated on held-out episodes afterwards (bench/checkpoint_curve.py)"""
     env_id: str = "swarm_mj/RoundUp-v0"
     checkpoint_every: int = 10_000  # env steps
     eval_every: int = 0  # env steps between deterministic evaluations; 0: none
@@ -129,8 +132,9 @@ class TrainConfig:
             raise ValueError(f"workers={self.workers!r} is not allowed with algo={self.algo!r}, pool={self.pool!r}; "
                              "rollout workers feed the shared pool of sac or ddpg (use 0: PPO and per-drone pools "
                              "train in-process)")
-        if not isinstance(self.save_pool, bool):
-            raise ValueError(f"save_pool={self.save_pool!r} is not allowed; it must be true or false")
+        for name in ("save_pool", "keep_checkpoints"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device='cuda' is not allowed here: torch sees no CUDA device; use auto or cpu")
         if self.algo == "ppo":
