@@ -451,3 +451,20 @@ def test_overview_frame(point):
     finally:
         overview.close()
     assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8 and frame.std() > 0
+
+
+def test_the_kernels_compile_in_memory_where_numba_has_no_cache_directory():
+    """With no cache locator that can write (a read-only install, no writable home, no NUMBA_CACHE_DIR),
+    importing the env still works: the kernels compile in memory, with one warning naming NUMBA_CACHE_DIR."""
+    import subprocess
+    import sys
+
+    script = ("import warnings; warnings.simplefilter('always')\n"
+              "import gymnasium as gym, swarm_mj\n"
+              "env = gym.make('swarm_mj/RoundUp-v0'); env.reset(seed=0)\n"
+              "env.step(env.action_space.sample()); print('stepped')\n")
+    env = dict(os.environ, NUMBA_CACHE_LOCATOR_CLASSES="ZipCacheLocator")  # a locator that never applies here
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "stepped" in proc.stdout
+    assert proc.stderr.count("NUMBA_CACHE_DIR") == 1

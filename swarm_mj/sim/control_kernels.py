@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from swarm_mj.jit import kernel
 
-@numba.njit(cache=True, nogil=True)
+
+@kernel
 def attitude_controls(qpos, qvel, ax, ay, up, yaw_ref, on, tan_tilt, mass, gains, mixer_t, rotor_lo, rotor_hi,
                       yaw_lo, yaw_hi, ctrl, thrust_sum):
     """Writes ctrl (B, N, 5): four rotor thrusts (N) and the yaw torque (N m) of every drone, clipped
@@ -56,13 +57,13 @@ def attitude_controls(qpos, qvel, ax, ay, up, yaw_ref, on, tan_tilt, mass, gains
             thrust_sum[i, j] += total
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _shrink(vx, vy, limit, floor):
     """The factor min(1, limit / max(|v|, floor)) that caps a 2-vector's length at `limit`."""
     return min(1.0, limit / max(math.sqrt(vx * vx + vy * vy), floor))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def outer_loop(qpos, qvel, accel, active, dt, v_max, max_slip, k_vel, k_speed, altitude, alt_terms, travel, v_ref,
                out):
     """One control step of the outer loop for every drone: updates v_ref (B, N, 2) and writes

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from swarm_mj.jit import kernel
 
 # Below this speed the direction of travel is undefined; such a drone counts as not heading to the target.
 MIN_HEADING_SPEED = 0.05
@@ -48,7 +49,7 @@ def as_rows(points: np.ndarray, lead: tuple, k: int, rows: int) -> np.ndarray:
     return np.ascontiguousarray(points, dtype=float).reshape(rows, k, 2)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _drone_geometry(xy, vel, target, obstacles, radius, out):
     """drone_geometry's terms, in numpy's order of operations (lengths as sqrt(dx^2 + dy^2))."""
     rows, n = xy.shape[0], xy.shape[1]

@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from swarm_mj.config import EnvConfig
+from swarm_mj.jit import kernel
 from swarm_mj.task.geometry import as_rows, norm
 
 STATE_DIM = 18
@@ -68,7 +68,7 @@ def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.nd
     return out.reshape(*lead, n, k, 2), index.reshape(*lead, n, k)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _select_nearest(origin, others, hidden, out, index):
     """_nearest's selection, compiled: on a swarm's few points numpy's sort and gathers cost their calls,
     not their work. Per origin, an insertion into the k nearest so far, by the distance sqrt(dx^2 + dy^2)."""
