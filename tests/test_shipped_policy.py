@@ -21,14 +21,21 @@ SHIPPED = {
     "state_ring_student.pt": ("state", "quadrotor", None, ALL),  # bench/apf_student.py --reassign, 16 rounds
     # bench/apf_student.py --preset pixels --reassign --swarm-size-mix 3 4 5 6 8, 30 rounds: its layouts fly 8 drones
     "state_ring_sizes_student.pt": ("state", "quadrotor", None, ALL),
+    # its camera student, then 6 rounds on a mix of obstacle counts too (BENCHMARKS.md, "A mix of obstacle
+    # counts too"): with five drones among the layouts' 4 obstacles it rounds up two of the four
+    "pixels_sizes_fields.pt": ("pixels", "quadrotor", 3, ("up", "down")),
 }
+# The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
+FLOWN = {"pixels_sizes_fields.pt": {"num_drones": 5, "num_obstacles": 4}}
 
 
 @pytest.fixture(scope="module", params=sorted(SHIPPED))
 def shipped(request):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the same sums whatever ran before and whatever the machine's cores
-    yield request.param, ev.resolve_policy(str(RESULTS / request.param))
+    spec = ev.resolve_policy(str(RESULTS / request.param))
+    spec.env_kwargs = spec.env_kwargs | FLOWN.get(request.param, {})
+    yield request.param, spec
     torch.set_num_threads(threads)
 
 
