@@ -44,11 +44,13 @@ from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa
 from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
 from swarm_mj.training.distill import DecisionSet, save_student  # noqa: E402
+from swarm_mj.training.loop_parts import load_arrays, save_arrays  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 
 RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1"
 LOG_STD = -1.5  # what the student's log-std is pulled to: it only seeds exploration if SAC goes on from it
 LOG_STD_WEIGHT = 0.1
+DECISIONS = "decisions.npz"  # every labelled decision so far, beside policy.pt: what --init RUN learns from again
 
 
 @dataclass
@@ -70,7 +72,9 @@ class Args:
     """obstacle counts for each episode to draw one of (EnvConfig.obstacle_count_mix), e.g. 0 2 4 6 8: the env
     then holds the largest, the rest parked outside the field. Empty: the preset's obstacles"""
     init: str | None = None
-    """a student (its run directory or .pt) to start from: every round is then flown by it, none by the APF"""
+    """a student (its run directory or .pt) to start from: every round is then flown by it, none by the APF.
+    A run directory's decisions.npz (the decisions it learnt from, labelled with its gains) is learnt from
+    again, beside the new rounds'"""
     reassign: bool = False
     """label with slots assigned afresh at every decision, from where the drones are then, instead of once
     at the episode's start: the labels become a function of the present state, which is all a memoryless
@@ -86,6 +90,13 @@ def start_from_student(student: OffPolicyAgent, path: str, obs_space) -> None:
     if ckpt["obs_shapes"] != shapes:
         raise SystemExit(f"--init {path}: its observation shapes {ckpt['obs_shapes']} are not this env's {shapes}")
     student.actor.load_state_dict(ckpt["agent"]["actor"])
+
+
+def earlier_decisions(init: str | None) -> dict[str, np.ndarray] | None:
+    """The decisions an --init run directory learnt from (its DECISIONS file), to learn from again; None for
+    a bare .pt, a run without the file, or no --init."""
+    path = Path(init) / DECISIONS if init else None
+    return load_arrays(path) if path is not None and path.is_file() else None
 
 
 def fly(env, apf: APFController, student: OffPolicyAgent, data: DecisionSet, steps: int, repeat: int,
@@ -161,17 +172,21 @@ def teach(args: Args) -> dict:
     optimiser = adam(student.actor.parameters(), args.lr)
     # At most one decision per flying drone and env step; a round runs its last episode to the end. The
     # rows are np.zeros, whose pages are only touched as they are written.
-    bound = args.rounds * (args.steps_per_round + cfg.env.max_steps) * env.unwrapped.num_drones
+    earlier = earlier_decisions(args.init)
+    kept = 0 if earlier is None else len(earlier["action"])
+    bound = args.rounds * (args.steps_per_round + cfg.env.max_steps) * env.unwrapped.num_drones + kept
     data = DecisionSet(bound, per_agent_shapes(env.observation_space), env.action_space.shape[-1],
                        keys=("state",), labels=("action",))
+    if earlier is not None:
+        data.extend(earlier)
     rows, steps, start = [], 0, time.time()
     for r in range(args.rounds):
-        by_student = r > 0 or args.init is not None
+        by_student, first = r > 0 or args.init is not None, data.size
         stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, by_student, args.reassign, rng)
         if r == 0:  # the yardstick for what fitting gained: the untrained (or --init) actor on the first labels
             with torch.no_grad():
                 key = "untrained_loss" if args.init is None else "init_loss"
-                stats[key] = round(bc_loss(student, *data.sample(np.arange(data.size), student.device)).item(), 5)
+                stats[key] = round(bc_loss(student, *data.sample(np.arange(first, data.size), student.device)).item(), 5)
         loss = fit(student, optimiser, data, args.updates_per_round, args.batch_size, rng)
         steps += stats["env_steps"]
         rows.append({"round": r, "flown_by": "student" if by_student else "apf", **stats, "decisions": data.size,
@@ -179,10 +194,11 @@ def teach(args: Args) -> dict:
         print(json.dumps(rows[-1]), flush=True)
         counters = {"env_steps": steps, "episodes": 0, "wall_seconds": time.time() - start}
         save_student(out / "checkpoints" / "latest.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
+        save_arrays(out / DECISIONS, data.rows(0, data.size))
     save_student(out / "policy.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
     env.close()
     return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
-            "obstacle_count_mix": list(counts), "init": args.init,
+            "obstacle_count_mix": list(counts), "init": args.init, "init_decisions": kept,
             "reassign": args.reassign,
             "preset": args.preset, "seed": args.seed,
             "updates_per_round": args.updates_per_round, "rounds": rows,

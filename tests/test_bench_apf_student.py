@@ -4,6 +4,7 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 
@@ -80,6 +81,25 @@ def test_a_student_goes_on_from_an_earlier_one(tmp_path):
     assert round_0["flown_by"] == "student" and "init_loss" in round_0
     first, after = (load_checkpoint(tmp_path / name / "policy.pt")["agent"]["actor"] for name in ("first", "next"))
     assert all(torch.allclose(first[k], after[k], atol=1e-6) for k in first)
+
+
+def test_init_from_a_run_directory_learns_from_its_decisions_again(tmp_path):
+    """A run keeps every decision it labelled (decisions.npz); --init RUN starts its set with them, so a
+    continuation does not fit its first round's few decisions alone."""
+    from swarm_mj.training.loop_parts import load_arrays
+
+    first = teach(Args(rounds=1, steps_per_round=200, updates_per_round=1, out=str(tmp_path / "first")))
+    kept = first["rounds"][-1]["decisions"]
+    assert len(load_arrays(tmp_path / "first" / "decisions.npz")["action"]) == kept
+    result = teach(Args(rounds=1, steps_per_round=200, updates_per_round=1, seed=1, init=str(tmp_path / "first"),
+                        out=str(tmp_path / "next")))
+    (round_0,) = result["rounds"]
+    assert result["init_decisions"] == kept and round_0["decisions"] > kept
+    again = load_arrays(tmp_path / "next" / "decisions.npz")
+    assert np.array_equal(again["state"][:kept], load_arrays(tmp_path / "first" / "decisions.npz")["state"])
+    bare = teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, init=str(tmp_path / "first" / "policy.pt"),
+                      out=str(tmp_path / "bare")))
+    assert bare["init_decisions"] == 0
 
 
 def test_an_obstacle_count_mix_gives_the_env_the_largest_count_and_is_kept_in_the_policy(tmp_path):
