@@ -24,9 +24,11 @@ SHIPPED = {
     # its camera student, then 6 rounds on a mix of obstacle counts too (BENCHMARKS.md, "A mix of obstacle
     # counts too"): with five drones among the layouts' 4 obstacles it rounds up two of the four
     "pixels_sizes_fields.pt": ("pixels", "quadrotor", 3, ("up", "down")),
+    # the mixed-size ring student, 10 + 15 more rounds on 3-8 drones and 0-8 obstacles
+    "state_ring_fields_student.pt": ("state", "quadrotor", None, ALL),
 }
 # The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
-FLOWN = {"pixels_sizes_fields.pt": {"num_drones": 5, "num_obstacles": 4}}
+FLOWN = {name: {"num_drones": 5, "num_obstacles": 4} for name in ("pixels_sizes_fields.pt", "state_ring_fields_student.pt")}
 
 
 @pytest.fixture(scope="module", params=sorted(SHIPPED))
