@@ -12,7 +12,6 @@ whose report exists is read, not re-run. Prints one JSON document and writes `--
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from dataclasses import dataclass
@@ -23,9 +22,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import tyro  # noqa: E402
-from common import emit  # noqa: E402
+from common import emit, evaluated  # noqa: E402
 
-from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.training.checkpoint import atomic_write_text, load_checkpoint  # noqa: E402
 
 
@@ -51,13 +49,8 @@ def kept(run: Path, steps: tuple[int, ...]) -> dict[int, Path]:
 
 
 def fly(args: Args, out: Path, steps: int, path: Path) -> dict:
-    report = out / f"step_{steps}"
-    if not (report / "report.json").is_file():
-        argv = [str(path), "--scenario", args.scenario, "--episodes", str(args.episodes), "--seed", str(args.seed),
-                "--out", str(report), "--no-progress"]
-        if eval_cli.main(argv) != 0:
-            raise SystemExit(f"checkpoint_curve: evaluate.py {' '.join(argv)} failed")
-    entry = json.loads((report / "report.json").read_text())["results"][0]
+    flags = ["--scenario", args.scenario, "--episodes", str(args.episodes), "--seed", str(args.seed)]
+    entry = evaluated("checkpoint_curve", str(path), flags, out / f"step_{steps}")
     counters = load_checkpoint(path)["counters"]
     return {"env_steps": steps, "train_wall_seconds": round(float(counters["wall_seconds"]), 1),
             "episodes": entry["episodes"], "success_rate": entry["success_rate"],

@@ -1,4 +1,5 @@
-"""Shared bits of the benchmarks: the machine description every JSON result carries."""
+"""Shared bits of the benchmarks: the machine description every JSON result carries, and evaluations kept
+per case so that a re-run reads them."""
 
 from __future__ import annotations
 
@@ -44,3 +45,15 @@ def machine() -> dict:
 
 def emit(result: dict) -> None:
     print(json.dumps({**result, "machine": machine()}, indent=2))
+
+
+def evaluated(bench: str, policy: str, flags: list[str], out: Path) -> dict:
+    """The first entry of `out`/report.json: `evaluate.py POLICY FLAGS --out OUT` is run unless that report
+    exists (a case already flown is read, not re-run); a failed evaluation ends the bench, naming it."""
+    from swarm_mj import eval_cli  # the env and torch: only for the benches that evaluate
+
+    if not (out / "report.json").is_file():
+        argv = [policy, *flags, "--out", str(out), "--no-progress"]
+        if eval_cli.main(argv) != 0:
+            raise SystemExit(f"{bench}: evaluate.py {' '.join(argv)} failed")
+    return json.loads((out / "report.json").read_text())["results"][0]

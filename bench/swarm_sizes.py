@@ -11,7 +11,6 @@ Prints one JSON document and writes `--out`/table.md.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from dataclasses import dataclass
@@ -22,9 +21,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import tyro  # noqa: E402
-from common import emit  # noqa: E402
+from common import emit, evaluated  # noqa: E402
 
-from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 
@@ -58,13 +56,8 @@ def cases(args: Args) -> list[tuple[str, list[str]]]:
 
 
 def run_case(args: Args, name: str, flags: list[str]) -> dict:
-    out = Path(args.out) / name
-    if not (out / "report.json").is_file():
-        argv = [args.policy, *flags, "--episodes", str(args.episodes), "--seed", str(args.seed), "--out", str(out),
-                "--no-progress"]
-        if eval_cli.main(argv) != 0:
-            raise SystemExit(f"swarm_sizes: evaluate.py {' '.join(argv)} failed")
-    entry = json.loads((out / "report.json").read_text())["results"][0]
+    entry = evaluated("swarm_sizes", args.policy, [*flags, "--episodes", str(args.episodes), "--seed", str(args.seed)],
+                      Path(args.out) / name)
     kw = entry["env_kwargs"]
     steps = entry["efficiency_steps"]
     crash_free = sum(1 for e in entry["per_episode"] if not any(e["collisions"].values()))
