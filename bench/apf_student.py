@@ -42,7 +42,7 @@ from common import emit  # noqa: E402
 from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
-from swarm_mj.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
+from swarm_mj.training.checkpoint import CheckpointError, load_actor_from  # noqa: E402
 from swarm_mj.training.distill import DecisionSet, save_student  # noqa: E402
 from swarm_mj.training.loop_parts import load_arrays, save_arrays  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
@@ -81,15 +81,6 @@ class Args:
     student knows (the APF flying round 0 reassigns too)"""
     seed: int = 0
     out: str = "runs/apf_student"
-
-
-def start_from_student(student: OffPolicyAgent, path: str, obs_space) -> None:
-    """Load an earlier student's actor; refused unless it read the same observation shapes."""
-    ckpt = load_checkpoint(resolve_checkpoint(path))
-    shapes = {k: list(s.shape) for k, s in obs_space.spaces.items()}
-    if ckpt["obs_shapes"] != shapes:
-        raise SystemExit(f"--init {path}: its observation shapes {ckpt['obs_shapes']} are not this env's {shapes}")
-    student.actor.load_state_dict(ckpt["agent"]["actor"])
 
 
 def earlier_decisions(init: str | None) -> dict[str, np.ndarray] | None:
@@ -168,7 +159,10 @@ def teach(args: Args) -> dict:
     student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
     if args.init:
-        start_from_student(student, args.init, env.observation_space)
+        try:
+            load_actor_from(student, args.init, env.observation_space, "--init")
+        except CheckpointError as err:
+            raise SystemExit(str(err)) from err
     optimiser = adam(student.actor.parameters(), args.lr)
     # At most one decision per flying drone and env step; a round runs its last episode to the end. The
     # rows are np.zeros, whose pages are only touched as they are written.

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -110,9 +111,18 @@ def test_an_obstacle_count_mix_gives_the_env_the_largest_count_and_is_kept_in_th
     assert env["num_obstacles"] == 6 and tuple(env["obstacle_count_mix"]) == (0, 6)
 
 
-def test_init_refuses_a_student_of_other_observations(tmp_path):
+def test_init_goes_on_from_a_student_of_another_swarm_size_and_refuses_other_observations(tmp_path):
     teach(Args(preset="pixels", rounds=1, steps_per_round=100, updates_per_round=1, swarm_size_mix=(3, 6),
                out=str(tmp_path / "six")))
-    with pytest.raises(SystemExit, match="observation shapes"):
-        teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, init=str(tmp_path / "six"),
-                   out=str(tmp_path / "five")))
+    # The actor is one drone's: a student of a mix of up to 6 drones goes on with 5.
+    result = teach(Args(preset="pixels", rounds=1, steps_per_round=100, updates_per_round=1,
+                        init=str(tmp_path / "six"), out=str(tmp_path / "five")))
+    assert result["rounds"][0]["flown_by"] == "student"
+    # A student that read another observation per drone is refused, naming both shapes.
+    ckpt = torch.load(tmp_path / "six" / "policy.pt", weights_only=False)
+    ckpt["obs_shapes"] = {"state": [6, 18]}
+    torch.save(ckpt, tmp_path / "other.pt")
+    with pytest.raises(SystemExit, match=r"observation shapes per drone \{'state': \[18\]\} are not this env's "
+                                         r"\{'state': \[24\]\}"):
+        teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, init=str(tmp_path / "other.pt"),
+                   out=str(tmp_path / "refused")))

@@ -35,6 +35,7 @@ from swarm_mj.config import check_positive
 from swarm_mj.training import dagger_state
 from swarm_mj.training.checkpoint import (
     CheckpointError,
+    load_actor_from,
     atomic_write_text,
     load_checkpoint,
     resolve_checkpoint,
@@ -251,12 +252,9 @@ def save_student(path: Path, train_cfg: TrainConfig, spaces: tuple, student: Off
 
 def start_from(student: OffPolicyAgent, path: str, obs_space) -> dict:
     """Load a finished student's actor into `student`; returns its counters (what it was trained for)."""
-    ckpt = load_checkpoint(resolve_checkpoint(path))
-    if ckpt["observation"] != "pixels" or ckpt["obs_shapes"] != {k: list(s.shape) for k, s in obs_space.spaces.items()}:
-        raise CheckpointError(f"init_actor {path} is not a pixel run of this teacher's env "
-                              f"(its observation shapes: {ckpt['obs_shapes']})")
-    student.actor.load_state_dict(ckpt["agent"]["actor"])
-    counters = dict(ckpt["counters"])
+    if load_checkpoint(resolve_checkpoint(path))["observation"] != "pixels":
+        raise CheckpointError(f"init_actor {path} is not a pixel run: a camera student goes on from a camera student")
+    counters = dict(load_actor_from(student, path, obs_space, "init_actor")["counters"])
     counters.setdefault("teacher_env_steps", counters["env_steps"])
     return counters
 
