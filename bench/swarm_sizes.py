@@ -36,12 +36,14 @@ class Args:
     episodes: int = 100
     seed: int = 70_000  # first episode seed; use seeds the policy never trained or was tuned on
     drones: tuple[int, ...] = (3, 4, 5, 6, 8)  # with size_obstacles obstacles
-    size_obstacles: int | None = None  # obstacles in the swarm-size cases; None: the trained number (a policy
-    # trained on an obstacle_count_mix was trained with num_obstacles, the largest: fly it at 4, the paper's)
+    size_obstacles: int | None = None
+    """obstacles in the swarm-size cases; None: the trained number (a policy trained on an obstacle_count_mix
+    was trained with num_obstacles, the largest: fly it at 4, the paper's)"""
     obstacles: tuple[int, ...] = (0, 2, 6, 8)  # with field_drones drones
-    field_drones: int | None = None  # drones in the obstacle cases; None: the trained number (a policy
-    # trained on a swarm_size_mix was trained with num_drones, the largest: fly it at 5, the paper's, instead)
-    out: str = "runs/swarm_sizes"
+    field_drones: int | None = None
+    """drones in the obstacle cases; None: the trained number (a policy trained on a swarm_size_mix was
+    trained with num_drones, the largest: fly it at 5, the paper's, instead)"""
+    out: str = "runs/swarm_sizes"  # each case's evaluation report, table.md
 
 
 def cases(args: Args) -> list[tuple[str, list[str]]]:
