@@ -71,6 +71,9 @@ class Args:
     obstacle_count_mix: tuple[int, ...] = ()
     """obstacle counts for each episode to draw one of (EnvConfig.obstacle_count_mix), e.g. 0 2 4 6 8: the env
     then holds the largest, the rest parked outside the field. Empty: the preset's obstacles"""
+    approach_range: tuple[float, float] | None = None
+    """m from the swarm's centre to the target in the rounds' episodes, e.g. 16 21 (evaluation's); None: the
+    preset's (4 21 for the recipe's env, whose near starts teach the ring's last metres sooner)"""
     init: str | None = None
     """a student (its run directory or .pt) to start from: every round is then flown by it, none by the APF.
     A run directory's decisions.npz (the decisions it learnt from, labelled with its gains) is learnt from
@@ -148,6 +151,8 @@ def teach(args: Args) -> dict:
     counts = tuple(args.obstacle_count_mix)
     if counts:
         swarm |= dict(num_obstacles=max(counts), obstacle_count_mix=counts)
+    if args.approach_range is not None:
+        swarm |= dict(approach_range=tuple(args.approach_range))
     cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix, **swarm),
                       dagger=dataclasses.replace(cfg.dagger, teacher_steps=0), total_steps=args.rounds * args.steps_per_round,
                       out=args.out, seed=args.seed)

@@ -111,6 +111,15 @@ def test_an_obstacle_count_mix_gives_the_env_the_largest_count_and_is_kept_in_th
     assert env["num_obstacles"] == 6 and tuple(env["obstacle_count_mix"]) == (0, 6)
 
 
+def test_an_approach_range_sets_the_rounds_starts_and_is_kept_in_the_policy(tmp_path):
+    teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, approach_range=(16.0, 21.0),
+               out=str(tmp_path / "far")))
+    assert tuple(load_checkpoint(tmp_path / "far" / "policy.pt")["env_kwargs"]["approach_range"]) == (16.0, 21.0)
+    with pytest.raises(ValueError, match="approach_range"):
+        teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, approach_range=(21.0, 16.0),
+                   out=str(tmp_path / "bad")))
+
+
 def test_init_goes_on_from_a_student_of_another_swarm_size_and_refuses_other_observations(tmp_path):
     teach(Args(preset="pixels", rounds=1, steps_per_round=100, updates_per_round=1, swarm_size_mix=(3, 6),
                out=str(tmp_path / "six")))
