@@ -66,8 +66,9 @@ class DistillConfig:
     out: str | None = None  # student run directory; default <teacher>_pixels
     dagger: DaggerConfig = dataclasses.field(default_factory=DaggerConfig)  # its teacher_steps is unused here
     init_actor: str | None = None
-    """a pixel run (or .pt) of this teacher's student to start from: more DAgger rounds for a finished
-    student, every round flown by it; its env steps and wall time count in"""
+    """a pixel run (or .pt) to start from, one whose actor read this env's observation per drone (of any
+    swarm size): more DAgger rounds for a finished student, or a student taught by another teacher, every
+    round flown by it; its env steps and wall time count in"""
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     torch_threads: int = 2
