@@ -233,3 +233,23 @@ def test_more_rounds_continue_a_finished_student(teacher_dir, tmp_path):
         assert torch.allclose(after["agent"]["actor"][name], weight, atol=1e-6), name
     with pytest.raises(CheckpointError, match="not a pixel run"):
         distill(dataclasses.replace(cfg, init_actor=str(teacher_dir)))
+
+
+def test_kept_decisions_are_learnt_from_again_by_a_stage_started_from_the_run(teacher_dir, tmp_path):
+    plain = distill(small_distill(teacher_dir, tmp_path / "plain", rounds=1))
+    assert not (plain / "decisions").exists() and not (plain / "dagger").exists()  # nothing kept unless asked
+    cfg = small_distill(teacher_dir, tmp_path / "first", rounds=1)
+    first = distill(dataclasses.replace(cfg, keep_decisions=True))
+    assert [p.name for p in (first / "decisions").iterdir()] == ["round_000.npz"] and not (first / "dagger").exists()
+    with (first / "distill.csv").open() as f:
+        first_rows = int(next(csv.DictReader(f))["decisions"])
+    more = distill(dataclasses.replace(small_distill(teacher_dir, tmp_path / "more", rounds=1), keep_decisions=True,
+                                       init_actor=str(first)))
+    with (more / "distill.csv").open() as f:
+        more_rows = int(next(csv.DictReader(f))["decisions"])
+    with np.load(first / "decisions" / "round_000.npz") as kept, np.load(more / "decisions" / "round_000.npz") as new:
+        assert more_rows == first_rows + len(new["mean"])  # learnt from the first run's decisions and its own
+        with np.load(more / "decisions" / "earlier_000.npz") as again:
+            assert np.array_equal(again["gray"], kept["gray"]) and np.array_equal(again["mean"], kept["mean"])
+    with pytest.raises(ValueError, match="keep_decisions"):
+        dataclasses.replace(cfg, keep_decisions="yes")

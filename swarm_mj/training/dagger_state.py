@@ -9,7 +9,9 @@ Each file is written atomically, a round's decisions before the progress that na
 never counts a round whose decisions are missing. A resumed stage loads the rounds it names and flies
 the next: every round starts new episodes from the saved generator, so the rounds it flies are the
 ones the uninterrupted stage would have flown. The folder is removed when the stage finishes (the
-decisions of the `pixels` preset's eight rounds come to about 2 GB).
+decisions of the `pixels` preset's eight rounds come to about 2 GB), unless the stage keeps its
+decisions: they then move to <out>/decisions/, beside links to the earlier run's it learnt from, and a
+later stage started from that run (`distill.py --init-actor RUN`) learns from them all again.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import torch
 from swarm_mj.training.checkpoint import CheckpointError, atomic_write
 
 PROGRESS = "progress.pt"
+KEPT = "decisions"  # a finished stage's decisions, kept: what a stage started from its run learns from again
 
 
 def folder(out: Path) -> Path:
@@ -71,3 +74,35 @@ def load_progress(out: Path, settings: dict) -> dict | None:
 
 def clear(out: Path) -> None:
     shutil.rmtree(folder(out), ignore_errors=True)
+
+
+def kept_files(run: str | Path) -> list[Path]:
+    """The decision files a finished stage kept in `run` (a run directory; none for a .pt or a stage that
+    kept none), earlier runs' first."""
+    return sorted((Path(run) / KEPT).glob("*.npz")) if Path(run).is_dir() else []
+
+
+def load_kept(run: str | Path) -> Iterator[dict[str, np.ndarray]]:
+    for path in kept_files(run):
+        with np.load(path) as saved:
+            yield {k: saved[k] for k in saved.files}
+
+
+def keep(out: Path, earlier: list[Path]) -> Path:
+    """Move a finished stage's rounds to <out>/decisions, beside hard links (copies across file systems)
+    to the `earlier` run's kept files it learnt from; its progress is dropped. Returns the folder."""
+    kept = Path(out) / KEPT
+    tmp = Path(out) / f".{KEPT}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    for i, path in enumerate(earlier):  # "earlier_" sorts before "round_": the order they were learnt in
+        try:
+            (tmp / f"earlier_{i:03d}.npz").hardlink_to(path)
+        except OSError:
+            shutil.copyfile(path, tmp / f"earlier_{i:03d}.npz")
+    for path in sorted(folder(out).glob("round_*.npz")):
+        path.rename(tmp / path.name)
+    shutil.rmtree(kept, ignore_errors=True)
+    tmp.rename(kept)  # the new set whole, or the old one: never half of each
+    clear(out)
+    return kept

@@ -69,6 +69,10 @@ class DistillConfig:
     """a pixel run (or .pt) to start from, one whose actor read this env's observation per drone (of any
     swarm size): more DAgger rounds for a finished student, or a student taught by another teacher, every
     round flown by it; its env steps and wall time count in"""
+    keep_decisions: bool = False
+    """keep every decision the stage learnt from in <out>/decisions when it finishes (about 10 KB each for the
+    ring of three 40 x 40 cameras), so that a later `--init-actor <out>` learns from them again beside its
+    own rounds instead of refitting from one round's (they keep their teachers' labels)"""
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     torch_threads: int = 2
@@ -78,6 +82,8 @@ class DistillConfig:
 
     def __post_init__(self) -> None:
         check_positive("torch_threads", self.torch_threads, integer=True)
+        if not isinstance(self.keep_decisions, bool):
+            raise ValueError(f"keep_decisions={self.keep_decisions!r} is not allowed; it must be true or false")
 
     def out_dir(self) -> Path:
         return Path(self.out) if self.out else Path(str(Path(self.teacher)).rstrip("/") + "_pixels")
@@ -285,8 +291,14 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # At most one decision per drone and env step, and a round runs each world's last episode to its end. The
     # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
     # space, not memory (a round of 20,000 steps fills about 200 MB at 64 x 64).
+    earlier = list(dagger_state.load_kept(cfg.init_actor)) if cfg.init_actor else []  # an --init-actor run's kept
     bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + envs.num_envs * train_cfg.env.max_steps) * n
-    data = DecisionSet(bound, per_agent_shapes(obs_space), student.act_dim)
+    data = DecisionSet(bound + sum(len(a["mean"]) for a in earlier), per_agent_shapes(obs_space), student.act_dim)
+    for arrays in earlier:
+        data.extend(arrays)
+    if earlier:
+        print(f"DAgger: learning again from the {data.size:,} decisions kept in {cfg.init_actor}")
+    del earlier
     optimiser = adam(student.actor.parameters(), cfg.dagger.lr)
     # What the stage's rounds depend on: the policy it starts from (known by its counters, not its path,
     # which a resume may spell otherwise), the seed and the DAgger settings.
@@ -342,5 +354,8 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
         envs.close()
     write_csv(out / "distill.csv", rows, ROUND_FIELDS)  # also when a resumed stage had no round left
     save_student(out / "policy.pt", train_cfg, spaces, student, counters(), rng)
-    dagger_state.clear(out)
+    if cfg.keep_decisions:
+        dagger_state.keep(out, dagger_state.kept_files(cfg.init_actor) if cfg.init_actor else [])
+    else:
+        dagger_state.clear(out)
     return out
