@@ -197,7 +197,8 @@ def teach(args: Args) -> dict:
     save_student(out / "policy.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
     env.close()
     return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
-            "obstacle_count_mix": list(counts), "init": args.init, "init_decisions": kept,
+            "obstacle_count_mix": list(counts), "approach_range": list(cfg.env.approach_range),
+            "init": args.init, "init_decisions": kept,
             "reassign": args.reassign,
             "preset": args.preset, "seed": args.seed,
             "updates_per_round": args.updates_per_round, "rounds": rows,

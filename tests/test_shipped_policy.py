@@ -26,6 +26,9 @@ SHIPPED = {
     "pixels_sizes_fields.pt": ("pixels", "quadrotor", 3, ("up", "down")),
     # the mixed-size ring student, 10 + 15 more rounds on 3-8 drones and 0-8 obstacles
     "state_ring_fields_student.pt": ("state", "quadrotor", None, ALL),
+    # that student, 14 + 10 more rounds on static, dynamic and evasive targets (BENCHMARKS.md, "The fleeing
+    # target"): among the layouts it crashes one drone on `left`
+    "state_ring_targets_student.pt": ("state", "quadrotor", None, ("up", "down", "right")),
 }
 # The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
 FLOWN = {name: {"num_drones": 5, "num_obstacles": 4} for name in ("pixels_sizes_fields.pt", "state_ring_fields_student.pt")}
