@@ -29,6 +29,8 @@ SHIPPED = {
     # that student, 14 + 10 more rounds on static, dynamic and evasive targets (BENCHMARKS.md, "The fleeing
     # target"): among the layouts it crashes one drone on `left`
     "state_ring_targets_student.pt": ("state", "quadrotor", None, ("up", "down", "right")),
+    # its camera student (from the mixed-size cameras, 6 + 6 rounds on moving targets): `down` crashes a drone
+    "pixels_targets.pt": ("pixels", "quadrotor", 3, ("up", "left", "right")),
 }
 # The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
 FLOWN = {name: {"num_drones": 5, "num_obstacles": 4} for name in ("pixels_sizes_fields.pt", "state_ring_fields_student.pt")}
