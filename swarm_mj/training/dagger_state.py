@@ -82,6 +82,15 @@ def kept_files(run: str | Path) -> list[Path]:
     return sorted((Path(run) / KEPT).glob("*.npz")) if Path(run).is_dir() else []
 
 
+def kept_count(run: str | Path) -> int:
+    """How many decisions `run` kept (each file's labels read, not its frames)."""
+    total = 0
+    for path in kept_files(run):
+        with np.load(path) as saved:
+            total += len(saved["mean"])
+    return total
+
+
 def load_kept(run: str | Path) -> Iterator[dict[str, np.ndarray]]:
     for path in kept_files(run):
         with np.load(path) as saved:

@@ -35,8 +35,8 @@ from swarm_mj.config import check_positive
 from swarm_mj.training import dagger_state
 from swarm_mj.training.checkpoint import (
     CheckpointError,
-    load_actor_from,
     atomic_write_text,
+    load_actor_from,
     load_checkpoint,
     resolve_checkpoint,
     rng_state,
@@ -291,14 +291,13 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # At most one decision per drone and env step, and a round runs each world's last episode to its end. The
     # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
     # space, not memory (a round of 20,000 steps fills about 200 MB at 64 x 64).
-    earlier = list(dagger_state.load_kept(cfg.init_actor)) if cfg.init_actor else []  # an --init-actor run's kept
+    kept = dagger_state.kept_count(cfg.init_actor) if cfg.init_actor else 0  # an --init-actor run's decisions
     bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + envs.num_envs * train_cfg.env.max_steps) * n
-    data = DecisionSet(bound + sum(len(a["mean"]) for a in earlier), per_agent_shapes(obs_space), student.act_dim)
-    for arrays in earlier:
-        data.extend(arrays)
-    if earlier:
+    data = DecisionSet(bound + kept, per_agent_shapes(obs_space), student.act_dim)
+    if kept:
+        for arrays in dagger_state.load_kept(cfg.init_actor):  # a file at a time: one copy in memory, not two
+            data.extend(arrays)
         print(f"DAgger: learning again from the {data.size:,} decisions kept in {cfg.init_actor}")
-    del earlier
     optimiser = adam(student.actor.parameters(), cfg.dagger.lr)
     # What the stage's rounds depend on: the policy it starts from (known by its counters, not its path,
     # which a resume may spell otherwise), the seed and the DAgger settings.
