@@ -42,7 +42,7 @@ from common import emit  # noqa: E402
 from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
-from swarm_mj.training.checkpoint import CheckpointError, load_actor_from  # noqa: E402
+from swarm_mj.training.checkpoint import CheckpointError, load_actor, load_checkpoint, resolve_checkpoint  # noqa: E402
 from swarm_mj.training.distill import DecisionSet, save_student  # noqa: E402
 from swarm_mj.training.loop_parts import load_arrays, save_arrays  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
@@ -165,7 +165,7 @@ def teach(args: Args) -> dict:
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
     if args.init:
         try:
-            load_actor_from(student, args.init, env.observation_space, "--init")
+            load_actor(student, load_checkpoint(resolve_checkpoint(args.init)), env.observation_space, f"--init {args.init}")
         except CheckpointError as err:
             raise SystemExit(str(err)) from err
     optimiser = adam(student.actor.parameters(), args.lr)

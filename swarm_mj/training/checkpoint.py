@@ -113,22 +113,17 @@ def check_compatible(ckpt: dict, obs_space: gym.spaces.Dict, act_space: gym.spac
                               f"{ckpt['action_shape']}, env obs {obs_shapes} action {action_shape}")
 
 
-def per_drone_shapes(shapes: dict[str, list[int]]) -> dict[str, list[int]]:
-    """Each observation's shape for one drone (the leading swarm axis dropped): what a per-drone actor reads."""
-    return {k: list(s)[1:] for k, s in shapes.items()}
+def load_actor(agent, ckpt: dict, obs_space: gym.spaces.Dict, where: str) -> None:
+    """Load a checkpoint's actor into `agent`; refused, naming `where`, unless it read the same observations
+    per drone. The swarm's size may differ (the actor is one drone's), so a student of a mix of up to 8
+    drones can go on flying 5."""
+    from swarm_mj.rl.offpolicy import per_agent_shapes
 
-
-def load_actor_from(agent, path: str, obs_space: gym.spaces.Dict, flag: str) -> dict:
-    """Load the actor of an earlier run (its directory or a .pt) into `agent` and return that checkpoint;
-    refused unless it read the same observations per drone. The swarm's size may differ (the actor is
-    one drone's), so a student of a mix of up to 8 drones can go on flying 5."""
-    ckpt = load_checkpoint(resolve_checkpoint(path))
-    theirs = per_drone_shapes(ckpt["obs_shapes"])
-    ours = per_drone_shapes({k: list(space.shape) for k, space in obs_space.spaces.items()})
+    theirs = {k: list(s[1:]) for k, s in ckpt["obs_shapes"].items()}
+    ours = {k: list(s) for k, s in per_agent_shapes(obs_space).items()}
     if theirs != ours:
-        raise CheckpointError(f"{flag} {path}: its observation shapes per drone {theirs} are not this env's {ours}")
+        raise CheckpointError(f"{where}: its observation shapes per drone {theirs} are not this env's {ours}")
     _load_weights(agent.actor, ckpt["agent"]["actor"])
-    return ckpt
 
 
 def spaces_from(ckpt: dict) -> tuple[gym.spaces.Dict, gym.spaces.Box]:

@@ -76,13 +76,13 @@ def clear(out: Path) -> None:
     shutil.rmtree(folder(out), ignore_errors=True)
 
 
-def kept_files(run: str | Path) -> list[Path]:
-    """The decision files a finished stage kept in `run` (a run directory; none for a .pt or a stage that
-    kept none), earlier runs' first."""
-    return sorted((Path(run) / KEPT).glob("*.npz")) if Path(run).is_dir() else []
+def kept_files(run: str | Path | None) -> list[Path]:
+    """The decision files a finished stage kept in `run` (a run directory; none for a .pt, None or a stage
+    that kept none), earlier runs' first."""
+    return sorted((Path(run) / KEPT).glob("*.npz")) if run is not None and Path(run).is_dir() else []
 
 
-def kept_count(run: str | Path) -> int:
+def kept_count(run: str | Path | None) -> int:
     """How many decisions `run` kept (each file's labels read, not its frames)."""
     total = 0
     for path in kept_files(run):
@@ -91,7 +91,7 @@ def kept_count(run: str | Path) -> int:
     return total
 
 
-def load_kept(run: str | Path) -> Iterator[dict[str, np.ndarray]]:
+def load_kept(run: str | Path | None) -> Iterator[dict[str, np.ndarray]]:
     for path in kept_files(run):
         with np.load(path) as saved:
             yield {k: saved[k] for k in saved.files}

@@ -36,7 +36,7 @@ from swarm_mj.training import dagger_state
 from swarm_mj.training.checkpoint import (
     CheckpointError,
     atomic_write_text,
-    load_actor_from,
+    load_actor,
     load_checkpoint,
     resolve_checkpoint,
     rng_state,
@@ -259,9 +259,11 @@ def save_student(path: Path, train_cfg: TrainConfig, spaces: tuple, student: Off
 
 def start_from(student: OffPolicyAgent, path: str, obs_space) -> dict:
     """Load a finished student's actor into `student`; returns its counters (what it was trained for)."""
-    if load_checkpoint(resolve_checkpoint(path))["observation"] != "pixels":
+    ckpt = load_checkpoint(resolve_checkpoint(path))
+    if ckpt["observation"] != "pixels":
         raise CheckpointError(f"init_actor {path} is not a pixel run: a camera student goes on from a camera student")
-    counters = dict(load_actor_from(student, path, obs_space, "init_actor")["counters"])
+    load_actor(student, ckpt, obs_space, f"init_actor {path}")
+    counters = dict(ckpt["counters"])
     counters.setdefault("teacher_env_steps", counters["env_steps"])
     return counters
 
@@ -291,7 +293,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # At most one decision per drone and env step, and a round runs each world's last episode to its end. The
     # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
     # space, not memory (a round of 20,000 steps fills about 200 MB at 64 x 64).
-    kept = dagger_state.kept_count(cfg.init_actor) if cfg.init_actor else 0  # an --init-actor run's decisions
+    kept = dagger_state.kept_count(cfg.init_actor)  # the decisions an --init-actor run kept, if any
     bound = cfg.dagger.rounds * (cfg.dagger.steps_per_round + envs.num_envs * train_cfg.env.max_steps) * n
     data = DecisionSet(bound + kept, per_agent_shapes(obs_space), student.act_dim)
     if kept:
@@ -354,7 +356,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     write_csv(out / "distill.csv", rows, ROUND_FIELDS)  # also when a resumed stage had no round left
     save_student(out / "policy.pt", train_cfg, spaces, student, counters(), rng)
     if cfg.keep_decisions:
-        dagger_state.keep(out, dagger_state.kept_files(cfg.init_actor) if cfg.init_actor else [])
+        dagger_state.keep(out, dagger_state.kept_files(cfg.init_actor))
     else:
         dagger_state.clear(out)
     return out
