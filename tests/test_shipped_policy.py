@@ -27,7 +27,7 @@ SHIPPED = {
     # the mixed-size ring student, 10 + 15 more rounds on 3-8 drones and 0-8 obstacles
     "state_ring_fields_student.pt": ("state", "quadrotor", None, ALL),
     # that student, 14 + 10 + 10 + 10 + 10 + 10 more rounds on static, dynamic and evasive targets (BENCHMARKS.md,
-    # "The fleeing target")
+    # "The fleeing target" for the first three stages, "A fresh decision set" for the last three)
     "state_ring_targets_student.pt": ("state", "quadrotor", None, ALL),
     # its camera student (from the mixed-size cameras, 6 + 6 rounds on moving targets): `down` crashes a drone
     "pixels_targets.pt": ("pixels", "quadrotor", 3, ("up", "left", "right")),
