@@ -28,6 +28,8 @@ def test_each_preset_is_a_valid_config_and_flags_override_it():
     state = parse_cli(["state"])
     assert (state.obs, state.env.dynamics, state.total_steps, state.agent.actor_lr, state.agent.mirror) == \
         ("state", "quadrotor", 150_000, 1e-3, True)
+    # Its learner is the recipe at half the batch; the camera preset's teacher keeps the recipe's 256.
+    assert state.agent.batch_size == 128 and parse_cli(["pixels"]).agent.batch_size == 256
     assert parse_cli(["paper"]) == TrainConfig()  # the paper's Table 2 and its forward camera
     assert TrainConfig().env.num_cameras == 1 and TrainConfig().agent.actor_lr == 1e-4
     cfg = parse_cli(["state", "--env.dynamics", "point_mass", "--agent.actor-lr", "3e-4", "--seed", "2"])

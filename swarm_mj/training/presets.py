@@ -24,6 +24,10 @@ RECIPE_ENV = EnvConfig(approach_range=(4.0, 21.0), neighbour_velocities=True)
 # and the preset rounds up as often (94% and 95% of 100 held-out on seeds 0 and 1; BENCHMARKS.md,
 # "A narrower camera encoder").
 PIXELS_AGENT = dataclasses.replace(RECIPE_AGENT, encoder_channels=(16, 32, 32))
+# The state preset's learner: the recipe at batch 128. An update costs 0.64x batch 256's on a 2-core CPU, so
+# with one rollout worker the preset trains in under 5 minutes, and it rounds up as often (BENCHMARKS.md,
+# "The state preset in 5 minutes"). The camera preset's teacher keeps batch 256, as it was measured.
+STATE_AGENT = dataclasses.replace(RECIPE_AGENT, batch_size=128)
 # A ring of three 120-degree 40 x 40 cameras sees all around; a forward camera cannot see the drone
 # closing in from the side on the capture ring. Rendered every 4th step: the frames decisions read.
 RING = dict(num_cameras=3, camera_fovy_deg=120.0, camera_size=(40, 40), render_every=4)
@@ -47,7 +51,7 @@ def reference_minutes(cfg: TrainConfig) -> str:
 
 
 def state() -> TrainConfig:
-    return TrainConfig(env=RECIPE_ENV, agent=RECIPE_AGENT, total_steps=150_000, torch_threads=1)
+    return TrainConfig(env=RECIPE_ENV, agent=STATE_AGENT, total_steps=150_000, torch_threads=1)
 
 
 def pixels() -> TrainConfig:
@@ -72,8 +76,8 @@ PRESETS = {
                        "acting. 96% and 91% of 100 held-out static episodes on two seeds; 57-61 minutes on the "
                        "slower (Intel Xeon) 2-core VM"),
     "state": (state, "state SAC on the quadrotor, the 150,000-step recipe (lr 1e-3, mirror augmentation, "
-                     "near starts, neighbour velocities): 96% of 100 held-out episodes (seed 0), 100% of 20 "
-                     "on three seeds; about 10 minutes on a 2-core CPU"),
+                     "near starts, neighbour velocities) at batch 128: 83-98% of 100 held-out episodes on five "
+                     "seeds, 4 of 5 over 90%; under 5 minutes on a 2-core CPU with --workers 1, 6.5 in-process"),
     "paper": (paper, "the paper's setup: Table 2 SAC, one forward 90-degree camera, 16-21 m starts, 300k env "
                      "steps; it does not round up in this budget (0% at 544k with the forward camera)"),
 }
