@@ -25,8 +25,9 @@ RECIPE_ENV = EnvConfig(approach_range=(4.0, 21.0), neighbour_velocities=True)
 # "A narrower camera encoder").
 PIXELS_AGENT = dataclasses.replace(RECIPE_AGENT, encoder_channels=(16, 32, 32))
 # The state preset's learner: the recipe at batch 128. An update costs 0.64x batch 256's on a 2-core CPU, so
-# with one rollout worker the preset trains in under 5 minutes, and it rounds up as often (BENCHMARKS.md,
-# "The state preset in 5 minutes"). The camera preset's teacher keeps batch 256, as it was measured.
+# with one rollout worker the preset trains in under 5 minutes; 4 of 5 seeds round up over 90% held out, where
+# batch 256 did on every seed measured (BENCHMARKS.md, "The state preset in 5 minutes"). The camera preset's
+# teacher keeps batch 256, as it was measured.
 STATE_AGENT = dataclasses.replace(RECIPE_AGENT, batch_size=128)
 # A ring of three 120-degree 40 x 40 cameras sees all around; a forward camera cannot see the drone
 # closing in from the side on the capture ring. Rendered every 4th step: the frames decisions read.
@@ -74,7 +75,7 @@ PRESETS = {
                        "then 6 DAgger rounds flown on 8 batched worlds into a ring of three 120-degree cameras "
                        "that see the drones as their colliders, seen by a 16 32 32 CNN; no privileged input when "
                        "acting. 96% and 91% of 100 held-out static episodes on two seeds; 57-61 minutes on the "
-                       "slower (Intel Xeon) 2-core VM"),
+                       "slower (Intel Xeon) 2-core VM, 22 on the AMD EPYC one"),
     "state": (state, "state SAC on the quadrotor, the 150,000-step recipe (lr 1e-3, mirror augmentation, "
                      "near starts, neighbour velocities) at batch 128: 83-98% of 100 held-out episodes on five "
                      "seeds, 4 of 5 over 90%; under 5 minutes on a 2-core CPU with --workers 1, 6.5 in-process"),
