@@ -2,7 +2,7 @@
 pools, at a stated budget; write RESULTS.md.
 
 For every seed it trains (state observations, point_mass dynamics unless --dynamics quadrotor):
-SAC, DDPG and PPO on `static` and on `dynamic`, SAC with --pool independent on `static`, and with
+SAC, DDPG and PPO on `static` and on `dynamic`, SAC with --pool independent on both, and with
 --obs pixels also SAC on pixels on `static`; each run in its own directory under --out. Then it
 evaluates every run with evaluate.py's code (--episodes random layouts per scenario, plus the four
 fixed layouts on static) next to the APF controller, and writes --results: the Table 5 layout with our
@@ -10,7 +10,8 @@ numbers (mean ± std over seeds of each seed's episode means) beside the paper's
 over seeds), shared vs independent curves, trajectory figures, and a reading generated from the numbers.
 
 --recipe trains each method with the `state` preset's knobs that apply to it (recipe_sections);
---policies NAME=PATH evaluates policy files (the shipped camera-only policy) beside the runs, a row each.
+--policies NAME=PATH[,PATH...] evaluates policy files (the camera-only preset's runs) beside the runs, a row
+each NAME, its files that row's seeds.
 
 Resumable: a run directory whose policy.pt reached --total-steps is not retrained, any other holding
 checkpoints/latest.pt is resumed (a larger --total-steps continues finished runs, their pools
@@ -79,8 +80,8 @@ class CompareConfig:
     lr: float | None = None  # actor, critic and (SAC) alpha learning rates
     batch_size: int | None = None  # SAC/DDPG batch, PPO minibatch
     policies: tuple[str, ...] = ()
-    """policy files evaluated beside the runs, each its own row: NAME=PATH, or PATH (named by its file),
-    e.g. 'SAC camera-only (pixels preset)=results/pixels_quadrotor.pt'."""
+    """policy files evaluated beside the runs, a row each: NAME=PATH[,PATH...] (the row's seeds, one file
+    each), or PATH (named by its file), e.g. 'SAC camera-only (pixels preset)=seed0/policy.pt,seed1/policy.pt'."""
     methods: tuple[str, ...] = ()
     """only these rows, trained and evaluated (names as in RESULTS.md: SAC, DDPG, PPO, 'SAC independent',
     'SAC pixels'); empty: all. Two commands with disjoint --methods can share one --out on two machines."""
@@ -94,14 +95,15 @@ class CompareConfig:
         unknown = [m for m in self.methods if m not in allowed]
         if unknown:
             raise ValueError(f"methods={unknown!r} are not rows of this comparison; choose from {sorted(set(allowed))}")
-        for name, path in self.extra_policies().items():
-            if not Path(path).is_file():
-                raise ValueError(f"policies: {name}={path!r} is not a policy file")
+        for name, paths in self.extra_policies().items():
+            for path in paths:
+                if not Path(path).is_file():
+                    raise ValueError(f"policies: {name}={path!r} is not a policy file")
 
-    def extra_policies(self) -> dict[str, str]:
-        """--policies as {row name: path}."""
+    def extra_policies(self) -> dict[str, list[str]]:
+        """--policies as {row name: its files, one a seed}."""
         pairs = (p.split("=", 1) if "=" in p else (Path(p).stem, p) for p in self.policies)
-        return {name.strip(): path.strip() for name, path in pairs}
+        return {name.strip(): [path.strip() for path in paths.split(",")] for name, paths in pairs}
 
 
 @dataclass(frozen=True)
@@ -131,7 +133,7 @@ class Group:
 
 def full_plan(cfg: CompareConfig) -> list[Method]:
     methods = [Method(algo, sc) for sc in ("static", "dynamic") for algo in ("sac", "ddpg", "ppo")]
-    methods.append(Method("sac", "static", pool="independent"))
+    methods += [Method("sac", sc, pool="independent") for sc in ("static", "dynamic")]
     if cfg.obs == "pixels":
         methods.append(Method("sac", "static", obs="pixels"))
     return methods
@@ -233,7 +235,7 @@ def group_job(cfg: CompareConfig, g: Group) -> tuple[Path, list[str] | None]:
     """The group's report folder and the evaluate.py argv over its existing runs, the --policies and APF;
     None for the argv when the report is newer than all of them (nothing to rerun)."""
     runs = [r for m in g.methods for s in cfg.seeds if policy_file(r := m.run_dir(Path(cfg.out), s))]
-    extra = list(cfg.extra_policies().values())
+    extra = [path for paths in cfg.extra_policies().values() for path in paths]
     out = Path(cfg.out) / "eval" / g.name
     report = out / "report.json"
     if report.is_file():

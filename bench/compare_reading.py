@@ -9,16 +9,16 @@ import numpy as np
 from paper_table5 import PAPER, PAPER_STEPS
 
 
-def pool_reading(static: dict[str, dict], pool_training: dict[str, dict | None]) -> list[str]:
-    """Shared against independent pools (SAC, static), by round-ups in training and evaluation."""
+def pool_reading(scenario: str, table: dict[str, dict], pool_training: dict[str, dict | None]) -> list[str]:
+    """Shared against independent pools (SAC, on one scenario), by round-ups in training and evaluation."""
     shared, indep = pool_training.get("SAC"), pool_training.get("SAC independent")
-    if shared is None or indep is None or "SAC independent" not in static or "SAC" not in static:
+    if shared is None or indep is None or "SAC independent" not in table or "SAC" not in table:
         return []
-    lines = [f"- Shared vs independent pools (SAC, static): over the last 10% of training episodes the "
+    lines = [f"- Shared vs independent pools (SAC, {scenario}): over the last 10% of training episodes the "
              f"swarm rounds up {100 * shared['success']:.0f}% (shared) vs {100 * indep['success']:.0f}% "
              f"(independent), with {shared['crashes']:.1f} vs {indep['crashes']:.1f} crashed drones an "
-             f"episode; evaluated success {100 * static['SAC']['success_rate'][0]:.0f}% vs "
-             f"{100 * static['SAC independent']['success_rate'][0]:.0f}%."]
+             f"episode; evaluated success {100 * table['SAC']['success_rate'][0]:.0f}% vs "
+             f"{100 * table['SAC independent']['success_rate'][0]:.0f}%."]
     if (shared["team_return"] > indep["team_return"]) != (shared["success"] > indep["success"]):
         lines.append(f"  The team return ranks them the other way ({shared['team_return']:.0f} vs "
                      f"{indep['team_return']:.0f}): an episode that never rounds up runs to the step limit and "
@@ -26,7 +26,9 @@ def pool_reading(static: dict[str, dict], pool_training: dict[str, dict | None])
     return lines
 
 
-def reading(summaries: dict[str, dict[str, dict]], pool_training: dict[str, dict | None], total_steps: int) -> str:
+def reading(summaries: dict[str, dict[str, dict]], pool_training: dict[str, dict[str, dict | None]],
+            total_steps: int) -> str:
+    """`pool_training`: scenario -> SAC row name -> final_training of its runs."""
     lines = [f"- Budget: {total_steps:,} env steps per run, {100 * total_steps / PAPER_STEPS:.1f}% of the paper's "
              f"{PAPER_STEPS:,} (2000 episodes x 600 steps)."]
     for scenario, table in summaries.items():
@@ -62,7 +64,8 @@ def reading(summaries: dict[str, dict[str, dict]], pool_training: dict[str, dict
         if "APF" in table:
             lines.append(f"  The APF controller (no learning) rounds up in {100 * table['APF']['success_rate'][0]:.0f}% "
                          f"of the episodes.")
-    lines += pool_reading(summaries.get("static", {}), pool_training)
+    for scenario, table in summaries.items():
+        lines += pool_reading(scenario, table, pool_training.get(scenario, {}))
     lines.append("- Longer SAC runs (1-2M steps, several seeds) and the measurements behind the learner's settings: "
                  "BENCHMARKS.md, \"Learning on the swarm task\" and \"Learning diagnostics\".")
     return "\n".join(lines) + "\n"

@@ -210,7 +210,7 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
     fig_dir.mkdir(parents=True, exist_ok=True)
     runs = {str(m.run_dir(out, s).resolve()): (m.name, s) for m in methods for s in cfg.seeds}
     extra = cfg.extra_policies()
-    runs.update({str(Path(path).resolve()): (name, 0) for name, path in extra.items()})
+    runs.update({str(Path(path).resolve()): (name, seed) for name, paths in extra.items() for seed, path in enumerate(paths)})
     entries = load_entries(evals, runs)
     summaries = {g: {n: summarise(es) for n, es in entries[g].items()} for g in ("static", "dynamic")}
     names = {sc: [m.name for m in methods if m.scenario == sc] + list(extra) + ["APF"] for sc in ("static", "dynamic")}
@@ -221,9 +221,12 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
         curves = {m.name: dirs[m] for m in methods if m.scenario == sc and m.pool == "shared" and m.obs == "state"}
         if plot_curves(fig_dir / f"curves_{sc}.png", curves, cfg.total_steps, f"Learning curves, {sc} (mean ± std over seeds)"):
             curve_files.append(fig_dir / f"curves_{sc}.png")
-    pool_runs = {m.name: dirs[m] for m in methods if m.scenario == "static" and m.algo == "sac" and m.obs == "state"}
-    if plot_curves(fig_dir / "curves_pool.png", pool_runs, cfg.total_steps, "SAC, static: shared vs independent pools"):
-        curve_files.append(fig_dir / "curves_pool.png")
+    pool_runs = {sc: {m.name: dirs[m] for m in methods if m.scenario == sc and m.algo == "sac" and m.obs == "state"}
+                 for sc in ("static", "dynamic")}
+    for sc, name in (("static", "curves_pool.png"), ("dynamic", "curves_pool_dynamic.png")):
+        if len(pool_runs[sc]) > 1 and plot_curves(fig_dir / name, pool_runs[sc], cfg.total_steps,
+                                                  f"SAC, {sc}: shared vs independent pools"):
+            curve_files.append(fig_dir / name)
     figures = copy_figures(evals, entries, fig_dir)
     train_wall = [r[-1]["wall_seconds"] for d in dirs.values() for run in d if (r := read_metrics(run / "metrics.csv", 10**9))]
     mach = machine()
@@ -243,7 +246,7 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
         f"this invocation {wall_seconds:,.0f} s.\n",
         "## Table 5\n",
         "Ours: each seed's mean over its evaluation episodes, then mean ± std over seeds (APF: one controller, "
-        "mean ± std over episodes; so is each --policies file). Efficiency counts steps to the round-up over "
+        "mean ± std over episodes; so is a --policies row of one file). Efficiency counts steps to the round-up over "
         "successful episodes only; "
         "\"/\" = no episode rounded up. Safety in m, consumption as mean specific thrust in m/s² (hover 9.81).\n",
         table5(summaries, names),
@@ -255,7 +258,8 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
         "## Trajectories and evaluation figures\n",
         *[f"- {g}: " + ", ".join(f"[{p.stem}]({link(p)})" for p in ps) for g, ps in figures.items()],
         "\n## Reading (generated from the numbers above)\n",
-        reading(summaries, {n: final_training(r) for n, r in pool_runs.items()}, cfg.total_steps),
+        reading(summaries, {sc: {n: final_training(r) for n, r in rs.items()} for sc, rs in pool_runs.items()},
+                cfg.total_steps),
     ]
     # A reading written by people lives beside the figures, so regenerating the numbers keeps it.
     human = fig_dir / "reading.md"

@@ -70,8 +70,8 @@ def test_a_policy_file_is_evaluated_beside_the_runs_as_its_own_row(tmp_path):
     shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
     cfg = compare.CompareConfig(out=str(tmp_path), episodes=1, eval_max_steps=20, dynamics="quadrotor",
                                 policies=(f"state preset={shipped}",))
-    assert cfg.extra_policies() == {"state preset": str(shipped)}
-    assert compare.CompareConfig(policies=(str(shipped),)).extra_policies() == {"state_quadrotor": str(shipped)}
+    assert cfg.extra_policies() == {"state preset": [str(shipped)]}
+    assert compare.CompareConfig(policies=(str(shipped),)).extra_policies() == {"state_quadrotor": [str(shipped)]}
     group = compare.Group("static", "static", False, [])
     out = compare.evaluate_groups(cfg, [group])["static"]
     runs = {str(shipped.resolve()): ("state preset", 0)}
@@ -79,9 +79,26 @@ def test_a_policy_file_is_evaluated_beside_the_runs_as_its_own_row(tmp_path):
     assert set(entries) == {"state preset", "APF"} and entries["state preset"][0]["episodes"] == 1
 
 
+def test_a_policy_row_of_several_files_is_summarised_over_them_as_seeds(tmp_path):
+    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
+    seed1 = tmp_path / "seed1.pt"
+    seed1.write_bytes(shipped.read_bytes())
+    cfg = compare.CompareConfig(out=str(tmp_path / "cmp"), episodes=1, eval_max_steps=20, dynamics="quadrotor",
+                                policies=(f"state preset={shipped},{seed1}",))
+    assert cfg.extra_policies() == {"state preset": [str(shipped), str(seed1)]}
+    out = compare.evaluate_groups(cfg, [compare.Group("static", "static", False, [])])["static"]
+    runs = {str(shipped.resolve()): ("state preset", 0), str(seed1.resolve()): ("state preset", 1)}
+    entries = compare_report.load_entries({"static": out}, runs)["static"]
+    assert len(entries["state preset"]) == 2
+    assert compare_report.summarise(entries["state preset"])["seeds"] == 2
+
+
 def test_a_missing_policy_file_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="nope.pt"):
         compare.CompareConfig(policies=(f"x={tmp_path / 'nope.pt'}",))
+    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
+    with pytest.raises(ValueError, match="gone.pt"):  # any file of a several-seed row
+        compare.CompareConfig(policies=(f"x={shipped},{tmp_path / 'gone.pt'}",))
 
 
 def test_a_run_stopped_early_stops_the_comparison_before_the_next_run(tmp_path, monkeypatch):
@@ -102,8 +119,9 @@ def test_a_run_stopped_early_stops_the_comparison_before_the_next_run(tmp_path, 
 def test_methods_picks_the_rows_to_train_and_refuses_a_name_that_is_not_one():
     cfg = compare.CompareConfig(methods=("SAC independent", "PPO"))
     assert [(m.name, m.scenario) for m in compare.plan(cfg)] == [("PPO", "static"), ("PPO", "dynamic"),
-                                                                  ("SAC independent", "static")]
-    assert len(compare.plan(compare.CompareConfig())) == 7
+                                                                  ("SAC independent", "static"),
+                                                                  ("SAC independent", "dynamic")]
+    assert len(compare.plan(compare.CompareConfig())) == 8
     with pytest.raises(ValueError, match=r"\['TD3'\].*'SAC independent'"):
         compare.CompareConfig(methods=("SAC", "TD3"))
 
@@ -159,9 +177,10 @@ def test_the_pool_reading_ranks_by_round_ups_and_says_when_the_return_disagrees(
     training = {"SAC": compare_report.final_training(run("shared", 1, 20_000.0)),
                 "SAC independent": compare_report.final_training(run("independent", 0, 35_000.0))}
     assert training["SAC"] == {"team_return": 20_000.0, "success": 1.0, "crashes": 0.0}
-    static = {"SAC": {"success_rate": (0.92, 0.1)}, "SAC independent": {"success_rate": (0.0, 0.0)}}
-    text = "\n".join(compare_reading.pool_reading(static, training))
-    assert "rounds up 100% (shared) vs 0% (independent)" in text and "evaluated success 92% vs 0%" in text
+    dynamic = {"SAC": {"success_rate": (0.92, 0.1)}, "SAC independent": {"success_rate": (0.0, 0.0)}}
+    text = "\n".join(compare_reading.pool_reading("dynamic", dynamic, training))
+    assert "pools (SAC, dynamic)" in text and "rounds up 100% (shared) vs 0% (independent)" in text
+    assert "evaluated success 92% vs 0%" in text
     assert "The team return ranks them the other way (20000 vs 35000)" in text
 
 
