@@ -203,15 +203,22 @@ def copy_figures(evals: dict, entries: dict, fig_dir: Path) -> dict[str, list[Pa
     return copied
 
 
+def row_names(cfg, methods) -> dict[str, tuple[str, int]]:
+    """Each run directory and --policies file, resolved, -> (its row in the tables, its seed there)."""
+    out = Path(cfg.out)
+    runs = {str(m.run_dir(out, s).resolve()): (m.name, s) for m in methods for s in cfg.seeds}
+    runs.update({str(Path(path).resolve()): (name, seed)
+                 for name, paths in cfg.extra_policies().items() for seed, path in enumerate(paths)})
+    return runs
+
+
 def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = "") -> Path:
     """RESULTS.md; `recipe` (compare.recipe_line) says which of the state preset's knobs the runs took."""
     out, results = Path(cfg.out), Path(cfg.results)
     fig_dir = Path(cfg.figures)
     fig_dir.mkdir(parents=True, exist_ok=True)
-    runs = {str(m.run_dir(out, s).resolve()): (m.name, s) for m in methods for s in cfg.seeds}
     extra = cfg.extra_policies()
-    runs.update({str(Path(path).resolve()): (name, seed) for name, paths in extra.items() for seed, path in enumerate(paths)})
-    entries = load_entries(evals, runs)
+    entries = load_entries(evals, row_names(cfg, methods))
     summaries = {g: {n: summarise(es) for n, es in entries[g].items()} for g in ("static", "dynamic")}
     names = {sc: [m.name for m in methods if m.scenario == sc] + list(extra) + ["APF"] for sc in ("static", "dynamic")}
     link = lambda p: os.path.relpath(p, results.parent)  # noqa: E731

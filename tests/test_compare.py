@@ -15,6 +15,8 @@ import compare_report  # noqa: E402
 
 from swarm_mj.train import train  # noqa: E402
 
+SHIPPED = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
+
 
 def test_jobs_must_be_a_positive_integer():
     with pytest.raises(ValueError, match="jobs=0"):
@@ -67,27 +69,27 @@ def test_the_recipe_trains_each_method_with_the_state_presets_knobs_that_apply_t
 
 
 def test_a_policy_file_is_evaluated_beside_the_runs_as_its_own_row(tmp_path):
-    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
     cfg = compare.CompareConfig(out=str(tmp_path), episodes=1, eval_max_steps=20, dynamics="quadrotor",
-                                policies=(f"state preset={shipped}",))
-    assert cfg.extra_policies() == {"state preset": [str(shipped)]}
-    assert compare.CompareConfig(policies=(str(shipped),)).extra_policies() == {"state_quadrotor": [str(shipped)]}
+                                policies=(f"state preset={SHIPPED}",))
+    assert cfg.extra_policies() == {"state preset": [str(SHIPPED)]}
+    assert compare.CompareConfig(policies=(str(SHIPPED),)).extra_policies() == {"state_quadrotor": [str(SHIPPED)]}
     group = compare.Group("static", "static", False, [])
     out = compare.evaluate_groups(cfg, [group])["static"]
-    runs = {str(shipped.resolve()): ("state preset", 0)}
+    runs = compare_report.row_names(cfg, [])
+    assert runs == {str(SHIPPED.resolve()): ("state preset", 0)}
     entries = compare_report.load_entries({"static": out}, runs)["static"]
     assert set(entries) == {"state preset", "APF"} and entries["state preset"][0]["episodes"] == 1
 
 
 def test_a_policy_row_of_several_files_is_summarised_over_them_as_seeds(tmp_path):
-    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
     seed1 = tmp_path / "seed1.pt"
-    seed1.write_bytes(shipped.read_bytes())
+    seed1.write_bytes(SHIPPED.read_bytes())
     cfg = compare.CompareConfig(out=str(tmp_path / "cmp"), episodes=1, eval_max_steps=20, dynamics="quadrotor",
-                                policies=(f"state preset={shipped},{seed1}",))
-    assert cfg.extra_policies() == {"state preset": [str(shipped), str(seed1)]}
+                                policies=(f"state preset={SHIPPED},{seed1}",))
+    assert cfg.extra_policies() == {"state preset": [str(SHIPPED), str(seed1)]}
     out = compare.evaluate_groups(cfg, [compare.Group("static", "static", False, [])])["static"]
-    runs = {str(shipped.resolve()): ("state preset", 0), str(seed1.resolve()): ("state preset", 1)}
+    runs = compare_report.row_names(cfg, [])
+    assert runs == {str(SHIPPED.resolve()): ("state preset", 0), str(seed1.resolve()): ("state preset", 1)}
     entries = compare_report.load_entries({"static": out}, runs)["static"]
     assert len(entries["state preset"]) == 2
     assert compare_report.summarise(entries["state preset"])["seeds"] == 2
@@ -96,9 +98,8 @@ def test_a_policy_row_of_several_files_is_summarised_over_them_as_seeds(tmp_path
 def test_a_missing_policy_file_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="nope.pt"):
         compare.CompareConfig(policies=(f"x={tmp_path / 'nope.pt'}",))
-    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
     with pytest.raises(ValueError, match="gone.pt"):  # any file of a several-seed row
-        compare.CompareConfig(policies=(f"x={shipped},{tmp_path / 'gone.pt'}",))
+        compare.CompareConfig(policies=(f"x={SHIPPED},{tmp_path / 'gone.pt'}",))
 
 
 def test_a_run_stopped_early_stops_the_comparison_before_the_next_run(tmp_path, monkeypatch):
@@ -127,10 +128,9 @@ def test_methods_picks_the_rows_to_train_and_refuses_a_name_that_is_not_one():
 
 
 def test_with_jobs_the_groups_are_evaluated_as_ray_tasks_that_may_run_in_any_directory(tmp_path, monkeypatch):
-    shipped = Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt"
     monkeypatch.chdir(tmp_path)
     cfg = compare.CompareConfig(out="cmp", episodes=1, eval_max_steps=20, dynamics="quadrotor", jobs=2,
-                                policies=(f"state preset={shipped}",))
+                                policies=(f"state preset={SHIPPED}",))
     elsewhere = tmp_path / "ray_worker_cwd"
     elsewhere.mkdir()
     handed = []
@@ -145,7 +145,7 @@ def test_with_jobs_the_groups_are_evaluated_as_ray_tasks_that_may_run_in_any_dir
     groups = [compare.Group("static", "static", False, []), compare.Group("dynamic", "dynamic", False, [])]
     evals = compare.evaluate_groups(cfg, groups)
     assert handed == [(2, 2, None)] and not any(elsewhere.iterdir())
-    entries = compare_report.load_entries(evals, {str(shipped.resolve()): ("state preset", 0)})
+    entries = compare_report.load_entries(evals, compare_report.row_names(cfg, []))
     assert {g: sorted(table) for g, table in entries.items()} == {g: ["APF", "state preset"] for g in ("static", "dynamic")}
     assert compare.evaluate_groups(cfg, groups) == evals and len(handed) == 1  # up to date: nothing handed to Ray
 
