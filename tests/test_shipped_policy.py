@@ -15,7 +15,10 @@ RESULTS = Path(__file__).resolve().parents[1] / "results"
 ALL = ("up", "down", "left", "right")
 SHIPPED = {
     "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ALL),  # `python train.py --agent.encoder-channels 32 64 64`, seed 0
-
+    # `python train.py --seed 0` / `--seed 1`, the default preset as it is now (RESULTS.md's camera-only row);
+    # seed 1 crashes drones into each other on `up` and `left`
+    "pixels_preset_seed0.pt": ("pixels", "quadrotor", 3, ALL),
+    "pixels_preset_seed1.pt": ("pixels", "quadrotor", 3, ("down", "right")),
     "state_quadrotor.pt": ("state", "quadrotor", None, ALL),  # `python train.py state`, seed 0
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3, ALL),  # camera-only asymmetric SAC from scratch
     "state_ring_student.pt": ("state", "quadrotor", None, ALL),  # bench/apf_student.py --reassign, 16 rounds
@@ -32,6 +35,7 @@ SHIPPED = {
     # its camera student (from the mixed-size cameras, 6 + 6 rounds on moving targets): `down` crashes a drone
     "pixels_targets.pt": ("pixels", "quadrotor", 3, ("up", "left", "right")),
 }
+DEFAULT_PRESET = ("pixels_quadrotor.pt", "pixels_preset_seed0.pt", "pixels_preset_seed1.pt")
 # The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
 FLOWN = {name: {"num_drones": 5, "num_obstacles": 4} for name in ("pixels_sizes_fields.pt", "state_ring_fields_student.pt")}
 
@@ -53,7 +57,7 @@ def test_shipped_policy_is_what_its_name_says(shipped):
     assert spec.env_kwargs["dynamics"] == dynamics
     if cameras:
         assert spec.env_kwargs["num_cameras"] == cameras and spec.env_kwargs["camera_fovy_deg"] == 120.0
-    if name == "pixels_quadrotor.pt":  # the default preset's: it sees the drones as their colliders
+    if name in DEFAULT_PRESET:  # it sees the drones as their colliders
         assert spec.env_kwargs["visible_hulls"] and spec.env_kwargs["visible_neighbours"]
 
 
