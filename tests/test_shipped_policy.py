@@ -35,6 +35,7 @@ SHIPPED = {
     # its camera student (from the mixed-size cameras, 6 + 6 rounds on moving targets): `down` crashes a drone
     "pixels_targets.pt": ("pixels", "quadrotor", 3, ("up", "left", "right")),
 }
+# The default `pixels` preset's policies: they see the drones as their colliders.
 DEFAULT_PRESET = ("pixels_quadrotor.pt", "pixels_preset_seed0.pt", "pixels_preset_seed1.pt")
 # The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
 FLOWN = {name: {"num_drones": 5, "num_obstacles": 4} for name in ("pixels_sizes_fields.pt", "state_ring_fields_student.pt")}
@@ -57,7 +58,7 @@ def test_shipped_policy_is_what_its_name_says(shipped):
     assert spec.env_kwargs["dynamics"] == dynamics
     if cameras:
         assert spec.env_kwargs["num_cameras"] == cameras and spec.env_kwargs["camera_fovy_deg"] == 120.0
-    if name in DEFAULT_PRESET:  # it sees the drones as their colliders
+    if name in DEFAULT_PRESET:
         assert spec.env_kwargs["visible_hulls"] and spec.env_kwargs["visible_neighbours"]
 
 
