@@ -21,7 +21,8 @@ def test_plain_train_py_is_the_camera_only_quadrotor_preset():
     assert cfg.dagger.teacher_steps == 150_000 and cfg.total_steps == cfg.dagger.env_steps
     assert cfg.agent.encoder_channels == (16, 32, 32)
     assert cfg.dagger.rounds == 6 and cfg.dagger.num_worlds == 8 and cfg.num_worlds == 1  # the teacher: one world
-    assert reference_minutes(cfg) == "about 28 minutes"  # 150k at 320/s + 120k at 100/s
+    assert cfg.dagger.pick_from == 5 and cfg.dagger.pick_episodes == 100  # DAgger's teacher: the best of the last five
+    assert reference_minutes(cfg) == "about 31 minutes"  # 150k at 320/s + 500 flights at 2.4/s + 120k at 100/s
 
 
 def test_each_preset_is_a_valid_config_and_flags_override_it():

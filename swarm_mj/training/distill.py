@@ -304,8 +304,8 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # What the stage's rounds depend on: the policy it starts from (known by its counters, not its path,
     # which a resume may spell otherwise), the seed and the DAgger settings.
     # The worlds flown count as num_worlds, however they were asked for, and only when batched (a stage
-    # saved before either field still resumes).
-    dagger = {k: v for k, v in dataclasses.asdict(cfg.dagger).items() if k != "num_worlds"}
+    # saved before either field still resumes). Which teacher checkpoint was picked is in its counters.
+    dagger = {k: v for k, v in dataclasses.asdict(cfg.dagger).items() if k != "num_worlds" and not k.startswith("pick_")}
     settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dagger}
     if envs.num_envs > 1:  # batched flights fly other episodes
         settings["num_worlds"] = envs.num_envs

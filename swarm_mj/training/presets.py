@@ -36,10 +36,12 @@ RING = dict(num_cameras=3, camera_fovy_deg=120.0, camera_size=(40, 40), render_e
 
 # Measured rates on the reference machine (2-core x86_64 CPU, no GPU; BENCHMARKS.md), learning included,
 # for the ETA a run prints before it starts: env steps per second of state SAC (quadrotor, one torch
-# thread), of a DAgger round (camera flights + the actor's fit), and of pixel SAC on the camera ring.
+# thread), of a DAgger round (camera flights + the actor's fit), and of pixel SAC on the camera ring; and
+# episodes per second of the teacher pick's flights.
 # The DAgger rate is the 32 64 64 encoder's 70 times the 1.43x the 16 32 32 one's stage ran faster on
 # the Intel Xeon VM (not measured on the reference machine itself).
-REFERENCE_RATES = {"state_sac": 320.0, "dagger": 100.0, "pixel_sac": 35.0}
+# The teacher pick flies state episodes of the evaluation (600-step limit): 500 took 206 s beside two other jobs.
+REFERENCE_RATES = {"state_sac": 320.0, "dagger": 100.0, "pixel_sac": 35.0, "pick_episodes": 2.4}
 
 
 def reference_minutes(cfg: TrainConfig) -> str:
@@ -48,6 +50,8 @@ def reference_minutes(cfg: TrainConfig) -> str:
     sac_steps = max(0, cfg.total_steps - d.env_steps)
     seconds = (d.teacher_steps / REFERENCE_RATES["state_sac"] + (d.env_steps - d.teacher_steps) / REFERENCE_RATES["dagger"]
                + sac_steps / REFERENCE_RATES["pixel_sac" if cfg.obs == "pixels" else "state_sac"])
+    if d.teacher_steps and d.pick_from > 1:
+        seconds += d.pick_from * d.pick_episodes / REFERENCE_RATES["pick_episodes"]
     return f"about {seconds / 60:.0f} minutes"
 
 
@@ -61,8 +65,10 @@ def pixels() -> TrainConfig:
     # colliders (visible_hulls), without which a level neighbour covers no pixel of a 40 x 40 image.
     env = dataclasses.replace(RECIPE_ENV, observation="pixels", visible_neighbours=True, visible_hulls=True, **RING)
     # The teacher learns on one world (an 8-world teacher flew the near starts worse: BENCHMARKS.md); the
-    # rounds fly 8 batched worlds, each world's episodes a single env's.
-    dagger = DaggerConfig(teacher_steps=150_000, rounds=6, updates_per_round=4_000, num_worlds=8)
+    # rounds fly 8 batched worlds, each world's episodes a single env's. DAgger learns from the best of the
+    # teacher's last five checkpoints by 100 flights each: a student flies as its teacher does, and one seed's
+    # last checkpoint crashed drones into each other where the four before it did not (BENCHMARKS.md).
+    dagger = DaggerConfig(teacher_steps=150_000, rounds=6, updates_per_round=4_000, num_worlds=8, pick_from=5)
     return TrainConfig(env=env, agent=PIXELS_AGENT, dagger=dagger, total_steps=dagger.env_steps)
 
 

@@ -1,6 +1,7 @@
 """A pixel run with a state-teacher stage (TrainConfig.dagger.teacher_steps > 0), as one command:
 
 1. teacher: state SAC on the same env (observation="state") for teacher_steps env steps, in <out>/teacher;
+   with dagger.pick_from > 1, the best of its last checkpoints by flights (swarm_mj.training.teacher_pick);
 2. DAgger: the camera actor learns the teacher's actions on the frames it flies into (swarm_mj.training.distill),
    in <out> itself, which then is an ordinary pixel-mode SAC run;
 3. SAC: asymmetric SAC from that student until total_steps (skipped when the budget is spent).
@@ -17,15 +18,17 @@ from collections.abc import Callable
 from pathlib import Path
 
 from swarm_mj.training.checkpoint import atomic_write_text, load_checkpoint
+from swarm_mj.training.teacher_pick import pick_teacher
 from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 
 
 def teacher_config(cfg: TrainConfig, teacher_dir: Path) -> TrainConfig:
     """The same run on the privileged state: same env otherwise, same learner, the teacher's budget."""
     resume = str(teacher_dir) if (teacher_dir / "checkpoints" / "latest.pt").is_file() else None
-    return cfg.replace(env=cfg.env.replace(observation="state"), dagger=DaggerConfig(),
-                       total_steps=cfg.dagger.teacher_steps, out=str(teacher_dir), resume=resume,
-                       torch_threads=cfg.dagger.teacher_threads, eval_every=0)
+    d = cfg.dagger
+    return cfg.replace(env=cfg.env.replace(observation="state"), dagger=DaggerConfig(), total_steps=d.teacher_steps,
+                       out=str(teacher_dir), resume=resume, torch_threads=d.teacher_threads, eval_every=0,
+                       keep_checkpoints=cfg.keep_checkpoints or d.pick_from > 1)  # the pick flies the kept ones
 
 
 def rounds_done(out: Path) -> int:
@@ -41,7 +44,8 @@ def print_plan(cfg: TrainConfig, out: Path) -> None:
 
     d = cfg.dagger
     sac = max(0, cfg.total_steps - d.env_steps)
-    print(f"plan ({out}): 1. state teacher {d.teacher_steps:,} env steps -> 2. DAgger {d.rounds} rounds x "
+    pick = f", the best of its last {d.pick_from} checkpoints by {d.pick_episodes} flights each" if d.pick_from > 1 else ""
+    print(f"plan ({out}): 1. state teacher {d.teacher_steps:,} env steps{pick} -> 2. DAgger {d.rounds} rounds x "
           f"{d.steps_per_round:,} env steps, {d.updates_per_round:,} actor updates each -> 3. asymmetric SAC "
           f"{sac:,} env steps")
     print(f"ETA: {reference_minutes(cfg)} on the reference machine (2-core x86_64 CPU, no GPU); each stage's "
@@ -64,9 +68,10 @@ def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> P
         if not (teacher_dir / "policy.pt").is_file():  # interrupted: its checkpoint is saved
             return out
     if rounds_done(out) < cfg.dagger.rounds:
+        taught = pick_teacher(teacher_dir, cfg.dagger, cfg.env.scenario)
         print("stage 2/3: DAgger into the camera actor")
         try:
-            distill(DistillConfig(teacher=str(teacher_dir), out=str(out), dagger=cfg.dagger, seed=cfg.seed,
+            distill(DistillConfig(teacher=str(taught), out=str(out), dagger=cfg.dagger, seed=cfg.seed,
                                   device=cfg.device, torch_threads=cfg.torch_threads, resume=True),
                     train_cfg=cfg.replace(resume=None))
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM (swarm_mj.train)

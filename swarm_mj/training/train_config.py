@@ -48,12 +48,20 @@ class DaggerConfig:
     num_worlds: int | None = None
     """batched worlds the rounds fly in one process (each world's episodes are a single env's); None: the
     run's --num-worlds (distill.py: the teacher run's). The teacher keeps the run's own."""
+    pick_from: int = 1
+    """the teacher's last checkpoints DAgger may learn from, each flown pick_episodes episodes from seed pick_seed;
+    the one that rounds up most often is taught (swarm_mj.training.teacher_pick). 1: the last, unflown"""
+    pick_episodes: int = 100
+    pick_seed: int = 700_000  # a block no held-out evaluation in BENCHMARKS.md or RESULTS.md uses
 
     def __post_init__(self) -> None:
         if not isinstance(self.teacher_steps, int) or isinstance(self.teacher_steps, bool) or self.teacher_steps < 0:
             raise ValueError(f"teacher_steps={self.teacher_steps!r} is not allowed; it must be a non-negative integer")
-        for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "teacher_threads"):
+        for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "teacher_threads", "pick_from",
+                     "pick_episodes"):
             check_positive(name, getattr(self, name), integer=True)
+        if not isinstance(self.pick_seed, int) or isinstance(self.pick_seed, bool) or self.pick_seed < 0:
+            raise ValueError(f"pick_seed={self.pick_seed!r} is not allowed; it must be a non-negative integer")
         if self.num_worlds is not None:
             check_positive("num_worlds", self.num_worlds, integer=True)
         check_positive("lr", self.lr)
