@@ -68,9 +68,9 @@ def train_staged(cfg: TrainConfig, run_loop: Callable[[TrainConfig], Path]) -> P
         if not (teacher_dir / "policy.pt").is_file():  # interrupted: its checkpoint is saved
             return out
     if rounds_done(out) < cfg.dagger.rounds:
-        taught = pick_teacher(teacher_dir, cfg.dagger, cfg.env.scenario)
         print("stage 2/3: DAgger into the camera actor")
         try:
+            taught = pick_teacher(teacher_dir, cfg.dagger, cfg.env.scenario)
             distill(DistillConfig(teacher=str(taught), out=str(out), dagger=cfg.dagger, seed=cfg.seed,
                                   device=cfg.device, torch_threads=cfg.torch_threads, resume=True),
                     train_cfg=cfg.replace(resume=None))
