@@ -65,7 +65,7 @@ def pick_teacher(teacher_dir: Path, dagger: DaggerConfig, scenario: str) -> Path
         flights.append({"checkpoint": path.name, "env_steps": env_steps,
                         **fly(path, scenario, dagger.pick_episodes, dagger.pick_seed)})
         print(f"teacher at {env_steps:,} env steps: {flights[-1]['success']:.0%} of {dagger.pick_episodes} "
-              f"episodes, {flights[-1]['crashed_drones']} crashed drones")
+              f"episodes, {flights[-1]['crashed_drones']} crashed drones", flush=True)
     chosen = best(flights)
     final = load_checkpoint(teacher_dir / "policy.pt")["counters"]
     ckpt = load_checkpoint(teacher_dir / "checkpoints" / chosen["checkpoint"])
