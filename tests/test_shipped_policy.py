@@ -15,10 +15,11 @@ RESULTS = Path(__file__).resolve().parents[1] / "results"
 ALL = ("up", "down", "left", "right")
 SHIPPED = {
     "pixels_quadrotor.pt": ("pixels", "quadrotor", 3, ALL),  # `python train.py --agent.encoder-channels 32 64 64`, seed 0
-    # `python train.py --seed 0` / `--seed 1`, the default preset as it is now (RESULTS.md's camera-only row);
-    # seed 1 crashes drones into each other on `up` and `left`
+    # `python train.py --seed 0` / `1` / `2`, the default preset with its teacher pick (RESULTS.md's camera-only
+    # row); seeds 1 and 2 crash drones into each other on one layout each (`down`, `left`)
     "pixels_preset_seed0.pt": ("pixels", "quadrotor", 3, ALL),
-    "pixels_preset_seed1.pt": ("pixels", "quadrotor", 3, ("down", "right")),
+    "pixels_preset_seed1.pt": ("pixels", "quadrotor", 3, ("up", "left", "right")),
+    "pixels_preset_seed2.pt": ("pixels", "quadrotor", 3, ("up", "down", "right")),
     "state_quadrotor.pt": ("state", "quadrotor", None, ALL),  # `python train.py state`, seed 0
     "sac_pixels_ring_aux_336k.pt": ("pixels", "point_mass", 3, ALL),  # camera-only asymmetric SAC from scratch
     "state_ring_student.pt": ("state", "quadrotor", None, ALL),  # bench/apf_student.py --reassign, 16 rounds
@@ -36,7 +37,7 @@ SHIPPED = {
     "pixels_targets.pt": ("pixels", "quadrotor", 3, ("up", "left", "right")),
 }
 # The default `pixels` preset's policies: they see the drones as their colliders.
-DEFAULT_PRESET = ("pixels_quadrotor.pt", "pixels_preset_seed0.pt", "pixels_preset_seed1.pt")
+DEFAULT_PRESET = ("pixels_quadrotor.pt", "pixels_preset_seed0.pt", "pixels_preset_seed1.pt", "pixels_preset_seed2.pt")
 # The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
 FLOWN = {name: {"num_drones": 5, "num_obstacles": 4} for name in ("pixels_sizes_fields.pt", "state_ring_fields_student.pt")}
 

@@ -80,8 +80,9 @@ PRESETS = {
     "pixels": (pixels, "camera-only CNN actor on the quadrotor: a state teacher (150k env steps, one world), "
                        "then 6 DAgger rounds flown on 8 batched worlds into a ring of three 120-degree cameras "
                        "that see the drones as their colliders, seen by a 16 32 32 CNN; no privileged input when "
-                       "acting. 96% and 91% of 100 held-out static episodes on two seeds, 57-61 minutes, on the "
-                       "slower (Intel Xeon) 2-core VM; on the AMD EPYC one 93% and 68%, 22 and 28 minutes"),
+                       "acting; DAgger learns from the best of the teacher's last five checkpoints by flights. 89, 88 "
+                       "and 93% of 100 held-out static episodes on three seeds, about 25-32 minutes, on a 2-core "
+                       "AMD EPYC VM"),
     "state": (state, "state SAC on the quadrotor, the 150,000-step recipe (lr 1e-3, mirror augmentation, "
                      "near starts, neighbour velocities) at batch 128: 83-98% of 100 held-out episodes on five "
                      "seeds, 4 of 5 over 90%; under 5 minutes on a 2-core CPU with --workers 1, 6.5 in-process"),
