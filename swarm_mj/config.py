@@ -43,6 +43,12 @@ def check_positive(name: str, value, integer: bool = False) -> None:
         raise ValueError(f"{name}={value!r} is not allowed; it must be {kind}")
 
 
+def check_non_negative_int(name: str, value) -> None:
+    """One ValueError naming the field unless value is an integer >= 0 (bools are refused)."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a non-negative integer")
+
+
 def _counts(name: str, value, what: str, low: int, high: int, high_name: str) -> tuple[int, ...]:
     """A mix of counts (EnvConfig.swarm_size_mix, obstacle_count_mix) as a tuple, each in [low, high]."""
     if isinstance(value, (str, int)) or not all(isinstance(v, int) and not isinstance(v, bool) and low <= v <= high

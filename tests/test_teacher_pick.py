@@ -32,8 +32,8 @@ def test_candidates_are_the_last_kept_checkpoints_in_env_step_order(tmp_path):
     kept.mkdir()
     for name in ("step_5.pt", "step_90000.pt", "step_100000.pt", "latest.pt", "step_x.pt", "pool.npz"):
         (kept / name).touch()
-    assert [p.name for p in teacher_pick.candidates(tmp_path, 2)] == ["step_90000.pt", "step_100000.pt"]
-    assert [p.name for p in teacher_pick.candidates(tmp_path, 9)] == ["step_5.pt", "step_90000.pt", "step_100000.pt"]
+    assert [p.name for _, p in teacher_pick.candidates(tmp_path, 2)] == ["step_90000.pt", "step_100000.pt"]
+    assert [p.name for _, p in teacher_pick.candidates(tmp_path, 9)] == ["step_5.pt", "step_90000.pt", "step_100000.pt"]
 
 
 def picking(tmp_path, pick_from=2):

@@ -26,11 +26,11 @@ PICKED, RECORD = "picked.pt", "pick.json"
 STEP_FILE = re.compile(r"step_(\d+)\.pt")
 
 
-def candidates(teacher_dir: Path, count: int) -> list[Path]:
-    """The teacher's last `count` kept checkpoints (checkpoints/step_<env steps>.pt), oldest first."""
+def candidates(teacher_dir: Path, count: int) -> list[tuple[int, Path]]:
+    """(env steps, file) of the teacher's last `count` kept checkpoints (checkpoints/step_<env steps>.pt), oldest first."""
     found = [(int(m.group(1)), p) for p in (teacher_dir / "checkpoints").glob("step_*.pt")
              if (m := STEP_FILE.fullmatch(p.name))]
-    return [p for _, p in sorted(found)[-count:]]
+    return sorted(found)[-count:]
 
 
 def fly(checkpoint: Path, scenario: str, episodes: int, seed: int) -> dict:
@@ -60,8 +60,7 @@ def pick_teacher(teacher_dir: Path, dagger: DaggerConfig, scenario: str) -> Path
         raise FileNotFoundError(f"dagger.pick_from={dagger.pick_from} needs the teacher's kept checkpoints; "
                                 f"{teacher_dir / 'checkpoints'} holds no step_*.pt")
     start, flights = time.time(), []
-    for path in found:
-        env_steps = int(STEP_FILE.fullmatch(path.name).group(1))
+    for env_steps, path in found:
         flights.append({"checkpoint": path.name, "env_steps": env_steps,
                         **fly(path, scenario, dagger.pick_episodes, dagger.pick_seed)})
         print(f"teacher at {env_steps:,} env steps: {flights[-1]['success']:.0%} of {dagger.pick_episodes} "

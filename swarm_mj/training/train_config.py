@@ -17,7 +17,7 @@ from typing import Literal, get_args
 
 import torch
 
-from swarm_mj.config import EnvConfig, check_positive
+from swarm_mj.config import EnvConfig, check_non_negative_int, check_positive
 from swarm_mj.rl.offpolicy import TERM_WEIGHTS, OffPolicyConfig
 from swarm_mj.rl.ppo import PPOConfig
 
@@ -55,13 +55,11 @@ class DaggerConfig:
     pick_seed: int = 700_000  # a block no held-out evaluation in BENCHMARKS.md or RESULTS.md uses
 
     def __post_init__(self) -> None:
-        if not isinstance(self.teacher_steps, int) or isinstance(self.teacher_steps, bool) or self.teacher_steps < 0:
-            raise ValueError(f"teacher_steps={self.teacher_steps!r} is not allowed; it must be a non-negative integer")
+        for name in ("teacher_steps", "pick_seed"):
+            check_non_negative_int(name, getattr(self, name))
         for name in ("rounds", "steps_per_round", "updates_per_round", "batch_size", "teacher_threads", "pick_from",
                      "pick_episodes"):
             check_positive(name, getattr(self, name), integer=True)
-        if not isinstance(self.pick_seed, int) or isinstance(self.pick_seed, bool) or self.pick_seed < 0:
-            raise ValueError(f"pick_seed={self.pick_seed!r} is not allowed; it must be a non-negative integer")
         if self.num_worlds is not None:
             check_positive("num_worlds", self.num_worlds, integer=True)
         check_positive("lr", self.lr)
