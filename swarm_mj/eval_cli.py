@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.evaluate import (EvalError, episode_plan, env_kwargs_for, evaluate, parse_layouts,  # noqa: E402
                                parse_scenarios, resolve_policy)
+from swarm_mj.geofence import check_margin  # noqa: E402
 from swarm_mj.report import build_report, markdown_report, write_json, write_text  # noqa: E402
 
 
@@ -52,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "nearest neighbours, whatever the swarm's size")
     p.add_argument("--num-obstacles", type=int, default=None,
                    help="this many obstacles (0-16; up to 12 fit a random layout) instead of the trained number")
+    p.add_argument("--geofence", type=float, default=None, metavar="M",
+                   help="fly every policy behind a braking geofence that stops each drone M metres inside the "
+                        "region (swarm_mj.geofence; default: none)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -80,8 +84,15 @@ def check_inputs(args):
         raise EvalError(f"--video-episodes {args.video_episodes} is not valid; it must be >= 0")
     specs = [resolve_policy(name, args.obs, args.dynamics) for name in args.policies]
     field = {k: v for k, v in (("num_drones", args.num_drones), ("num_obstacles", args.num_obstacles)) if v is not None}
+    if args.geofence is not None:
+        try:
+            check_margin(args.geofence)
+        except ValueError:
+            raise EvalError(f"--geofence {args.geofence} is not valid; it must be a positive number of metres") from None
     for s in specs:
         s.env_kwargs.update(field)
+        if args.geofence is not None:
+            s.geofence, s.label = args.geofence, f"{s.label}+geofence"
     labels = [s.label for s in specs]
     for s in specs:
         if labels.count(s.label) > 1:  # keep table rows and file names apart
@@ -143,7 +154,7 @@ def _video_hook(out, spec, scenario, plan, filmed, recorders):
 def _meta(args, scenarios, layouts, plan) -> dict:
     return {"scenarios": scenarios, "layouts": layouts, "episodes": len(plan), "seed": args.seed,
             "max_steps": args.max_steps or EnvConfig().max_steps,
-            "num_drones": args.num_drones, "num_obstacles": args.num_obstacles,
+            "num_drones": args.num_drones, "num_obstacles": args.num_obstacles, "geofence": args.geofence,
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 

@@ -18,6 +18,7 @@ import numpy as np
 from swarm_mj import metrics
 from swarm_mj.config import DYNAMICS, LAYOUTS, OBSERVATIONS, SCENARIOS, EnvConfig
 from swarm_mj.baselines.apf import APFController, APFGains, RandomController
+from swarm_mj.geofence import Fence, Geofenced
 
 BUILTINS = {"apf": APFController, "random": RandomController}
 
@@ -37,6 +38,7 @@ class PolicySpec:
     policy: object = None  # loaded Policy for checkpoints; None for builtins (built per env)
     run_dir: Path | None = None  # where metrics.csv (learning curve) may live
     gains: APFGains | None = None  # the APF's: its defaults, or those "apf:field=value,..." changes
+    geofence: float | None = None  # m: the braking geofence's margin (swarm_mj.geofence), None: no fence
 
 
 @dataclass
@@ -187,6 +189,13 @@ def make_env(kwargs: dict):
 
 
 def make_controller(spec: PolicySpec, env, seed: int):
+    controller = _bare_controller(spec, env, seed)
+    if spec.geofence is None:
+        return controller
+    return Geofenced(controller, Fence.for_env(env.unwrapped.config, spec.geofence))
+
+
+def _bare_controller(spec: PolicySpec, env, seed: int):
     if spec.policy is not None:
         return spec.policy
     if spec.source == "random":

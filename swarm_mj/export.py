@@ -5,7 +5,8 @@ takes what a drone has, one row per drone on a dynamic `drones` axis: state mode
 mode `gray` and `depth` (uint8, as the env renders them) and `proprio` (float32). It returns `action`
 (drones, 2) in [-1, 1], the action of evaluation, act(obs, eval_mode=True): tanh of the actor's mean
 (SAC's squashed Gaussian at its mean, DDPG's deterministic actor). Image scaling and stacking are inside
-the graph, so the file needs nothing of this project.
+the graph, so the file needs nothing of this project. With `--geofence M` the graph also holds the braking
+geofence of `evaluate.py --geofence M` (swarm_mj.geofence), reading the drone's own entries of its input.
 
 Exporter: torch.onnx.export(dynamo=True), torch's default since 2.9; it needs onnxscript (a dependency).
 The legacy TorchScript exporter (dynamo=False) still gives a matching graph in torch 2.14, but it warns
@@ -14,7 +15,8 @@ Opset 20: this exporter's own default (its operator library targets it), and onn
 it, so older onboard runtimes do too.
 
 The file is checked before it is put in place: onnxruntime runs it on a real observation of the
-checkpoint's env against the torch agent. Exit codes: 0 written; 2 not exportable (one line on stderr);
+checkpoint's env against the torch agent (with a fence: also on that observation with every drone moved to
+the region's edge, flying out, where the fence brakes). Exit codes: 0 written; 2 not exportable (one line on stderr);
 1 the graph disagrees with torch. Nothing is left at OUT unless it was written and agreed.
 """
 
@@ -30,6 +32,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from swarm_mj.config import EnvConfig
+from swarm_mj.geofence import Fence, check_margin, fenced
 from swarm_mj.training import checkpoint
 from swarm_mj.training.checkpoint import CheckpointError
 from swarm_mj.rl.offpolicy import OffPolicyAgent
@@ -72,21 +76,44 @@ def real_observation(ckpt: dict, seed: int = 0) -> dict[str, np.ndarray]:
     return obs
 
 
-class OnnxActor(nn.Module):
-    """The actor as one function of raw per-drone arrays (in actor.obs_keys order) -> tanh(mean)."""
+def own_key(keys) -> str:
+    """The input that carries the drone's own velocity and position first (swarm_mj.task.observations)."""
+    return "proprio" if "proprio" in keys else "state"
 
-    def __init__(self, actor: nn.Module) -> None:
+
+class OnnxActor(nn.Module):
+    """The actor as one function of raw per-drone arrays (in actor.obs_keys order) -> tanh(mean), fenced
+    when `fence` is given."""
+
+    def __init__(self, actor: nn.Module, fence: Fence | None = None) -> None:
         super().__init__()
-        self.actor, self.keys = actor, actor.obs_keys
+        self.actor, self.keys, self.fence = actor, actor.obs_keys, fence
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         # The actor scales the uint8 images and stacks them itself (PixelEncoder), so they go in as-is.
-        mean, _ = self.actor(dict(zip(self.keys, inputs)))
-        return torch.tanh(mean)
+        named = dict(zip(self.keys, inputs))
+        action = torch.tanh(self.actor(named)[0])
+        if self.fence is None:
+            return action
+        return fenced(self.fence, action, named[own_key(self.keys)], xp=torch)
 
 
-def write_onnx(agent: OffPolicyAgent, obs: dict[str, np.ndarray], path: Path) -> None:
-    model = OnnxActor(agent.actor).eval()
+def reference_action(agent: OffPolicyAgent, obs: dict[str, np.ndarray], fence: Fence | None) -> np.ndarray:
+    """What evaluation flies: the agent's action, fenced as `evaluate.py --geofence` fences it."""
+    action = agent.act(obs, eval_mode=True)
+    return action if fence is None else fenced(fence, action, obs[own_key(obs)])
+
+
+def at_the_edge(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """`obs` with every drone on the region's +x edge flying out at v_max: where a fence must brake."""
+    key = own_key(obs)
+    own = obs[key].copy()
+    own[:, 0], own[:, 2] = 1.0, 0.99  # velocity / v_max, position / half
+    return {**obs, key: own}
+
+
+def write_onnx(agent: OffPolicyAgent, obs: dict[str, np.ndarray], path: Path, fence: Fence | None = None) -> None:
+    model = OnnxActor(agent.actor, fence).eval()
     # Traced on 2N rows: torch.export would fix a drone axis of size 1 as a constant.
     example = tuple(torch.as_tensor(np.concatenate([obs[k], obs[k]])) for k in model.keys)
     drones = torch.export.Dim("drones")
@@ -108,11 +135,12 @@ def onnx_session(path: str | Path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
-def max_abs_diff(path: str | Path, agent: OffPolicyAgent, obs: dict[str, np.ndarray]) -> float:
+def max_abs_diff(path: str | Path, agent: OffPolicyAgent, obs: dict[str, np.ndarray],
+                 fence: Fence | None = None) -> float:
     """max |onnx - torch| over the actions of every drone in `obs`."""
     session = onnx_session(path)
     (onnx_action,) = session.run(["action"], {i.name: obs[i.name] for i in session.get_inputs()})
-    return float(np.abs(onnx_action - agent.act(obs, eval_mode=True)).max())
+    return float(np.abs(onnx_action - reference_action(agent, obs, fence)).max())
 
 
 def describe(path: str | Path) -> str:
@@ -123,22 +151,27 @@ def describe(path: str | Path) -> str:
     return ", ".join(f"{i.name} {i.type[7:-1]}[{shape(i.shape)}]" for i in onnx_session(path).get_inputs())
 
 
-def export(policy: str | Path, out: str | Path, seed: int = 0) -> str:
-    """Write the ONNX actor of `policy` to `out` (atomically, once it agrees with torch); returns the report line."""
+def export(policy: str | Path, out: str | Path, seed: int = 0, geofence: float | None = None) -> str:
+    """Write the ONNX actor of `policy` to `out` (atomically, once it agrees with torch); returns the report line.
+    `geofence`: the margin (m) of a braking geofence built into the graph, None for none."""
     ckpt, agent = load_agent(policy)
+    fence = None if geofence is None else Fence.for_env(EnvConfig(**ckpt["env_kwargs"]), geofence)
     obs = real_observation(ckpt, seed)
+    checks = [obs] if fence is None else [obs, at_the_edge(obs)]
     diff = float("nan")
 
     def write_and_check(tmp: Path) -> None:
         nonlocal diff
-        write_onnx(agent, obs, tmp)
-        diff = max_abs_diff(tmp, agent, obs)
+        write_onnx(agent, obs, tmp, fence)
+        diff = max(max_abs_diff(tmp, agent, o, fence) for o in checks)
         if not diff <= TOLERANCE:  # also refuses NaN
             raise MismatchError(f"{out}: max |onnx - torch| = {diff:.2e} exceeds {TOLERANCE:.0e}; nothing written")
 
     checkpoint.atomic_write(out, write_and_check)
     n = len(next(iter(obs.values())))
-    return f"wrote {out}: inputs {describe(out)}; max |onnx - torch| = {diff:.1e} on a real observation ({n} drones)"
+    fenced_by = "" if fence is None else f", geofence {fence.margin:g} m (checked at the edge too)"
+    return (f"wrote {out}: inputs {describe(out)}; max |onnx - torch| = {diff:.1e} on a real observation "
+            f"({n} drones){fenced_by}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -146,9 +179,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("policy", help="checkpoint .pt or run directory")
     parser.add_argument("out", help="ONNX file to write")
     parser.add_argument("--seed", type=int, default=0, help="env reset seed of the check observation")
+    parser.add_argument("--geofence", type=float, default=None, metavar="M",
+                        help="build in a braking geofence that stops each drone M metres inside the region")
     args = parser.parse_args(argv)
     try:
-        print(export(args.policy, args.out, args.seed))
+        if args.geofence is not None:
+            check_margin(args.geofence)
+    except ValueError as err:
+        print(f"swarm_mj.export: {err}", file=sys.stderr)
+        return 2
+    try:
+        print(export(args.policy, args.out, args.seed, args.geofence))
     except CheckpointError as err:
         print(f"swarm_mj.export: {err}; {EXPORTABLE}", file=sys.stderr)
         return 2
