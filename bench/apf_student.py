@@ -43,7 +43,8 @@ from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.checkpoint import CheckpointError, load_actor, load_checkpoint, resolve_checkpoint  # noqa: E402
-from swarm_mj.training.distill import DecisionSet, save_student  # noqa: E402
+from swarm_mj.training.decision_set import DecisionSet  # noqa: E402
+from swarm_mj.training.distill import save_student  # noqa: E402
 from swarm_mj.training.loop_parts import load_arrays, save_arrays  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 

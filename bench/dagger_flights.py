@@ -30,7 +30,8 @@ from common import emit  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, OffPolicyConfig, per_agent_shapes  # noqa: E402
 from swarm_mj.train import make_envs  # noqa: E402
 from swarm_mj.training.checkpoint import load_checkpoint, resolve_checkpoint  # noqa: E402
-from swarm_mj.training.distill import DecisionSet, collect  # noqa: E402
+from swarm_mj.training.decision_set import DecisionSet  # noqa: E402
+from swarm_mj.training.distill import collect  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 
 

@@ -93,7 +93,7 @@ def rate(args: Args, agent, pool, batch: int, device: str) -> tuple[float, int]:
 
 def decisions(agent):
     """2,000 random decisions (images, proprio, labels) of the agent's shapes, as the DAgger stage keeps them."""
-    from swarm_mj.training.distill import STUDENT_KEYS, DecisionSet
+    from swarm_mj.training.decision_set import STUDENT_KEYS, DecisionSet
 
     shapes = {k: agent.obs_shapes[k] for k in STUDENT_KEYS}
     data, rng = DecisionSet(2000, shapes, agent.act_dim), np.random.default_rng(0)

@@ -12,8 +12,8 @@ from configs import flat_config
 from swarm_mj.training.checkpoint import CheckpointError, load_checkpoint, load_policy
 from gymnasium.vector import AutoresetMode
 
+from swarm_mj.training.decision_set import DecisionSet
 from swarm_mj.training.distill import (
-    DecisionSet,
     DistillConfig,
     build_student,
     collect,
