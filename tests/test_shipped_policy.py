@@ -84,3 +84,21 @@ def test_the_ring_student_surrounds_the_target_where_rl_policies_clump():
     gaps = [e["max_bearing_gap_deg"] for e in result.per_episode]
     spacing = [e["ring_inter_uav_distance"] for e in result.per_episode]
     assert sum(gaps) / len(gaps) <= 110.0 and sum(spacing) / len(spacing) >= 1.6, (gaps, spacing)
+
+
+def test_the_geofence_keeps_the_camera_policy_on_a_fleeing_target_it_loses_without():
+    """Held-out evasive episode 204045 (BENCHMARKS.md, "A braking geofence"): without the fence two drones of
+    `results/pixels_targets.pt` leave the field and the episode times out; behind it none does, and the swarm
+    rounds the target up."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        bare = ev.resolve_policy(str(RESULTS / "pixels_targets.pt"))
+        fenced = ev.resolve_policy(str(RESULTS / "pixels_targets.pt"))
+        fenced.geofence = 0.5
+        plan = ev.episode_plan(1, None, seed=204045)
+        without, behind = (ev.evaluate(spec, "evasive", plan).per_episode[0] for spec in (bare, fenced))
+    finally:
+        torch.set_num_threads(threads)
+    assert without["collisions"]["region"] >= 1 and not without["success"], without["collisions"]
+    assert behind["success"] and behind["collisions"]["region"] == 0, behind["collisions"]
