@@ -206,6 +206,25 @@ def test_a_pixel_or_missing_teacher_is_refused(teacher_dir, tmp_path):
         load_teacher(str(tmp_path / "nothing.pt"))
 
 
+def test_the_rounds_fly_from_the_dagger_starts_when_given_else_the_teachers(teacher_dir, tmp_path):
+    teacher = load_teacher(str(teacher_dir))
+    own = TrainConfig.from_dict(teacher["train_config"]).env.approach_range
+    assert student_config(teacher, small_distill(teacher_dir, tmp_path / "a")).env.approach_range == own
+    far = student_config(teacher, small_distill(teacher_dir, tmp_path / "b", approach_range=[8, 9]))
+    assert far.env.approach_range == (8.0, 9.0) != own
+    env = make_env(far.env_id, far.env_kwargs())
+    _, info = env.reset(seed=0)
+    env.close()
+    gap = np.linalg.norm(np.mean(info["positions"][:, :2], axis=0) - info["target_position"][:2])
+    assert 8.0 <= gap <= 9.0  # the swarm's centre starts where the rounds were told to
+
+
+@pytest.mark.parametrize("value", [(1.0, 21.0), (9.0, 8.0), (16.0, 40.0)])
+def test_bad_dagger_starts_are_refused_by_name(value):
+    with pytest.raises(ValueError, match="approach_range"):
+        DaggerConfig(approach_range=value)
+
+
 @pytest.mark.parametrize("field, value", [("rounds", 0), ("steps_per_round", -5), ("batch_size", 1.5), ("lr", float("nan"))])
 def test_bad_distill_settings_name_the_field(field, value, teacher_dir):
     with pytest.raises(ValueError, match=field):

@@ -104,7 +104,8 @@ def load_teacher(path: str) -> dict:
 def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
     """The teacher's train config in pixel mode, pointing at the student's run directory."""
     saved = TrainConfig.from_dict(teacher["train_config"])
-    return saved.replace(env=saved.env.replace(observation="pixels"), out=str(cfg.out_dir()), resume=None,
+    starts = {} if cfg.dagger.approach_range is None else {"approach_range": tuple(cfg.dagger.approach_range)}
+    return saved.replace(env=saved.env.replace(observation="pixels", **starts), out=str(cfg.out_dir()), resume=None,
                          save_pool=False, device=cfg.device, torch_threads=cfg.torch_threads,
                          num_worlds=cfg.dagger.num_worlds or saved.num_worlds,
                          num_envs=saved.num_envs if cfg.dagger.num_worlds is None else 1)
@@ -270,7 +271,8 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # which a resume may spell otherwise), the seed and the DAgger settings.
     # The worlds flown count as num_worlds, however they were asked for, and only when batched (a stage
     # saved before either field still resumes). Which teacher checkpoint was picked is in its counters.
-    dagger = {k: v for k, v in dataclasses.asdict(cfg.dagger).items() if k != "num_worlds" and not k.startswith("pick_")}
+    dagger = {k: v for k, v in dataclasses.asdict(cfg.dagger).items()
+              if k != "num_worlds" and not k.startswith("pick_") and not (k == "approach_range" and v is None)}
     settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dagger}
     if envs.num_envs > 1:  # batched flights fly other episodes
         settings["num_worlds"] = envs.num_envs

@@ -53,6 +53,8 @@ class DaggerConfig:
     the one that rounds up most often is taught (swarm_mj.training.teacher_pick). 1: the last, unflown"""
     pick_episodes: int = 100
     pick_seed: int = 700_000  # a block no held-out evaluation in BENCHMARKS.md or RESULTS.md uses
+    approach_range: tuple[float, float] | None = None
+    """the rounds' start distances (m, as env.approach_range); None: the run's env's (the teacher's)"""
 
     def __post_init__(self) -> None:
         for name in ("teacher_steps", "pick_seed"):
@@ -63,6 +65,9 @@ class DaggerConfig:
         if self.num_worlds is not None:
             check_positive("num_worlds", self.num_worlds, integer=True)
         check_positive("lr", self.lr)
+        if self.approach_range is not None:
+            starts = EnvConfig(approach_range=self.approach_range).approach_range  # the env's check, by name
+            object.__setattr__(self, "approach_range", starts)
 
     @property
     def env_steps(self) -> int:
