@@ -206,17 +206,21 @@ def test_a_pixel_or_missing_teacher_is_refused(teacher_dir, tmp_path):
         load_teacher(str(tmp_path / "nothing.pt"))
 
 
-def test_the_rounds_fly_from_the_dagger_starts_when_given_else_the_teachers(teacher_dir, tmp_path):
-    teacher = load_teacher(str(teacher_dir))
-    own = TrainConfig.from_dict(teacher["train_config"]).env.approach_range
-    assert student_config(teacher, small_distill(teacher_dir, tmp_path / "a")).env.approach_range == own
-    far = student_config(teacher, small_distill(teacher_dir, tmp_path / "b", approach_range=[8, 9]))
-    assert far.env.approach_range == (8.0, 9.0) != own
-    env = make_env(far.env_id, far.env_kwargs())
+def test_the_rounds_fly_from_the_dagger_starts_when_given_else_the_runs(teacher_dir, tmp_path, monkeypatch):
+    import swarm_mj.train
+
+    flown = []  # distill imports make_envs from swarm_mj.train when it runs
+    monkeypatch.setattr(swarm_mj.train, "make_envs", lambda cfg, mode: flown.append(cfg) or make_envs(cfg, mode))
+    own = TrainConfig.from_dict(load_teacher(str(teacher_dir))["train_config"]).env.approach_range
+    distill(small_distill(teacher_dir, tmp_path / "a", rounds=1))
+    out = distill(small_distill(teacher_dir, tmp_path / "b", rounds=1, approach_range=[8, 9]))
+    assert [cfg.env.approach_range for cfg in flown] == [own, (8.0, 9.0)] and own != (8.0, 9.0)
+    env = make_env(flown[1].env_id, flown[1].env_kwargs())
     _, info = env.reset(seed=0)
     env.close()
     gap = np.linalg.norm(np.mean(info["positions"][:, :2], axis=0) - info["target_position"][:2])
     assert 8.0 <= gap <= 9.0  # the swarm's centre starts where the rounds were told to
+    assert load_checkpoint(out / "policy.pt")["env_kwargs"]["approach_range"] == list(own)  # the run keeps its own
 
 
 @pytest.mark.parametrize("value", [(1.0, 21.0), (9.0, 8.0), (16.0, 40.0)])

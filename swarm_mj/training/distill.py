@@ -104,11 +104,19 @@ def load_teacher(path: str) -> dict:
 def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
     """The teacher's train config in pixel mode, pointing at the student's run directory."""
     saved = TrainConfig.from_dict(teacher["train_config"])
-    starts = {} if cfg.dagger.approach_range is None else {"approach_range": tuple(cfg.dagger.approach_range)}
-    return saved.replace(env=saved.env.replace(observation="pixels", **starts), out=str(cfg.out_dir()), resume=None,
+    return saved.replace(env=saved.env.replace(observation="pixels"), out=str(cfg.out_dir()), resume=None,
                          save_pool=False, device=cfg.device, torch_threads=cfg.torch_threads,
                          num_worlds=cfg.dagger.num_worlds or saved.num_worlds,
                          num_envs=saved.num_envs if cfg.dagger.num_worlds is None else 1)
+
+
+def flight_config(train_cfg: TrainConfig, dagger: DaggerConfig, worlds: int) -> TrainConfig:
+    """What the rounds fly: the run's env on `worlds` batched worlds in this process, from dagger.approach_range
+    when given (the run's own config, saved with the student, keeps its starts)."""
+    flights = train_cfg.replace(num_envs=1, num_worlds=worlds)
+    if dagger.approach_range is None:
+        return flights
+    return flights.replace(env=flights.env.replace(approach_range=dagger.approach_range))
 
 
 def build_student(teacher: dict, obs_space, act_space, device: torch.device) -> tuple[OffPolicyAgent, OffPolicyAgent]:
@@ -249,7 +257,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     rng = seed_everything(cfg.seed)
     # The rounds' worlds (dagger.num_worlds, else the run's, batched; or one env), restarted by collect itself.
     worlds = cfg.dagger.num_worlds or train_cfg.num_worlds
-    envs = make_envs(train_cfg.replace(num_envs=1, num_worlds=worlds), AutoresetMode.DISABLED)  # in this process
+    envs = make_envs(flight_config(train_cfg, cfg.dagger, worlds), AutoresetMode.DISABLED)  # in this process
     spaces = obs_space, _ = envs.single_observation_space, envs.single_action_space
     teacher, student = build_student(teacher_ckpt, *spaces, train_cfg.torch_device())
     taught = teacher_ckpt["counters"]
