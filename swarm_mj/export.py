@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from swarm_mj.config import EnvConfig
-from swarm_mj.geofence import Fence, check_margin, fenced
+from swarm_mj.geofence import Fence, check_margin, fenced, own_key
 from swarm_mj.training import checkpoint
 from swarm_mj.training.checkpoint import CheckpointError
 from swarm_mj.rl.offpolicy import OffPolicyAgent
@@ -74,11 +74,6 @@ def real_observation(ckpt: dict, seed: int = 0) -> dict[str, np.ndarray]:
     finally:
         env.close()
     return obs
-
-
-def own_key(keys) -> str:
-    """The input that carries the drone's own velocity and position first (swarm_mj.task.observations)."""
-    return "proprio" if "proprio" in keys else "state"
 
 
 class OnnxActor(nn.Module):

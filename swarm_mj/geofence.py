@@ -39,6 +39,11 @@ def check_margin(margin) -> float:
     return float(margin)
 
 
+def own_key(keys) -> str:
+    """The observation entry (of `keys`, or a dict's) that starts with the drone's own velocity and position."""
+    return "proprio" if "proprio" in keys else "state"
+
+
 def fenced(fence: Fence, action, own, xp=np):
     """`action` (..., 2) with braking where the drone's own entries `own` (..., >= 4: velocity / v_max, then
     position from the centre / half) leave it no room to stop; numpy arrays with xp=np, tensors with xp=torch."""
@@ -63,5 +68,4 @@ class Geofenced:
 
     def act(self, obs: dict, eval_mode: bool = True) -> np.ndarray:
         action = np.asarray(self.controller.act(obs, eval_mode=eval_mode), dtype=np.float32)
-        own = obs["proprio"] if "proprio" in obs else obs["state"]
-        return fenced(self.fence, action, np.asarray(own, dtype=np.float32)).astype(np.float32)
+        return fenced(self.fence, action, np.asarray(obs[own_key(obs)], dtype=np.float32)).astype(np.float32)
