@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.evaluate import (EvalError, episode_plan, env_kwargs_for, evaluate, parse_layouts,  # noqa: E402
                                parse_scenarios, resolve_policy)
+from swarm_mj import depth_shield  # noqa: E402
 from swarm_mj.geofence import check_margin  # noqa: E402
 from swarm_mj.report import build_report, markdown_report, write_json, write_text  # noqa: E402
 
@@ -56,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--geofence", type=float, default=None, metavar="M",
                    help="fly every policy behind a braking geofence that stops each drone M metres inside the "
                         "region (swarm_mj.geofence; default: none)")
+    p.add_argument("--depth-shield", type=float, default=None, metavar="M",
+                   help="fly every camera policy behind a braking shield that stops each drone M metres short of "
+                        "what its depth cameras show ahead (swarm_mj.depth_shield; default: none)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -89,8 +93,20 @@ def check_inputs(args):
             check_margin(args.geofence)
         except ValueError:
             raise EvalError(f"--geofence {args.geofence} is not valid; it must be a positive number of metres") from None
+    if args.depth_shield is not None:
+        try:
+            depth_shield.check_margin(args.depth_shield)
+        except ValueError:
+            raise EvalError(f"--depth-shield {args.depth_shield} is not valid; it must be a positive number of "
+                            "metres") from None
+        for s in specs:
+            if s.env_kwargs.get("observation") != "pixels":
+                raise EvalError(f"--depth-shield: {s.label} does not fly on depth cameras (observation "
+                                f"{s.env_kwargs.get('observation', 'state')!r}); the shield needs a pixels policy")
     for s in specs:
         s.env_kwargs.update(field)
+        if args.depth_shield is not None:
+            s.depth_shield, s.label = args.depth_shield, f"{s.label}+depth-shield"
         if args.geofence is not None:
             s.geofence, s.label = args.geofence, f"{s.label}+geofence"
     labels = [s.label for s in specs]
@@ -155,6 +171,7 @@ def _meta(args, scenarios, layouts, plan) -> dict:
     return {"scenarios": scenarios, "layouts": layouts, "episodes": len(plan), "seed": args.seed,
             "max_steps": args.max_steps or EnvConfig().max_steps,
             "num_drones": args.num_drones, "num_obstacles": args.num_obstacles, "geofence": args.geofence,
+            "depth_shield": args.depth_shield,
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 

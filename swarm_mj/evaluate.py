@@ -18,6 +18,7 @@ import numpy as np
 from swarm_mj import metrics
 from swarm_mj.config import DYNAMICS, LAYOUTS, OBSERVATIONS, SCENARIOS, EnvConfig
 from swarm_mj.baselines.apf import APFController, APFGains, RandomController
+from swarm_mj.depth_shield import DepthShield, DepthShielded
 from swarm_mj.geofence import Fence, Geofenced
 
 BUILTINS = {"apf": APFController, "random": RandomController}
@@ -39,6 +40,7 @@ class PolicySpec:
     run_dir: Path | None = None  # where metrics.csv (learning curve) may live
     gains: APFGains | None = None  # the APF's: its defaults, or those "apf:field=value,..." changes
     geofence: float | None = None  # m: the braking geofence's margin (swarm_mj.geofence), None: no fence
+    depth_shield: float | None = None  # m: the depth cameras' braking shield's margin (swarm_mj.depth_shield)
 
 
 @dataclass
@@ -189,10 +191,15 @@ def make_env(kwargs: dict):
 
 
 def make_controller(spec: PolicySpec, env, seed: int):
+    """The policy as it flies: behind the depth shield, then the geofence, where those are asked for."""
     controller = _bare_controller(spec, env, seed)
-    if spec.geofence is None:
-        return controller
-    return Geofenced(controller, Fence.for_env(env.unwrapped.config, spec.geofence))
+    cfg = env.unwrapped.config
+    if spec.depth_shield is not None:
+        controller = DepthShielded(controller, DepthShield.for_env(cfg, spec.depth_shield,
+                                                                    env.unwrapped.model.opt.timestep))
+    if spec.geofence is not None:
+        controller = Geofenced(controller, Fence.for_env(cfg, spec.geofence))
+    return controller
 
 
 def _bare_controller(spec: PolicySpec, env, seed: int):

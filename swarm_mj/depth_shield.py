@@ -1,0 +1,145 @@
+"""A braking shield from each drone's own depth cameras: a drone that could no longer stop short of what its
+depth images show ahead of it brakes, whatever its policy asks for, as a collision-avoidance layer (PX4's
+collision prevention, from a distance sensor) brakes a drone before an obstacle.
+
+Per drone, the depth strip's horizon band (the rows that meet the floor, if at all, beyond depth_max) gives for
+each column how near the nearest surface is along that column's bearing: another drone's hull, an obstacle, the
+target. Flying at w m/s toward a surface along a column's ray, the drone needs w^2 / (2 a_max) to stop, plus w
+times the latency (the images are up to render_every - 1 steps old, and an action acts for a whole step), plus
+`margin` metres to spare before its hull touches. Where a column leaves less room than that, the drone gets full
+braking along the ray of the worst column; the part of its action across that ray is kept. Nothing is learned.
+
+The images are in the drone's body frame, the action in world axes: the shield tracks the heading as the flight
+controller turns it (HeadingTracker): toward the direction of travel once faster than TRAVEL_SPEED, through the
+yaw loop; at reset each drone faces the target. So it reads only the drone's own depth images and proprio entries
+(velocity, the target's offset at reset): what a camera-only actor already reads. An onboard version would read
+the heading from the flight controller instead.
+
+Why: nearly every miss of the camera-only `pixels` students on the static target is a drone-drone collision
+(BENCHMARKS.md, "A braking shield from the depth cameras"). Off unless asked for: `evaluate.py POLICY
+--depth-shield M`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_mj.config import EnvConfig
+from swarm_mj.sim.dynamics import TRAVEL_SPEED, QuadrotorController
+
+CAMERA_AHEAD = 0.26  # m from the drone centre to each camera, along its axis (docs/task.md, "Camera")
+ARENA_TIMESTEP = 0.0125  # s: assets/arena.xml's physics step; make_controller passes the env model's own
+
+
+@dataclass(frozen=True, eq=False)
+class DepthShield:
+    bearing: np.ndarray  # (W,) radians from the heading of each strip column's centre ray, left column first
+    cos: np.ndarray  # (W,) cosine of each column's angle from its own camera's axis
+    rows: slice  # the horizon band of the depth image
+    depth_max: float
+    a_max: float
+    v_max: float
+    hull: float  # m: the drone's collision radius; a surface nearer its centre than this is a crash
+    latency: float  # s: the oldest image's age plus the step an action acts for
+    margin: float  # m left between the stopping point and contact
+    dt: float  # s: a control step
+    substep: float  # s: a physics step, at which the flight controller's inner loop (yaw included) runs
+
+    @classmethod
+    def for_env(cls, cfg: EnvConfig, margin: float, substep: float = ARENA_TIMESTEP) -> DepthShield:
+        k = cfg.num_cameras
+        height, per_camera = cfg.depth_hw  # each camera's; the strip holds k of them side by side
+        tangent = math.tan(cfg.camera_half_width)
+        local = -np.arctan(((np.arange(per_camera) + 0.5) / (per_camera / 2) - 1.0) * tangent)  # left is +yaw
+        axes = np.radians([360.0 * ((k - 1) / 2 - c) / k for c in range(k)])  # strip order: +120, 0, -120 for 3
+        bearing = (axes[:, None] + local[None]).reshape(-1)
+        return cls(bearing, np.tile(np.cos(local), k), horizon_rows(cfg, height), cfg.depth_max, cfg.a_max,
+                   cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, check_margin(margin), cfg.dt, substep)
+
+
+def horizon_rows(cfg: EnvConfig, height: int) -> slice:
+    """The depth image rows whose rays, from a level drone at cfg.altitude, meet the floor beyond depth_max."""
+    tangent = math.tan(math.radians(cfg.camera_fovy_deg) / 2)
+    below = np.abs((np.arange(height) + 0.5) / (height / 2) - 1.0) * tangent  # tan of each row's angle off level
+    band = np.nonzero(below * cfg.depth_max <= cfg.altitude)[0]
+    if not len(band):
+        raise ValueError(f"depth images of {height} rows have no row level enough to see past the floor")
+    return slice(int(band[0]), int(band[-1]) + 1)
+
+
+def check_margin(margin) -> float:
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin <= 0:
+        raise ValueError(f"depth shield margin={margin!r} is not allowed; it must be a positive number of metres")
+    return float(margin)
+
+
+def shielded(shield: DepthShield, action: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
+             depth: np.ndarray) -> np.ndarray:
+    """`action` (N, 2) with braking for each drone that, at `velocity` (N, 2) m/s and `heading` (N,) radians,
+    could not stop short of what its `depth` (N, H, W) uint8 strip shows."""
+    band = depth[:, shield.rows].min(axis=1).astype(np.float64)  # (N, W) nearest surface per column
+    seen = (band > 0) & (band < 255)  # 255: nothing within depth_max; 0: a drone whose cameras are off
+    along_axis = band * (shield.depth_max / 255.0)
+    distance = along_axis / shield.cos + CAMERA_AHEAD * shield.cos  # from the drone centre, along the ray
+    angle = heading[:, None] + shield.bearing[None]
+    ray = np.stack([np.cos(angle), np.sin(angle)], axis=-1)  # (N, W, 2) world directions
+    closing = np.einsum("nwk,nk->nw", ray, velocity)
+    needed = closing * closing / (2.0 * shield.a_max) + closing * shield.latency + shield.margin
+    shortfall = np.where(seen & (closing > 0), needed - (distance - shield.hull), -np.inf)
+    worst = shortfall.argmax(axis=1)
+    braking = shortfall[np.arange(len(action)), worst] > 0
+    u = ray[np.arange(len(action)), worst]  # (N, 2)
+    across = action - np.sum(action * u, axis=1, keepdims=True) * u
+    return np.where(braking[:, None], np.clip(across - u, -1.0, 1.0), action).astype(np.float32)
+
+
+class HeadingTracker:
+    """Each drone's heading as its flight controller turns it (swarm_mj.sim.dynamics), from the drone's own proprio
+    entries: the yaw reference is the direction of travel once faster than TRAVEL_SPEED, else the last one, and the
+    yaw follows it through the controller's loop, a critically damped PD at W_YAW, integrated here over the same
+    substeps. Without the loop the estimate would jump at once to a new direction of travel the drone takes half a
+    second to turn to, and map every column to the wrong bearing in between."""
+
+    def __init__(self, v_max: float, dt: float, substep: float) -> None:
+        self.v_max, self.substep, self.substeps = v_max, substep, max(1, round(dt / substep))
+        self.heading = self.rate = self.reference = None
+
+    def reset(self) -> None:
+        self.heading = self.rate = self.reference = None
+
+    def update(self, proprio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(velocity (N, 2) m/s, heading (N,) radians) at this observation."""
+        velocity = proprio[:, 0:2].astype(np.float64) * self.v_max
+        if self.heading is None:  # at reset every drone faces the target, still: its offset is entries 4-5
+            self.heading = np.arctan2(proprio[:, 5], proprio[:, 4]).astype(np.float64)
+            self.rate, self.reference = np.zeros_like(self.heading), self.heading.copy()
+        else:  # the step just flown turned the drone toward the reference set from the observation before
+            w, z = QuadrotorController.W_YAW, QuadrotorController.Z_YAW
+            for _ in range(self.substeps):
+                error = np.angle(np.exp(1j * (self.reference - self.heading)))
+                self.rate = self.rate + (w * w * error - 2.0 * z * w * self.rate) * self.substep
+                self.heading = self.heading + self.rate * self.substep
+        moving = np.hypot(velocity[:, 0], velocity[:, 1]) > TRAVEL_SPEED
+        self.reference = np.where(moving, np.arctan2(velocity[:, 1], velocity[:, 0]), self.reference)
+        return velocity, self.heading
+
+
+class DepthShielded:
+    """A controller (act(obs, eval_mode) -> (N, 2)) with the depth shield between it and the env."""
+
+    def __init__(self, controller, shield: DepthShield) -> None:
+        self.controller, self.shield = controller, shield
+        self.tracker = HeadingTracker(shield.v_max, shield.dt, shield.substep)
+
+    def reset(self) -> None:
+        self.tracker.reset()
+        if hasattr(self.controller, "reset"):
+            self.controller.reset()
+
+    def act(self, obs: dict, eval_mode: bool = True) -> np.ndarray:
+        action = np.asarray(self.controller.act(obs, eval_mode=eval_mode), dtype=np.float32)
+        velocity, heading = self.tracker.update(np.asarray(obs["proprio"]))
+        return shielded(self.shield, action, velocity, heading, np.asarray(obs["depth"]))
