@@ -76,24 +76,27 @@ def check_margin(margin) -> float:
     return float(margin)
 
 
-def shielded(shield: DepthShield, action: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
-             depth: np.ndarray) -> np.ndarray:
+def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     """`action` (N, 2) with braking for each drone that, at `velocity` (N, 2) m/s and `heading` (N,) radians,
-    could not stop short of what its `depth` (N, H, W) uint8 strip shows."""
-    band = depth[:, shield.rows].min(axis=1).astype(np.float64)  # (N, W) nearest surface per column
+    could not stop short of what its `depth` (N, H, W) uint8 strip shows; numpy arrays with xp=np (float64),
+    tensors with xp=torch (in the action's dtype: the exported graph)."""
+    cos, bearing = (shield.cos, shield.bearing) if xp is np else (
+        xp.as_tensor(shield.cos, dtype=action.dtype), xp.as_tensor(shield.bearing, dtype=action.dtype))
+    band = xp.amin(depth[:, shield.rows], 1)  # (N, W) nearest surface per column, as depth bytes
     seen = (band > 0) & (band < 255)  # 255: nothing within depth_max; 0: a drone whose cameras are off
     along_axis = band * (shield.depth_max / 255.0)
-    distance = along_axis / shield.cos + CAMERA_AHEAD * shield.cos  # from the drone centre, along the ray
-    angle = heading[:, None] + shield.bearing[None]
-    ray = np.stack([np.cos(angle), np.sin(angle)], axis=-1)  # (N, W, 2) world directions
-    closing = np.einsum("nwk,nk->nw", ray, velocity)
+    distance = along_axis / cos + CAMERA_AHEAD * cos  # from the drone centre, along the ray
+    angle = heading[:, None] + bearing[None]
+    ray = xp.stack([xp.cos(angle), xp.sin(angle)], -1)  # (N, W, 2) world directions
+    closing = (ray * velocity[:, None, :]).sum(-1)
     needed = closing * closing / (2.0 * shield.a_max) + closing * shield.latency + shield.margin
-    shortfall = np.where(seen & (closing > 0), needed - (distance - shield.hull), -np.inf)
-    worst = shortfall.argmax(axis=1)
-    braking = shortfall[np.arange(len(action)), worst] > 0
-    u = ray[np.arange(len(action)), worst]  # (N, 2)
-    across = action - np.sum(action * u, axis=1, keepdims=True) * u
-    return np.where(braking[:, None], np.clip(across - u, -1.0, 1.0), action).astype(np.float32)
+    shortfall = xp.where(seen & (closing > 0), needed - (distance - shield.hull), -math.inf)
+    worst = shortfall.argmax(1)
+    drones = xp.arange(action.shape[0])
+    braking = shortfall[drones, worst] > 0
+    u = ray[drones, worst]  # (N, 2)
+    across = action - (action * u).sum(-1)[:, None] * u
+    return xp.where(braking[:, None], xp.clip(across - u, -1.0, 1.0), action)
 
 
 class HeadingTracker:
@@ -142,4 +145,4 @@ class DepthShielded:
     def act(self, obs: dict, eval_mode: bool = True) -> np.ndarray:
         action = np.asarray(self.controller.act(obs, eval_mode=eval_mode), dtype=np.float32)
         velocity, heading = self.tracker.update(np.asarray(obs["proprio"]))
-        return shielded(self.shield, action, velocity, heading, np.asarray(obs["depth"]))
+        return shielded(self.shield, action, velocity, heading, np.asarray(obs["depth"])).astype(np.float32)

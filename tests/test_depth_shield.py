@@ -155,3 +155,48 @@ def test_evaluate_names_the_shielded_policy_and_records_the_margin(tmp_path):
     report = json.loads((out / "report.json").read_text())
     assert report["meta"]["depth_shield"] == 0.3
     assert [r["policy"] for r in report["results"]] == ["sac:pixels_preset_seed0+depth-shield+geofence"]
+
+
+def test_numpy_and_torch_shield_alike():
+    import torch
+
+    rng = np.random.default_rng(0)
+    action = rng.uniform(-1, 1, (400, 2)).astype(np.float32)
+    velocity, heading = rng.uniform(-2, 2, (400, 2)), rng.uniform(-4, 4, 400)
+    depth = np.full((400, 40, 120), 255, np.uint8)
+    near = rng.random(depth.shape) < 0.002
+    depth[near] = rng.integers(1, 120, near.sum())
+    from_numpy = shielded(SHIELD, action, velocity, heading, depth)
+    from_torch = shielded(SHIELD, torch.as_tensor(action), torch.as_tensor(velocity, dtype=torch.float32),
+                          torch.as_tensor(heading, dtype=torch.float32), torch.as_tensor(depth), xp=torch).numpy()
+    assert 20 < (from_numpy != action).any(axis=1).sum() < 380  # a sample with drones braking and not
+    np.testing.assert_allclose(from_torch, from_numpy, atol=1e-5)
+
+
+def test_the_exported_graph_shields_as_evaluation_does(tmp_path):
+    from swarm_mj.export import export, load_agent, real_observation, reference_action, surface_ahead, with_heading
+    from test_export import onnx_actions
+
+    report = export(POLICY, tmp_path / "shielded.onnx", depth_shield_margin=0.3)
+    assert "heading float[drones]" in report and "depth shield 0.3 m (checked at a surface ahead too)" in report
+    ckpt, agent = load_agent(POLICY)
+    obs = with_heading(real_observation(ckpt))
+    ahead = surface_ahead(obs, SHIELD)
+    for o in (obs, ahead):
+        np.testing.assert_allclose(onnx_actions(tmp_path / "shielded.onnx", o), reference_action(agent, o, None, SHIELD),
+                                   atol=1e-4)
+    braking = onnx_actions(tmp_path / "shielded.onnx", ahead)
+    along = braking[:, 0] * np.cos(obs["heading"]) + braking[:, 1] * np.sin(obs["heading"])
+    assert (along < -0.9).all()  # every drone brakes away from the surface ahead of it
+
+
+def test_export_refuses_a_shield_for_a_policy_without_depth_cameras_or_a_bad_margin(tmp_path, capsys):
+    from swarm_mj.export import main as export_main
+    from test_export import STATE_ENV, saved_agent
+
+    saved_agent(tmp_path / "state.pt", STATE_ENV)
+    assert export_main([str(tmp_path / "state.pt"), str(tmp_path / "a.onnx"), "--depth-shield", "0.3"]) == 2
+    assert "--depth-shield needs a camera policy" in capsys.readouterr().err
+    assert export_main([POLICY, str(tmp_path / "b.onnx"), "--depth-shield", "-1"]) == 2
+    assert "depth shield margin=-1.0 is not allowed" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.pt"]
