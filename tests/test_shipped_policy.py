@@ -102,3 +102,21 @@ def test_the_geofence_keeps_the_camera_policy_on_a_fleeing_target_it_loses_witho
         torch.set_num_threads(threads)
     assert without["collisions"]["region"] >= 1 and not without["success"], without["collisions"]
     assert behind["success"] and behind["collisions"]["region"] == 0, behind["collisions"]
+
+
+def test_the_depth_shield_keeps_a_preset_student_from_the_collisions_it_loses_an_episode_to():
+    """Held-out static episode 204302 (BENCHMARKS.md, "A braking shield from the depth cameras"): bare, four drones
+    of the `pixels` preset's seed-2 student collide and the episode is lost; behind the shield none does, and the
+    swarm rounds the target up."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        bare = ev.resolve_policy(str(RESULTS / "pixels_preset_seed2.pt"))
+        shielded = ev.resolve_policy(str(RESULTS / "pixels_preset_seed2.pt"))
+        shielded.depth_shield = 0.3
+        plan = ev.episode_plan(1, None, seed=204302)
+        without, behind = (ev.evaluate(spec, "static", plan).per_episode[0] for spec in (bare, shielded))
+    finally:
+        torch.set_num_threads(threads)
+    assert without["collisions"]["drone"] >= 2 and not without["success"], without["collisions"]
+    assert behind["success"] and sum(behind["collisions"].values()) == 0, behind["collisions"]
