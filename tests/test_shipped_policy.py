@@ -86,20 +86,25 @@ def test_the_ring_student_surrounds_the_target_where_rl_policies_clump():
     assert sum(gaps) / len(gaps) <= 110.0 and sum(spacing) / len(spacing) >= 1.6, (gaps, spacing)
 
 
+def bare_and_guarded(policy: str, scenario: str, seed: int, **guards) -> tuple[dict, dict]:
+    """One episode's metrics flown bare and behind `guards` (PolicySpec fields: geofence, depth_shield)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        bare, guarded = (ev.resolve_policy(str(RESULTS / policy)) for _ in range(2))
+        for name, margin in guards.items():
+            setattr(guarded, name, margin)
+        plan = ev.episode_plan(1, None, seed=seed)
+        return tuple(ev.evaluate(spec, scenario, plan).per_episode[0] for spec in (bare, guarded))
+    finally:
+        torch.set_num_threads(threads)
+
+
 def test_the_geofence_keeps_the_camera_policy_on_a_fleeing_target_it_loses_without():
     """Held-out evasive episode 204045 (BENCHMARKS.md, "A braking geofence"): without the fence two drones of
     `results/pixels_targets.pt` leave the field and the episode times out; behind it none does, and the swarm
     rounds the target up."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        bare = ev.resolve_policy(str(RESULTS / "pixels_targets.pt"))
-        fenced = ev.resolve_policy(str(RESULTS / "pixels_targets.pt"))
-        fenced.geofence = 0.5
-        plan = ev.episode_plan(1, None, seed=204045)
-        without, behind = (ev.evaluate(spec, "evasive", plan).per_episode[0] for spec in (bare, fenced))
-    finally:
-        torch.set_num_threads(threads)
+    without, behind = bare_and_guarded("pixels_targets.pt", "evasive", 204045, geofence=0.5)
     assert without["collisions"]["region"] >= 1 and not without["success"], without["collisions"]
     assert behind["success"] and behind["collisions"]["region"] == 0, behind["collisions"]
 
@@ -108,15 +113,6 @@ def test_the_depth_shield_keeps_a_preset_student_from_the_collisions_it_loses_an
     """Held-out static episode 204302 (BENCHMARKS.md, "A braking shield from the depth cameras"): bare, four drones
     of the `pixels` preset's seed-2 student collide and the episode is lost; behind the shield none does, and the
     swarm rounds the target up."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        bare = ev.resolve_policy(str(RESULTS / "pixels_preset_seed2.pt"))
-        shielded = ev.resolve_policy(str(RESULTS / "pixels_preset_seed2.pt"))
-        shielded.depth_shield = 0.3
-        plan = ev.episode_plan(1, None, seed=204302)
-        without, behind = (ev.evaluate(spec, "static", plan).per_episode[0] for spec in (bare, shielded))
-    finally:
-        torch.set_num_threads(threads)
+    without, behind = bare_and_guarded("pixels_preset_seed2.pt", "static", 204302, depth_shield=0.3)
     assert without["collisions"]["drone"] >= 2 and not without["success"], without["collisions"]
     assert behind["success"] and sum(behind["collisions"].values()) == 0, behind["collisions"]
