@@ -150,20 +150,27 @@ def bottleneck_assignment(times: np.ndarray) -> float:
     return float(values[lo])
 
 
+def straight_lines(start: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """(N, K) straight-line distances from each start (N, 2) to each goal (K, 2)."""
+    return np.linalg.norm(start[:, None, :] - goals[None, :, :], axis=-1)
+
+
 def kinematic_ring_bound(start_xy: np.ndarray, target_xy: np.ndarray, *, v_max: float, a_max: float, dt: float,
-                         hold_steps: int, radius: float = RING_RADIUS, rotations: int = 72) -> int:
+                         hold_steps: int, radius: float = RING_RADIUS, rotations: int = 72,
+                         path_length=straight_lines) -> int:
     """Fewest env steps in which every drone, from rest, could reach its own slot of a ring of N at
     `radius` around a static target, plus the hold: the ring's rotation (searched over `rotations`
     phases of its 360/N symmetry) and the slots are chosen to minimise the latest arrival. No policy
-    can round up faster than this while forming a ring; steps-to-round-up over it is the efficiency ratio."""
+    can round up faster than this while forming a ring; steps-to-round-up over it is the efficiency ratio.
+    `path_length(starts (N, 2), slots (K, 2)) -> (N, K)` metres: straight lines unless given (a path round
+    the obstacles gives bench/clearance_bound.py's bound)."""
     start = np.asarray(start_xy, dtype=float)[:, :2]
     n = len(start)
     best = math.inf
     for phase in np.linspace(0.0, 2 * math.pi / n, rotations, endpoint=False):
         angles = phase + 2 * math.pi * np.arange(n) / n
         slots = np.asarray(target_xy, dtype=float)[:2] + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        dist = np.linalg.norm(start[:, None, :] - slots[None, :, :], axis=-1)
-        best = min(best, bottleneck_assignment(time_to_cover(dist, v_max, a_max)))
+        best = min(best, bottleneck_assignment(time_to_cover(path_length(start, slots), v_max, a_max)))
     return int(math.ceil(best / dt - 1e-9)) + int(hold_steps)
 
 
