@@ -47,6 +47,7 @@ class DepthShield:
     margin: float  # m left between the stopping point and contact
     dt: float  # s: a control step
     substep: float  # s: a physics step, at which the flight controller's inner loop (yaw included) runs
+    dynamics: str  # how the heading turns: "quadrotor" (the yaw loop) or "point_mass" (at once)
 
     @classmethod
     def for_env(cls, cfg: EnvConfig, margin: float, substep: float = ARENA_TIMESTEP) -> DepthShield:
@@ -57,7 +58,8 @@ class DepthShield:
         axes = np.radians([360.0 * ((k - 1) / 2 - c) / k for c in range(k)])  # strip order: +120, 0, -120 for 3
         bearing = (axes[:, None] + local[None]).reshape(-1)
         return cls(bearing, np.tile(np.cos(local), k), horizon_rows(cfg, height), cfg.depth_max, cfg.a_max,
-                   cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, check_margin(margin), cfg.dt, substep)
+                   cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, check_margin(margin), cfg.dt, substep,
+                   cfg.dynamics)
 
 
 def horizon_rows(cfg: EnvConfig, height: int) -> slice:
@@ -100,14 +102,16 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
 
 
 class HeadingTracker:
-    """Each drone's heading as its flight controller turns it (swarm_mj.sim.dynamics), from the drone's own proprio
-    entries: the yaw reference is the direction of travel once faster than TRAVEL_SPEED, else the last one, and the
-    yaw follows it through the controller's loop, a critically damped PD at W_YAW, integrated here over the same
-    substeps. Without the loop the estimate would jump at once to a new direction of travel the drone takes half a
-    second to turn to, and map every column to the wrong bearing in between."""
+    """Each drone's heading as its dynamics turn it (swarm_mj.sim.dynamics), from the drone's own proprio entries.
+    The quadrotor's yaw reference is the direction of travel once faster than TRAVEL_SPEED, else the last one, and
+    the yaw follows it through the controller's loop, a critically damped PD at W_YAW, integrated here over the
+    same substeps: without the loop the estimate would jump at once to a new direction of travel the drone takes
+    half a second to turn to, and map every column to the wrong bearing in between. The point mass faces its
+    velocity at once whenever it moves."""
 
-    def __init__(self, v_max: float, dt: float, substep: float) -> None:
+    def __init__(self, v_max: float, dt: float, substep: float, dynamics: str = "quadrotor") -> None:
         self.v_max, self.substep, self.substeps = v_max, substep, max(1, round(dt / substep))
+        self.turns_at_once = dynamics == "point_mass"
         self.heading = self.rate = self.reference = None
 
     def reset(self) -> None:
@@ -116,17 +120,20 @@ class HeadingTracker:
     def update(self, proprio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(velocity (N, 2) m/s, heading (N,) radians) at this observation."""
         velocity = proprio[:, 0:2].astype(np.float64) * self.v_max
+        speed = np.hypot(velocity[:, 0], velocity[:, 1])
         if self.heading is None:  # at reset every drone faces the target, still: its offset is entries 4-5
             self.heading = np.arctan2(proprio[:, 5], proprio[:, 4]).astype(np.float64)
             self.rate, self.reference = np.zeros_like(self.heading), self.heading.copy()
+        elif self.turns_at_once:
+            self.heading = np.where(speed > 0, np.arctan2(velocity[:, 1], velocity[:, 0]), self.heading)
+            return velocity, self.heading
         else:  # the step just flown turned the drone toward the reference set from the observation before
             w, z = QuadrotorController.W_YAW, QuadrotorController.Z_YAW
             for _ in range(self.substeps):
                 error = np.angle(np.exp(1j * (self.reference - self.heading)))
                 self.rate = self.rate + (w * w * error - 2.0 * z * w * self.rate) * self.substep
                 self.heading = self.heading + self.rate * self.substep
-        moving = np.hypot(velocity[:, 0], velocity[:, 1]) > TRAVEL_SPEED
-        self.reference = np.where(moving, np.arctan2(velocity[:, 1], velocity[:, 0]), self.reference)
+        self.reference = np.where(speed > TRAVEL_SPEED, np.arctan2(velocity[:, 1], velocity[:, 0]), self.reference)
         return velocity, self.heading
 
 
@@ -135,7 +142,7 @@ class DepthShielded:
 
     def __init__(self, controller, shield: DepthShield) -> None:
         self.controller, self.shield = controller, shield
-        self.tracker = HeadingTracker(shield.v_max, shield.dt, shield.substep)
+        self.tracker = HeadingTracker(shield.v_max, shield.dt, shield.substep, shield.dynamics)
 
     def reset(self) -> None:
         self.tracker.reset()

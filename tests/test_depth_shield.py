@@ -92,11 +92,12 @@ def test_the_stopping_rule_is_the_one_documented():
         assert (out != 0).any() == (gap[byte] < need(2.0)), byte
 
 
-def test_the_heading_tracker_follows_the_yaw_the_controller_sets():
-    env = make_env({**RING_ENV, "max_steps": 200})
+@pytest.mark.parametrize(("dynamics", "p95", "worst"), [("quadrotor", 1.0, 3.0), ("point_mass", 0.01, 0.01)])
+def test_the_heading_tracker_follows_the_yaw_the_dynamics_set(dynamics, p95, worst):
+    env = make_env({**RING_ENV, "dynamics": dynamics, "max_steps": 200})
     try:
         obs, _ = env.reset(seed=11)
-        apf, tracker, errors = APFController(env.unwrapped), HeadingTracker(2.0, 0.05, 0.0125), []
+        apf, tracker, errors = APFController(env.unwrapped), HeadingTracker(2.0, 0.05, 0.0125, dynamics), []
         for _ in range(200):
             _, heading = tracker.update(obs["proprio"])
             errors.append(wrapped(heading - env.unwrapped.sim.yaw))
@@ -106,7 +107,7 @@ def test_the_heading_tracker_follows_the_yaw_the_controller_sets():
     finally:
         env.close()
     errors = np.concatenate(errors)
-    assert np.percentile(errors, 95) < np.radians(1) and errors.max() < np.radians(3)
+    assert np.percentile(errors, 95) < np.radians(p95) and errors.max() < np.radians(worst)
 
 
 class FlyAtTheNearestObstacle:
