@@ -72,6 +72,18 @@ def horizon_rows(cfg: EnvConfig, height: int) -> slice:
     return slice(int(band[0]), int(band[-1]) + 1)
 
 
+def why_not(cfg: EnvConfig) -> str | None:
+    """Why the shield cannot fly a policy trained in `cfg`, or None: it needs the depth cameras, drawing the other
+    drones as their collision hulls (`visible_hulls`); drawn as the 5 cm airframe, a neighbour is mostly missed in
+    the horizon band, and the shield brakes for its arms now and then instead (a point-mass camera policy without
+    hulls rounded up 72% of 50 development episodes behind it, 88% bare)."""
+    if cfg.observation != "pixels":
+        return f"it reads {cfg.observation!r}, not the depth cameras"
+    if not cfg.visible_hulls:
+        return "its cameras draw the drones as airframes, not as their hulls (visible_hulls)"
+    return None
+
+
 def check_margin(margin) -> float:
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin <= 0:
         raise ValueError(f"depth shield margin={margin!r} is not allowed; it must be a positive number of metres")

@@ -100,9 +100,9 @@ def check_inputs(args):
             raise EvalError(f"--depth-shield {args.depth_shield} is not valid; it must be a positive number of "
                             "metres") from None
         for s in specs:
-            if s.env_kwargs.get("observation") != "pixels":
-                raise EvalError(f"--depth-shield: {s.label} does not fly on depth cameras (observation "
-                                f"{s.env_kwargs.get('observation', 'state')!r}); the shield needs a pixels policy")
+            reason = depth_shield.why_not(EnvConfig(**env_kwargs_for(s, scenarios[0], args.max_steps)))
+            if reason:
+                raise EvalError(f"--depth-shield cannot fly {s.label}: {reason}")
     for s in specs:
         s.env_kwargs.update(field)
         if args.depth_shield is not None:

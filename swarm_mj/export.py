@@ -187,8 +187,9 @@ def export(policy: str | Path, out: str | Path, seed: int = 0, geofence: float |
     fence = None if geofence is None else Fence.for_env(cfg, geofence)
     shield = None
     if depth_shield_margin is not None:
-        if cfg.observation != "pixels":
-            raise CheckpointError(f"--depth-shield needs a camera policy; {policy} reads {cfg.observation!r}")
+        reason = depth_shield.why_not(cfg)
+        if reason:
+            raise CheckpointError(f"--depth-shield cannot fly {policy}: {reason}")
         shield = DepthShield.for_env(cfg, depth_shield_margin)
     obs = real_observation(ckpt, seed)
     checks = [obs]

@@ -144,9 +144,13 @@ def test_a_margin_that_is_not_a_positive_distance_is_refused_by_name(margin, tmp
     assert not (tmp_path / "e").exists()
 
 
-def test_a_policy_without_depth_cameras_is_refused_by_name(tmp_path, capsys):
+def test_a_policy_without_depth_cameras_or_hulls_in_them_is_refused_by_name(tmp_path, capsys):
     assert evaluate_main(["apf", "--depth-shield", "0.3", "--episodes", "1", "--out", str(tmp_path / "e")]) == 2
-    assert "--depth-shield: apf does not fly on depth cameras" in capsys.readouterr().err
+    assert "--depth-shield cannot fly apf: it reads 'state', not the depth cameras" in capsys.readouterr().err
+    airframes = str(Path(POLICY).with_name("sac_pixels_ring_aux_336k.pt"))  # cameras that draw the airframe only
+    assert evaluate_main([airframes, "--depth-shield", "0.3", "--episodes", "1", "--out", str(tmp_path / "e")]) == 2
+    assert "draw the drones as airframes, not as their hulls (visible_hulls)" in capsys.readouterr().err
+    assert not (tmp_path / "e").exists()
 
 
 def test_evaluate_names_the_shielded_policy_and_records_the_margin(tmp_path):
@@ -197,7 +201,7 @@ def test_export_refuses_a_shield_for_a_policy_without_depth_cameras_or_a_bad_mar
 
     saved_agent(tmp_path / "state.pt", STATE_ENV)
     assert export_main([str(tmp_path / "state.pt"), str(tmp_path / "a.onnx"), "--depth-shield", "0.3"]) == 2
-    assert "--depth-shield needs a camera policy" in capsys.readouterr().err
+    assert "--depth-shield cannot fly" in capsys.readouterr().err
     assert export_main([POLICY, str(tmp_path / "b.onnx"), "--depth-shield", "-1"]) == 2
     assert "depth shield margin=-1.0 is not allowed" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["state.pt"]
