@@ -43,3 +43,13 @@ def test_the_bench_writes_its_table(tmp_path, capsys):
     result = json.loads((tmp_path / "b.json").read_text())
     assert [r["seed"] for r in result["layouts"]] == [7, 8]
     assert all(r["2.2"] >= r["0"] for r in result["layouts"]) and "| 2.2 m |" in capsys.readouterr().out
+
+
+def test_the_planner_flies_its_drones_clear_of_the_obstacles_into_a_ring():
+    """bench/planner_bars.py on two layouts: every drone keeps more than 2 m from every obstacle surface, and the
+    swarm rounds up in a ring (largest gap well under the 110-degree bar)."""
+    from planner_bars import main as planner_main
+
+    result = planner_main(["--episodes", "2", "--seed", "900600"])
+    assert result["success_rate"] == 1.0 and result["min_obstacle_clearance"]["mean"] > 2.0
+    assert result["max_bearing_gap_deg"]["mean"] < 100
