@@ -9,7 +9,7 @@ flies toward a point `look` metres further along its path at up to v_cap, slowin
 nearer than d_rep push it away, but near the ring never outward, out of capture. The action tracks that velocity.
 The path keeps more than the bar because pursuit cuts the corners a little.
 
-    python bench/planner_bars.py --episodes 50 --seed 900600 --clearance 2.45 --look 0.6
+    python bench/planner_bars.py --episodes 100 --seed 900800
 """
 
 from __future__ import annotations
@@ -35,10 +35,10 @@ from swarm_mj.metrics import aggregate, bottleneck_assignment, episode_metrics, 
 
 @dataclass(frozen=True)
 class PlannerGains:
-    clearance: float = 2.45  # m from every obstacle surface, planned
-    radius: float = 1.85  # m: the ring of slots
+    clearance: float = 2.4  # m from every obstacle surface, planned
+    radius: float = 1.9  # m: the ring of slots (the ring bound's)
     v_cap: float = 1.95  # m/s
-    look: float = 0.6  # m along the path to the point flown at
+    look: float = 0.5  # m along the path to the point flown at
     k_v: float = 3.0  # 1/s: velocity error -> acceleration
     a_brake: float = 1.6  # m/s^2: the deceleration planned into the slot
     d_rep: float = 1.3  # m centre to centre: neighbours nearer push
