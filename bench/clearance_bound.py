@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
 
 from swarm_mj.config import EnvConfig  # noqa: E402
-from swarm_mj.metrics import kinematic_ring_bound  # noqa: E402
+from swarm_mj.metrics import kinematic_ring_bound, straight_lines  # noqa: E402
 from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 
 SIDES = 64
@@ -56,21 +56,36 @@ class GrownObstacles:
         self.vertices = (self.centres[:, None, :] + ring[None]).reshape(-1, 2)
         seen = clear_of(self.vertices, self.vertices, self.centres, self.radius)
         hops = np.where(seen, np.linalg.norm(self.vertices[:, None] - self.vertices[None], axis=-1), 0.0)
-        self.between = shortest_path(hops, directed=False)  # (V, V) metres between vertices round the discs
+        # (V, V) metres between vertices round the discs, and each path's previous vertex (to trace it back)
+        self.between, self.previous = shortest_path(hops, directed=False, return_predecessors=True)
+
+    def legs(self, points: np.ndarray) -> np.ndarray:
+        """(P, V) metres from each point to every vertex in its sight, else inf."""
+        near = np.linalg.norm(points[:, None] - self.vertices[None], axis=-1)
+        return np.where(clear_of(points, self.vertices, self.centres, self.radius), near, np.inf)
 
     def path_length(self, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """(N, K) metres of the shortest clear path from each start to each goal."""
-        straight = np.linalg.norm(starts[:, None] - goals[None], axis=-1)
+        straight = straight_lines(starts, goals)
         if not len(self.centres):
             return straight
-
-        def legs(points):  # (P, V) metres to every vertex in sight, else inf
-            near = np.linalg.norm(points[:, None] - self.vertices[None], axis=-1)
-            return np.where(clear_of(points, self.vertices, self.centres, self.radius), near, np.inf)
-
-        from_start = (legs(starts)[:, :, None] + self.between[None]).min(axis=1)  # (N, V): start -> any vertex
-        via = (from_start[:, None, :] + legs(goals)[None]).min(axis=-1)  # (N, K)
+        from_start = (self.legs(starts)[:, :, None] + self.between[None]).min(axis=1)  # (N, V): start -> any vertex
+        via = (from_start[:, None, :] + self.legs(goals)[None]).min(axis=-1)  # (N, K)
         return np.where(clear_of(starts, goals, self.centres, self.radius), straight, via)
+
+    def path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """(K, 2) points of the shortest clear path from start to goal (the straight line when it is clear or
+        when no clear path exists)."""
+        if not len(self.centres) or clear_of(start[None], goal[None], self.centres, self.radius)[0, 0]:
+            return np.stack([start, goal])
+        total = self.legs(start[None])[0][:, None] + self.between + self.legs(goal[None])[0][None]  # (V, V)
+        first, last = np.unravel_index(np.argmin(total), total.shape)
+        if not np.isfinite(total[first, last]):
+            return np.stack([start, goal])
+        chain = [last]
+        while chain[-1] != first:
+            chain.append(int(self.previous[first, chain[-1]]))
+        return np.vstack([start, self.vertices[chain[::-1]], goal])
 
 
 def layouts(seed: int, episodes: int):
@@ -97,8 +112,8 @@ def bounds(seed: int, episodes: int, clearances: list[float]) -> list[dict]:
     for i, (start, target, obstacles) in enumerate(layouts(seed, episodes)):
         row = {"seed": seed + i}
         for c in clearances:
-            paths = GrownObstacles(obstacles, cfg.obstacle_radius + c).path_length if c > 0 else None
-            row[f"{c:g}"] = kinematic_ring_bound(start, target, **kin, **({"path_length": paths} if paths else {}))
+            paths = GrownObstacles(obstacles, cfg.obstacle_radius + c).path_length if c > 0 else straight_lines
+            row[f"{c:g}"] = kinematic_ring_bound(start, target, **kin, path_length=paths)
         rows.append(row)
     return rows
 

@@ -23,14 +23,13 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse.csgraph import shortest_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from clearance_bound import GrownObstacles, clear_of  # noqa: E402
+from clearance_bound import GrownObstacles  # noqa: E402
 from common import machine  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController  # noqa: E402
-from swarm_mj.metrics import aggregate, bottleneck_assignment, episode_metrics, time_to_cover  # noqa: E402
+from swarm_mj.metrics import aggregate, episode_metrics, fastest_ring  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -43,23 +42,6 @@ class PlannerGains:
     a_brake: float = 1.6  # m/s^2: the deceleration planned into the slot
     d_rep: float = 1.3  # m centre to centre: neighbours nearer push
     k_rep: float = 1.5  # 1/s
-
-
-def polyline(grown: GrownObstacles, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """(K, 2) points of the shortest clear path from start to goal (the straight line when it is clear)."""
-    if clear_of(start[None], goal[None], grown.centres, grown.radius)[0, 0]:
-        return np.stack([start, goal])
-    nodes = np.vstack([start, goal, grown.vertices])
-    hops = np.where(clear_of(nodes, nodes, grown.centres, grown.radius),
-                    np.linalg.norm(nodes[:, None] - nodes[None], axis=-1), 0.0)
-    np.fill_diagonal(hops, 0.0)
-    dist, previous = shortest_path(hops, directed=False, indices=0, return_predecessors=True)
-    if not np.isfinite(dist[1]):
-        return np.stack([start, goal])
-    order = [1]
-    while order[-1] != 0:
-        order.append(int(previous[order[-1]]))
-    return nodes[order[::-1]]
 
 
 class Planner(APFController):
@@ -77,18 +59,11 @@ class Planner(APFController):
     def plan(self, pos: np.ndarray, target: np.ndarray) -> None:
         cfg, g = self.env.config, self.plan_gains
         grown = GrownObstacles(np.asarray(self.env.obstacle_xy, float).reshape(-1, 2), cfg.obstacle_radius + g.clearance)
-        n, best = len(pos), None
-        for phase in np.linspace(0, 2 * math.pi / n, 24, endpoint=False):
-            angles = phase + 2 * math.pi * np.arange(n) / n
-            slots = target + g.radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-            times = time_to_cover(grown.path_length(pos, slots), cfg.v_max, cfg.a_max)
-            latest = bottleneck_assignment(times)
-            if best is None or latest < best[0]:
-                best = (latest, slots, times)
-        latest, slots, times = best
+        latest, slots, times = fastest_ring(pos, target, v_max=cfg.v_max, a_max=cfg.a_max, radius=g.radius,
+                                            rotations=24, path_length=grown.path_length)
         _, chosen = linear_sum_assignment(np.where(times <= latest + 1e-9, times, 1e6))
         self.slots = slots[chosen]
-        self.paths = [polyline(grown, pos[i], self.slots[i]) for i in range(n)]
+        self.paths = [grown.path(pos[i], self.slots[i]) for i in range(len(pos))]
 
     def _velocity_along(self, i: int, here: np.ndarray) -> np.ndarray:
         g, path = self.plan_gains, self.paths[i]

@@ -28,9 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_mj.config import EnvConfig
+from swarm_mj.geofence import check_margin
 from swarm_mj.sim.dynamics import TRAVEL_SPEED, QuadrotorController
 
 CAMERA_AHEAD = 0.26  # m from the drone centre to each camera, along its axis (docs/task.md, "Camera")
+GUARD = "depth shield"  # its name in a refused margin's message
 ARENA_TIMESTEP = 0.0125  # s: assets/arena.xml's physics step; make_controller passes the env model's own
 
 
@@ -58,7 +60,7 @@ class DepthShield:
         axes = np.radians([360.0 * ((k - 1) / 2 - c) / k for c in range(k)])  # strip order: +120, 0, -120 for 3
         bearing = (axes[:, None] + local[None]).reshape(-1)
         return cls(bearing, np.tile(np.cos(local), k), horizon_rows(cfg, height), cfg.depth_max, cfg.a_max,
-                   cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, check_margin(margin), cfg.dt, substep,
+                   cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, check_margin(margin, GUARD), cfg.dt, substep,
                    cfg.dynamics)
 
 
@@ -82,12 +84,6 @@ def why_not(cfg: EnvConfig) -> str | None:
     if not cfg.visible_hulls:
         return "its cameras draw the drones as airframes, not as their hulls (visible_hulls)"
     return None
-
-
-def check_margin(margin) -> float:
-    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin <= 0:
-        raise ValueError(f"depth shield margin={margin!r} is not allowed; it must be a positive number of metres")
-    return float(margin)
 
 
 def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):

@@ -88,17 +88,13 @@ def check_inputs(args):
         raise EvalError(f"--video-episodes {args.video_episodes} is not valid; it must be >= 0")
     specs = [resolve_policy(name, args.obs, args.dynamics) for name in args.policies]
     field = {k: v for k, v in (("num_drones", args.num_drones), ("num_obstacles", args.num_obstacles)) if v is not None}
-    if args.geofence is not None:
+    for flag, margin in (("--geofence", args.geofence), ("--depth-shield", args.depth_shield)):
         try:
-            check_margin(args.geofence)
+            if margin is not None:
+                check_margin(margin)
         except ValueError:
-            raise EvalError(f"--geofence {args.geofence} is not valid; it must be a positive number of metres") from None
+            raise EvalError(f"{flag} {margin} is not valid; it must be a positive number of metres") from None
     if args.depth_shield is not None:
-        try:
-            depth_shield.check_margin(args.depth_shield)
-        except ValueError:
-            raise EvalError(f"--depth-shield {args.depth_shield} is not valid; it must be a positive number of "
-                            "metres") from None
         for s in specs:
             reason = depth_shield.why_not(EnvConfig(**env_kwargs_for(s, scenarios[0], args.max_steps)))
             if reason:

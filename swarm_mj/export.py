@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.geofence is not None:
             check_margin(args.geofence)
         if args.depth_shield is not None:
-            depth_shield.check_margin(args.depth_shield)
+            check_margin(args.depth_shield, depth_shield.GUARD)
     except ValueError as err:
         print(f"swarm_mj.export: {err}", file=sys.stderr)
         return 2

@@ -33,9 +33,10 @@ class Fence:
         return cls(cfg.region_half, cfg.v_max, cfg.a_max, check_margin(margin))
 
 
-def check_margin(margin) -> float:
+def check_margin(margin, guard: str = "geofence") -> float:
+    """`margin` as float, or one ValueError naming the guard (the geofence, the depth shield) and the value."""
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin <= 0:
-        raise ValueError(f"geofence margin={margin!r} is not allowed; it must be a positive number of metres")
+        raise ValueError(f"{guard} margin={margin!r} is not allowed; it must be a positive number of metres")
     return float(margin)
 
 

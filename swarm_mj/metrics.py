@@ -155,23 +155,36 @@ def straight_lines(start: np.ndarray, goals: np.ndarray) -> np.ndarray:
     return np.linalg.norm(start[:, None, :] - goals[None, :, :], axis=-1)
 
 
+def fastest_ring(start_xy: np.ndarray, target_xy: np.ndarray, *, v_max: float, a_max: float,
+                 radius: float = RING_RADIUS, rotations: int = 72, path_length=straight_lines
+                 ) -> tuple[float, np.ndarray, np.ndarray]:
+    """The ring of N slots at `radius` round a static target (its rotation searched over `rotations` phases of
+    its 360/N symmetry) whose slots every drone, from rest at a_max then v_max, could reach soonest: (the latest
+    arrival in s with the best assignment, the slots (N, 2), times[drone, slot] in s). `path_length(starts (N, 2),
+    slots (K, 2)) -> (N, K)` metres: straight lines unless given (bench/clearance_bound.py's paths round the
+    obstacles)."""
+    start = np.asarray(start_xy, dtype=float)[:, :2]
+    n = len(start)
+    best = (math.inf, None, None)
+    for phase in np.linspace(0.0, 2 * math.pi / n, rotations, endpoint=False):
+        angles = phase + 2 * math.pi * np.arange(n) / n
+        slots = np.asarray(target_xy, dtype=float)[:2] + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        times = time_to_cover(path_length(start, slots), v_max, a_max)
+        latest = bottleneck_assignment(times)
+        if latest < best[0]:
+            best = (latest, slots, times)
+    return best
+
+
 def kinematic_ring_bound(start_xy: np.ndarray, target_xy: np.ndarray, *, v_max: float, a_max: float, dt: float,
                          hold_steps: int, radius: float = RING_RADIUS, rotations: int = 72,
                          path_length=straight_lines) -> int:
     """Fewest env steps in which every drone, from rest, could reach its own slot of a ring of N at
-    `radius` around a static target, plus the hold: the ring's rotation (searched over `rotations`
-    phases of its 360/N symmetry) and the slots are chosen to minimise the latest arrival. No policy
-    can round up faster than this while forming a ring; steps-to-round-up over it is the efficiency ratio.
-    `path_length(starts (N, 2), slots (K, 2)) -> (N, K)` metres: straight lines unless given (a path round
-    the obstacles gives bench/clearance_bound.py's bound)."""
-    start = np.asarray(start_xy, dtype=float)[:, :2]
-    n = len(start)
-    best = math.inf
-    for phase in np.linspace(0.0, 2 * math.pi / n, rotations, endpoint=False):
-        angles = phase + 2 * math.pi * np.arange(n) / n
-        slots = np.asarray(target_xy, dtype=float)[:2] + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        best = min(best, bottleneck_assignment(time_to_cover(path_length(start, slots), v_max, a_max)))
-    return int(math.ceil(best / dt - 1e-9)) + int(hold_steps)
+    `radius` around a static target, plus the hold (fastest_ring). No policy can round up faster than this
+    while forming a ring; steps-to-round-up over it is the efficiency ratio."""
+    latest, _, _ = fastest_ring(start_xy, target_xy, v_max=v_max, a_max=a_max, radius=radius, rotations=rotations,
+                                path_length=path_length)
+    return int(math.ceil(latest / dt - 1e-9)) + int(hold_steps)
 
 
 def ring_window(step: int, hold_steps: int) -> slice:
