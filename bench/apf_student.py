@@ -29,6 +29,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -38,6 +39,7 @@ import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 import tyro  # noqa: E402
 from common import emit  # noqa: E402
+from planner_bars import Planner, PlannerGains  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa: E402
@@ -51,12 +53,18 @@ from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1"
 LOG_STD = -1.5  # what the student's log-std is pulled to: it only seeds exploration if SAC goes on from it
 LOG_STD_WEIGHT = 0.1
+PLAN_ROTATIONS = 12  # ring rotations the planner searches per decision: half its default, for the labels' cost
 DECISIONS = "decisions.npz"  # every labelled decision so far, beside policy.pt: what --init RUN learns from again
 
 
 @dataclass
 class Args:
-    gains: str = RING  # APFGains fields, as evaluate.py's apf:FIELD=VALUE,...
+    teacher: Literal["apf", "planner"] = "apf"
+    """who labels: the APF (swarm_mj.baselines.apf), or bench/planner_bars.py's path planner, replanned from the
+    present state at every decision (clear paths kept `clearance` from the obstacles into a ring of slots)"""
+    gains: str | None = None
+    """the teacher's gains as evaluate.py's apf:FIELD=VALUE,... without the prefix (APFGains or PlannerGains
+    fields); None: RING for the APF, PlannerGains' defaults for the planner"""
     preset: str = "state"  # whose env and actor the student gets
     rounds: int = 6
     steps_per_round: int = 20_000
@@ -139,10 +147,22 @@ def fit(student: OffPolicyAgent, optimiser, data: DecisionSet, updates: int, bat
     return float(np.mean(losses[-100:]))
 
 
-def teach(args: Args) -> dict:
+def make_teacher(env, teacher: str, gains: str | None) -> APFController:
+    """The labelling controller on the env's state (bad gains: one EvalError naming the field)."""
     from swarm_mj.evaluate import parse_gains
+
+    if teacher == "planner":
+        return Planner(env.unwrapped, parse_gains(f"planner:{gains or ''}", PlannerGains), rotations=PLAN_ROTATIONS)
+    return APFController(env.unwrapped, parse_gains(f"apf:{RING if gains is None else gains}"))
+
+
+def teach(args: Args) -> dict:
     from swarm_mj.train import make_env, seed_everything
 
+    if args.teacher == "planner" and (args.swarm_size_mix or "evasive" in args.scenarios):
+        raise SystemExit(f"apf_student.py: --teacher planner plans a ring of every drone round a target that does not "
+                         f"flee: --swarm-size-mix {list(args.swarm_size_mix)} and --scenarios {list(args.scenarios)} "
+                         "must then hold no size mix and no evasive; use --teacher apf for those")
     cfg: TrainConfig = presets.preset(args.preset)
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
     # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
@@ -161,7 +181,7 @@ def teach(args: Args) -> dict:
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     rng = seed_everything(args.seed)
     env = make_env(cfg.env_id, cfg.env_kwargs())
-    apf = APFController(env.unwrapped, parse_gains(f"apf:{args.gains}"))
+    apf = make_teacher(env, args.teacher, args.gains)
     student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
     if args.init:
@@ -189,7 +209,7 @@ def teach(args: Args) -> dict:
                 stats[key] = round(bc_loss(student, *data.sample(np.arange(first, data.size), student.device)).item(), 5)
         loss = fit(student, optimiser, data, args.updates_per_round, args.batch_size, rng)
         steps += stats["env_steps"]
-        rows.append({"round": r, "flown_by": "student" if by_student else "apf", **stats, "decisions": data.size,
+        rows.append({"round": r, "flown_by": "student" if by_student else args.teacher, **stats, "decisions": data.size,
                      "bc_loss": round(loss, 5), "wall_seconds": round(time.time() - start, 1)})
         print(json.dumps(rows[-1]), flush=True)
         counters = {"env_steps": steps, "episodes": 0, "wall_seconds": time.time() - start}
@@ -197,7 +217,7 @@ def teach(args: Args) -> dict:
         save_arrays(out / DECISIONS, data.rows(0, data.size))
     save_student(out / "policy.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
     env.close()
-    return {"teacher": f"apf:{args.gains}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
+    return {"teacher": f"{args.teacher}:{args.gains or ''}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
             "obstacle_count_mix": list(counts), "approach_range": list(cfg.env.approach_range),
             "init": args.init, "init_decisions": kept,
             "reassign": args.reassign,

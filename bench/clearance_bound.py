@@ -58,6 +58,15 @@ class GrownObstacles:
         hops = np.where(seen, np.linalg.norm(self.vertices[:, None] - self.vertices[None], axis=-1), 0.0)
         # (V, V) metres between vertices round the discs, and each path's previous vertex (to trace it back)
         self.between, self.previous = shortest_path(hops, directed=False, return_predecessors=True)
+        self._starts, self._from_starts = None, None
+
+    def from_starts(self, starts: np.ndarray) -> np.ndarray:
+        """(N, V) metres from each start to every vertex along clear paths; kept for the same starts, which
+        fastest_ring asks about once per rotation of the ring."""
+        if self._starts is None or self._starts.shape != starts.shape or not np.array_equal(self._starts, starts):
+            self._starts = np.array(starts, float)
+            self._from_starts = (self.legs(self._starts)[:, :, None] + self.between[None]).min(axis=1)
+        return self._from_starts
 
     def legs(self, points: np.ndarray) -> np.ndarray:
         """(P, V) metres from each point to every vertex in its sight, else inf."""
@@ -69,8 +78,7 @@ class GrownObstacles:
         straight = straight_lines(starts, goals)
         if not len(self.centres):
             return straight
-        from_start = (self.legs(starts)[:, :, None] + self.between[None]).min(axis=1)  # (N, V): start -> any vertex
-        via = (from_start[:, None, :] + self.legs(goals)[None]).min(axis=-1)  # (N, K)
+        via = (self.from_starts(starts)[:, None, :] + self.legs(goals)[None]).min(axis=-1)  # (N, K)
         return np.where(clear_of(starts, goals, self.centres, self.radius), straight, via)
 
     def path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ The path keeps more than the bar because pursuit cuts the corners a little.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -42,6 +43,19 @@ class PlannerGains:
     a_brake: float = 1.6  # m/s^2: the deceleration planned into the slot
     d_rep: float = 1.3  # m centre to centre: neighbours nearer push
     k_rep: float = 1.5  # 1/s
+    d_close: float = 2.5  # m centre to centre: neighbours nearer that close in push harder (two paths through one gap)
+    k_close: float = 1.0  # push per m/s of closing speed, fading to 0 at d_close
+
+
+def outside(points: np.ndarray, grown: GrownObstacles) -> np.ndarray:
+    """Each point inside a grown disc moved out radially to just past its edge, the others as they are."""
+    points = np.array(points, float)
+    for centre in grown.centres:
+        offset = points - centre
+        r = np.linalg.norm(offset, axis=1)
+        inside = r < grown.radius + 1e-6
+        points[inside] = centre + offset[inside] / np.maximum(r[inside, None], 1e-9) * (grown.radius + 1e-6)
+    return points
 
 
 class Planner(APFController):
@@ -49,19 +63,34 @@ class Planner(APFController):
 
     algo = "planner"
 
-    def __init__(self, env, gains: PlannerGains = PlannerGains()):
+    def __init__(self, env, gains: PlannerGains = PlannerGains(), replan_every: int = 0, rotations: int = 24):
         super().__init__(env)
         self.plan_gains, self.paths, self.slots = gains, None, None
+        self.replan_every, self.rotations, self.age, self.grown = replan_every, rotations, 0, None
 
     def reset(self) -> None:
+        """Plan afresh at the next act (a DAgger label read from the state alone replans at every decision)."""
         self.paths = self.slots = None
+        self.age = 0
+
+    def grown_obstacles(self) -> GrownObstacles:
+        """The obstacles grown by the clearance: built once per layout (the cylinders stand still)."""
+        cfg, centres = self.env.config, np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
+        if self.grown is None or not np.array_equal(self.grown.centres, centres):
+            self.grown = GrownObstacles(centres, cfg.obstacle_radius + self.plan_gains.clearance)
+        return self.grown
 
     def plan(self, pos: np.ndarray, target: np.ndarray) -> None:
-        cfg, g = self.env.config, self.plan_gains
-        grown = GrownObstacles(np.asarray(self.env.obstacle_xy, float).reshape(-1, 2), cfg.obstacle_radius + g.clearance)
-        latest, slots, times = fastest_ring(pos, target, v_max=cfg.v_max, a_max=cfg.a_max, radius=g.radius,
-                                            rotations=24, path_length=grown.path_length)
-        _, chosen = linear_sum_assignment(np.where(times <= latest + 1e-9, times, 1e6))
+        cfg, g, grown = self.env.config, self.plan_gains, self.grown_obstacles()
+        pos = outside(pos, grown)  # a drone that cut a corner plans from the clearance's edge
+        ring = dict(v_max=cfg.v_max, a_max=cfg.a_max, radius=g.radius, rotations=self.rotations)
+        latest, slots, times = fastest_ring(pos, target, path_length=grown.path_length, **ring)
+        if slots is None:  # no ring reachable along clear paths (a slot inside the clearance): fly straight
+            latest, slots, times = fastest_ring(pos, target, **ring)
+        # Among the assignments that meet the latest arrival, the shortest in total: its paths do not cross, so
+        # a plan made afresh at every decision does not swap two drones' slots through each other.
+        lengths = grown.path_length(pos, slots) if np.isfinite(latest) else np.zeros_like(times)
+        _, chosen = linear_sum_assignment(np.where(times <= latest + 1e-9, np.nan_to_num(lengths, posinf=1e3), 1e6))
         self.slots = slots[chosen]
         self.paths = [grown.path(pos[i], self.slots[i]) for i in range(len(pos))]
 
@@ -80,13 +109,17 @@ class Planner(APFController):
                     1.5 * np.linalg.norm(self.slots[i] - here))
         return speed * heading / max(np.linalg.norm(heading), 1e-9)
 
-    def _repulsion(self, i: int, pos: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def _repulsion(self, i: int, pos: np.ndarray, vel: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, push = self.plan_gains, np.zeros(2)
         for j in range(len(pos)):
             offset = pos[i] - pos[j]
             d = np.linalg.norm(offset)
+            away = offset / max(d, 1e-9)
             if j != i and d < g.d_rep:
-                push += g.k_rep * (g.d_rep - d) * offset / max(d, 1e-9)
+                push += g.k_rep * (g.d_rep - d) * away
+            closing = (vel[j] - vel[i]) @ away
+            if j != i and d < g.d_close and closing > 0:
+                push += g.k_close * closing * (1 - d / g.d_close) * away
         radial = pos[i] - target
         r = np.linalg.norm(radial)
         if r < 2.3:  # near the ring a neighbour may slide a drone round it, never push it out of capture
@@ -96,20 +129,26 @@ class Planner(APFController):
 
     def act(self, obs=None, eval_mode: bool = True) -> np.ndarray:
         pos, vel, target = self.read_state()
-        if self.paths is None:
+        if self.paths is None or (self.replan_every and self.age % self.replan_every == 0):
             self.plan(pos, target)
-        wanted = np.array([self._velocity_along(i, pos[i]) + self._repulsion(i, pos, target) for i in range(len(pos))])
+        self.age += 1
+        # A moving target's velocity is fed forward: the slots, planned where it is now, move with it.
+        ahead = np.asarray(self.env.target_velocity, float)[:2]
+        wanted = np.array([self._velocity_along(i, pos[i]) + self._repulsion(i, pos, vel, target) + ahead
+                           for i in range(len(pos))])
         action = self.plan_gains.k_v * (wanted - vel) / self.env.config.a_max
         action[np.asarray(self.env.crashed, bool)] = 0.0
         return np.clip(action, -1.0, 1.0)
 
 
-def fly(episodes: int, seed: int, gains: PlannerGains) -> dict:
+def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", replan_every: int = 0,
+        rotations: int = 24) -> dict:
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
-    env = make_env({"observation": "state", "dynamics": "quadrotor"})
+    env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario})
+    planner = Planner(env.unwrapped, gains, replan_every=replan_every, rotations=rotations)
     try:
-        per_episode = [{"seed": s, **episode_metrics(run_episode(env, Planner(env.unwrapped, gains), EpisodeSpec(s, None)))}
+        per_episode = [{"seed": s, **episode_metrics(run_episode(env, planner, EpisodeSpec(s, None)))}
                        for s in range(seed, seed + episodes)]
     finally:
         env.close()
@@ -122,11 +161,21 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=900600)
     p.add_argument("--clearance", type=float, default=PlannerGains.clearance)
     p.add_argument("--look", type=float, default=PlannerGains.look)
+    p.add_argument("--scenario", default="static", help="the target: static or dynamic (its velocity fed forward)")
+    p.add_argument("--replan-every", type=int, default=0,
+                   help="env steps between plans (4: every decision of a learner, as a DAgger label); 0: once per episode")
+    p.add_argument("--rotations", type=int, default=24, help="ring rotations searched per plan")
+    p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
-    result = fly(args.episodes, args.seed, PlannerGains(clearance=args.clearance, look=args.look))
+    from swarm_mj.evaluate import parse_gains
+
+    gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), clearance=args.clearance, look=args.look)
+    result = fly(args.episodes, args.seed, gains, args.scenario, args.replan_every, args.rotations)
     keys = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
             "ring_inter_uav_distance", "max_bearing_gap_deg", "mean_specific_thrust", "efficiency_steps")
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
+           "gains": dataclasses.asdict(gains),
+           "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
            "clearance": args.clearance, "look": args.look, **{k: result[k] for k in keys}}
     print(json.dumps(out, default=float, indent=1))
     return out

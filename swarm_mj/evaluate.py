@@ -135,10 +135,11 @@ def resolve_policy(name: str, observation: str | None = None, dynamics: str | No
     return PolicySpec(label, str(ckpt), algo, kwargs, policy=policy, run_dir=run_dir)
 
 
-def parse_gains(name: str) -> APFGains:
-    """APFGains from "apf:ring_radius=1.85,v_cap=1.95": the defaults with the named fields changed
-    ("apf" alone: the defaults)."""
-    allowed = [f.name for f in dataclasses.fields(APFGains)]
+def parse_gains(name: str, gains_type=APFGains):
+    """APFGains (or another controller's gains dataclass) from "apf:ring_radius=1.85,v_cap=1.95": the defaults
+    with the named fields changed ("apf" alone: the defaults)."""
+    allowed = [f.name for f in dataclasses.fields(gains_type)]
+    head = name.partition(":")[0]
     changes = {}
     for item in filter(None, name.partition(":")[2].split(",")):
         key, _, value = item.partition("=")
@@ -147,10 +148,10 @@ def parse_gains(name: str) -> APFGains:
         except ValueError:
             number = float("nan")
         if key.strip() not in allowed or not math.isfinite(number) or number <= 0:
-            raise EvalError(f"policy {name!r}: {item!r} is not allowed; write apf:FIELD=POSITIVE_NUMBER,... with "
+            raise EvalError(f"policy {name!r}: {item!r} is not allowed; write {head}:FIELD=POSITIVE_NUMBER,... with "
                             f"FIELD one of {allowed}")
         changes[key.strip()] = number
-    return dataclasses.replace(APFGains(), **changes)
+    return dataclasses.replace(gains_type(), **changes)
 
 
 def env_kwargs_for(spec: PolicySpec, scenario: str, max_steps: int | None) -> dict:

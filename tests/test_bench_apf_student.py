@@ -1,5 +1,6 @@
 """bench/apf_student.py: DAgger from the scripted ring into the state preset's SAC actor."""
 
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -135,3 +136,30 @@ def test_init_goes_on_from_a_student_of_another_swarm_size_and_refuses_other_obs
                                          r"\{'state': \[24\]\}"):
         teach(Args(rounds=1, steps_per_round=100, updates_per_round=1, init=str(tmp_path / "other.pt"),
                    out=str(tmp_path / "refused")))
+
+
+def test_the_planner_labels_the_decisions_and_bad_planner_gains_are_refused_by_name(tmp_path):
+    from apf_student import make_teacher
+    from planner_bars import Planner
+
+    from swarm_mj.evaluate import EvalError
+    from swarm_mj.train import make_env
+
+    result = teach(Args(teacher="planner", gains="radius=1.95", rounds=1, steps_per_round=200, updates_per_round=10,
+                        reassign=True, out=str(tmp_path / "student")))
+    assert result["teacher"] == "planner:radius=1.95" and result["rounds"][0]["decisions"] > 0
+    assert result["rounds"][0]["flown_by"] == "planner"  # round 0: the teacher flies
+    env = make_env("swarm_mj/RoundUp-v0", {"observation": "state"})
+    try:
+        planner = make_teacher(env, "planner", "radius=1.95")
+        assert isinstance(planner, Planner) and planner.plan_gains.radius == 1.95
+        with pytest.raises(EvalError, match="'ring_radius=1.9'.*radius"):
+            make_teacher(env, "planner", "ring_radius=1.9")
+    finally:
+        env.close()
+
+
+def test_the_planner_refuses_a_swarm_size_mix_and_the_fleeing_target(tmp_path):
+    for args in (Args(teacher="planner", swarm_size_mix=(3, 5)), Args(teacher="planner", scenarios=("static", "evasive"))):
+        with pytest.raises(SystemExit, match="--teacher planner"):
+            teach(dataclasses.replace(args, out=str(tmp_path / "x")))

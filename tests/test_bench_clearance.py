@@ -53,3 +53,43 @@ def test_the_planner_flies_its_drones_clear_of_the_obstacles_into_a_ring():
     result = planner_main(["--episodes", "2", "--seed", "900600"])
     assert result["success_rate"] == 1.0 and result["min_obstacle_clearance"]["mean"] > 2.0
     assert result["max_bearing_gap_deg"]["mean"] < 100
+
+
+def test_a_point_inside_the_clearance_plans_from_its_edge():
+    from planner_bars import outside
+
+    grown = GrownObstacles(np.array([[0.0, 0.0], [10.0, 0.0]]), 2.0)
+    moved = outside(np.array([[1.0, 0.0], [10.0, -0.5], [5.0, 5.0]]), grown)
+    assert np.allclose(moved[0], [2.0, 0.0], atol=1e-5) and np.allclose(moved[1], [10.0, -2.0], atol=1e-5)
+    assert np.array_equal(moved[2], [5.0, 5.0])
+    # From the edge a clear path exists again: the ring search has somewhere to start.
+    assert np.isfinite(grown.path_length(moved[:1], np.array([[-5.0, 0.0]]))).all()
+
+
+def test_two_drones_closing_on_each_other_are_pushed_apart_harder_than_two_at_rest():
+    """The closing-speed term: two paths through one gap between obstacles converge, and distance alone pushed
+    too late (two drones met 15 m from the target at 1.9 m/s)."""
+    import gymnasium as gym
+    from planner_bars import Planner, PlannerGains
+
+    env = gym.make("swarm_mj/RoundUp-v0", observation="state", num_drones=2)
+    try:
+        planner = Planner(env.unwrapped, PlannerGains())
+        pos, target = np.array([[0.0, 0.0], [2.0, 0.0]]), np.array([20.0, 20.0])
+        resting = planner._repulsion(0, pos, np.zeros((2, 2)), target)
+        closing = planner._repulsion(0, pos, np.array([[1.0, 0.0], [-1.0, 0.0]]), target)
+        parting = planner._repulsion(0, pos, np.array([[-1.0, 0.0], [1.0, 0.0]]), target)
+    finally:
+        env.close()
+    assert np.allclose(resting, 0.0) and np.allclose(parting, 0.0)  # 2 m apart: outside d_rep
+    assert closing[0] < -0.1 and abs(closing[1]) < 1e-9  # pushed back, away from the other
+
+
+def test_the_planner_replanning_at_every_decision_rounds_up_a_moving_target():
+    """Replanned from the present state every 4 steps (how it labels a learner's decisions), with the target's
+    velocity fed forward."""
+    from planner_bars import main as planner_main
+
+    result = planner_main(["--episodes", "1", "--seed", "900930", "--scenario", "dynamic", "--replan-every", "4",
+                           "--rotations", "12"])
+    assert result["success_rate"] == 1.0 and result["max_bearing_gap_deg"]["mean"] < 100
