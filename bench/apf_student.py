@@ -1,4 +1,5 @@
-"""Can a policy that reads only its own observation fly the scripted ring? DAgger from the privileged APF.
+"""Can a policy that reads only its own observation fly the scripted ring? DAgger from the privileged APF (or, with
+--teacher planner, from bench/planner_bars.py's path planner).
 
 The APF (swarm_mj.baselines.apf) assigns every drone a slot on a ring before anyone arrives, reading all
 drones, the target and the obstacles from the simulator; with `ring_radius=1.85,v_cap=1.95,drone_range=2.1`
@@ -17,6 +18,8 @@ Prints JSON (one row per round).
     MUJOCO_GL=egl python bench/apf_student.py --reassign --swarm-size-mix 3 4 5 6 8 --out runs/apf_student_sizes
     MUJOCO_GL=egl python bench/apf_student.py --reassign --swarm-size-mix 3 4 5 6 8 8 --obstacle-count-mix 0 2 4 6 8 \
         --init runs/apf_student_sizes --out runs/apf_student_fields
+    MUJOCO_GL=egl python bench/apf_student.py --teacher planner --preset pixels --reassign --scenarios static dynamic \
+        --approach-range 16 21 --init results/state_ring_targets_student.pt --rounds 8 --out runs/planner_student
     MUJOCO_GL=egl python evaluate.py runs/apf_student --episodes 100 --seed 160000 --scenario static
 """
 
@@ -62,6 +65,10 @@ class Args:
     teacher: Literal["apf", "planner"] = "apf"
     """who labels: the APF (swarm_mj.baselines.apf), or bench/planner_bars.py's path planner, replanned from the
     present state at every decision (clear paths kept `clearance` from the obstacles into a ring of slots)"""
+    assign: Literal["latest", "total"] = "latest"
+    """the planner's ring: the soonest latest arrival, or the least total clear path (planner_bars.ASSIGN)"""
+    nearest: int = 0
+    """the planner's paths go round each drone's `nearest` obstacles only (2: those its observation lists); 0: all"""
     gains: str | None = None
     """the teacher's gains as evaluate.py's apf:FIELD=VALUE,... without the prefix (APFGains or PlannerGains
     fields); None: RING for the APF, PlannerGains' defaults for the planner"""
@@ -147,12 +154,13 @@ def fit(student: OffPolicyAgent, optimiser, data: DecisionSet, updates: int, bat
     return float(np.mean(losses[-100:]))
 
 
-def make_teacher(env, teacher: str, gains: str | None) -> APFController:
+def make_teacher(env, teacher: str, gains: str | None, assign: str = "latest", nearest: int = 0) -> APFController:
     """The labelling controller on the env's state (bad gains: one EvalError naming the field)."""
     from swarm_mj.evaluate import parse_gains
 
     if teacher == "planner":
-        return Planner(env.unwrapped, parse_gains(f"planner:{gains or ''}", PlannerGains), rotations=PLAN_ROTATIONS)
+        return Planner(env.unwrapped, parse_gains(f"planner:{gains or ''}", PlannerGains), rotations=PLAN_ROTATIONS,
+                       assign=assign, nearest=nearest)
     return APFController(env.unwrapped, parse_gains(f"apf:{RING if gains is None else gains}"))
 
 
@@ -181,7 +189,7 @@ def teach(args: Args) -> dict:
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     rng = seed_everything(args.seed)
     env = make_env(cfg.env_id, cfg.env_kwargs())
-    apf = make_teacher(env, args.teacher, args.gains)
+    apf = make_teacher(env, args.teacher, args.gains, args.assign, args.nearest)
     student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
     if args.init:
@@ -217,7 +225,9 @@ def teach(args: Args) -> dict:
         save_arrays(out / DECISIONS, data.rows(0, data.size))
     save_student(out / "policy.pt", cfg, (env.observation_space, env.action_space), student, counters, rng)
     env.close()
-    return {"teacher": f"{args.teacher}:{args.gains or ''}", "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
+    planner = args.teacher == "planner"
+    return {"teacher": f"{args.teacher}:{args.gains or ''}", "assign": args.assign if planner else None,
+            "nearest": args.nearest if planner else None, "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
             "obstacle_count_mix": list(counts), "approach_range": list(cfg.env.approach_range),
             "init": args.init, "init_decisions": kept,
             "reassign": args.reassign,

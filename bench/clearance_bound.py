@@ -58,15 +58,17 @@ class GrownObstacles:
         hops = np.where(seen, np.linalg.norm(self.vertices[:, None] - self.vertices[None], axis=-1), 0.0)
         # (V, V) metres between vertices round the discs, and each path's previous vertex (to trace it back)
         self.between, self.previous = shortest_path(hops, directed=False, return_predecessors=True)
-        self._starts, self._from_starts = None, None
+        self._from_starts = {}
 
     def from_starts(self, starts: np.ndarray) -> np.ndarray:
-        """(N, V) metres from each start to every vertex along clear paths; kept for the same starts, which
-        fastest_ring asks about once per rotation of the ring."""
-        if self._starts is None or self._starts.shape != starts.shape or not np.array_equal(self._starts, starts):
-            self._starts = np.array(starts, float)
-            self._from_starts = (self.legs(self._starts)[:, :, None] + self.between[None]).min(axis=1)
-        return self._from_starts
+        """(N, V) metres from each start to every vertex along clear paths; kept for starts asked about again,
+        as fastest_ring asks once per rotation of the ring."""
+        key = np.asarray(starts, float).tobytes()
+        if key not in self._from_starts:
+            if len(self._from_starts) > 64:
+                self._from_starts.clear()
+            self._from_starts[key] = (self.legs(np.asarray(starts, float))[:, :, None] + self.between[None]).min(axis=1)
+        return self._from_starts[key]
 
     def legs(self, points: np.ndarray) -> np.ndarray:
         """(P, V) metres from each point to every vertex in its sight, else inf."""

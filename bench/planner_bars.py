@@ -1,15 +1,17 @@
 """A privileged path planner for the ring, flown beside issue 17 item 1's bars: can a scripted swarm keep 2.2 m
-from the obstacles, 2 m between drones and a 110-degree ring within 1.1x the ring bound? A lead for a teacher, not
-a learner: it reads the whole state, as `evaluate.py apf` does.
+from the obstacles, 2 m between drones and a 110-degree ring within 1.1x the ring bound? A teacher, not a learner:
+it reads the whole state, as `evaluate.py apf` does (`bench/apf_student.py --teacher planner` labels with it).
 
-At reset it picks a ring of slots at `radius` round the target (its rotation, of 24, and the drone-to-slot
-assignment minimise the latest arrival along clear paths, then the total), and plans each drone's shortest path
-that keeps `clearance` from every cylinder's surface (bench/clearance_bound.py's grown obstacles). Each step a drone
-flies toward a point `look` metres further along its path at up to v_cap, slowing to stop at its slot; neighbours
-nearer than d_rep push it away, but near the ring never outward, out of capture. The action tracks that velocity.
-The path keeps more than the bar because pursuit cuts the corners a little.
+A plan picks a ring of slots at `radius` round the target (its rotation and the drone-to-slot assignment minimise
+the latest arrival along clear paths, then the total; or with --assign total, the total alone) and each drone's
+shortest path that keeps `clearance` from every cylinder's surface (bench/clearance_bound.py's grown obstacles; with
+--nearest k, round its k nearest only). It plans once at reset, or afresh every --replan-every steps. Each step a
+drone flies toward a point `look` metres further along its path at up to v_cap, slowing to stop at its slot, with a
+moving target's velocity fed forward; neighbours nearer than d_rep push it away, and harder when closing in (two
+paths through one gap), but near the ring never outward, out of capture. The action tracks that velocity. The path
+keeps more than the bar because pursuit cuts the corners a little.
 
-    python bench/planner_bars.py --episodes 100 --seed 900800
+    python bench/planner_bars.py --episodes 100 --seed 901000 --replan-every 4 --rotations 12
 """
 
 from __future__ import annotations
@@ -31,6 +33,11 @@ from common import machine  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.metrics import aggregate, episode_metrics, fastest_ring  # noqa: E402
+
+
+# How a plan picks the ring's rotation and who takes which slot: the soonest latest arrival (then the least total,
+# among those), or the least total clear path.
+ASSIGN = ("latest", "total")
 
 
 @dataclass(frozen=True)
@@ -63,36 +70,74 @@ class Planner(APFController):
 
     algo = "planner"
 
-    def __init__(self, env, gains: PlannerGains = PlannerGains(), replan_every: int = 0, rotations: int = 24):
+    def __init__(self, env, gains: PlannerGains = PlannerGains(), replan_every: int = 0, rotations: int = 24,
+                 assign: str = "latest", nearest: int = 0):
         super().__init__(env)
-        self.plan_gains, self.paths, self.slots = gains, None, None
-        self.replan_every, self.rotations, self.age, self.grown = replan_every, rotations, 0, None
+        if assign not in ASSIGN:
+            raise ValueError(f"assign={assign!r} is not allowed; choose one of {list(ASSIGN)}")
+        self.plan_gains, self.paths, self.slots, self.assign, self.nearest = gains, None, None, assign, nearest
+        self.replan_every, self.rotations, self.age, self.layout, self.grown = replan_every, rotations, 0, None, {}
 
     def reset(self) -> None:
         """Plan afresh at the next act (a DAgger label read from the state alone replans at every decision)."""
         self.paths = self.slots = None
         self.age = 0
 
-    def grown_obstacles(self) -> GrownObstacles:
-        """The obstacles grown by the clearance: built once per layout (the cylinders stand still)."""
+    def grown_obstacles(self, indices: tuple[int, ...] | None = None) -> GrownObstacles:
+        """The obstacles (all, or those at `indices`) grown by the clearance: built once per layout and set (the
+        cylinders stand still)."""
         cfg, centres = self.env.config, np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
-        if self.grown is None or not np.array_equal(self.grown.centres, centres):
-            self.grown = GrownObstacles(centres, cfg.obstacle_radius + self.plan_gains.clearance)
-        return self.grown
+        if self.layout is None or not np.array_equal(self.layout, centres):
+            self.layout, self.grown = centres, {}
+        if indices not in self.grown:
+            chosen = centres if indices is None else centres[list(indices)]
+            self.grown[indices] = GrownObstacles(chosen, cfg.obstacle_radius + self.plan_gains.clearance)
+        return self.grown[indices]
+
+    def seen_obstacles(self, pos: np.ndarray) -> list[GrownObstacles]:
+        """Per drone, the grown obstacles its plan goes round: all of them, or with `nearest` k its k nearest
+        (what its observation lists), so that its label depends on what it knows."""
+        if not self.nearest:
+            return [self.grown_obstacles()] * len(pos)
+        centres = np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
+        near = np.argsort(np.linalg.norm(pos[:, None] - centres[None], axis=-1), axis=1)[:, :self.nearest]
+        return [self.grown_obstacles(tuple(sorted(int(j) for j in row))) for row in near]
 
     def plan(self, pos: np.ndarray, target: np.ndarray) -> None:
-        cfg, g, grown = self.env.config, self.plan_gains, self.grown_obstacles()
-        pos = outside(pos, grown)  # a drone that cut a corner plans from the clearance's edge
+        seen = self.seen_obstacles(pos)
+        pos = np.array([outside(p[None], g)[0] for p, g in zip(pos, seen)])  # a corner cut: plan from the edge
+
+        def path_length(starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+            return np.vstack([g.path_length(s[None], goals) for s, g in zip(starts, seen)])
+
+        ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
+        self.slots = ring(pos, target, path_length)
+        self.paths = [g.path(p, slot) for p, slot, g in zip(pos, self.slots, seen)]
+
+    def soonest_ring(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
+        """The slots (N, 2), drone by drone, of the ring whose latest arrival along clear paths is soonest."""
+        cfg, g = self.env.config, self.plan_gains
         ring = dict(v_max=cfg.v_max, a_max=cfg.a_max, radius=g.radius, rotations=self.rotations)
-        latest, slots, times = fastest_ring(pos, target, path_length=grown.path_length, **ring)
+        latest, slots, times = fastest_ring(pos, target, path_length=path_length, **ring)
         if slots is None:  # no ring reachable along clear paths (a slot inside the clearance): fly straight
             latest, slots, times = fastest_ring(pos, target, **ring)
-        # Among the assignments that meet the latest arrival, the shortest in total: its paths do not cross, so
-        # a plan made afresh at every decision does not swap two drones' slots through each other.
-        lengths = grown.path_length(pos, slots) if np.isfinite(latest) else np.zeros_like(times)
+        # Among the assignments that meet the latest arrival, the shortest in total: its paths do not cross.
+        lengths = path_length(pos, slots) if np.isfinite(latest) else np.zeros_like(times)
         _, chosen = linear_sum_assignment(np.where(times <= latest + 1e-9, np.nan_to_num(lengths, posinf=1e3), 1e6))
-        self.slots = slots[chosen]
-        self.paths = [grown.path(pos[i], self.slots[i]) for i in range(len(pos))]
+        return slots[chosen]
+
+    def shortest_ring(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
+        """The slots (N, 2), drone by drone, of the ring and assignment of least total clear path (the APF's rule
+        along clear paths): it moves little as the drones do, so a plan made afresh at every decision keeps it."""
+        best, n = (np.inf, None), len(pos)
+        for phase in np.linspace(0.0, 2 * math.pi / n, self.rotations, endpoint=False):
+            angles = phase + 2 * math.pi * np.arange(n) / n
+            slots = target + self.plan_gains.radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+            lengths = np.nan_to_num(path_length(pos, slots), posinf=1e3)
+            rows, cols = linear_sum_assignment(lengths)
+            if lengths[rows, cols].sum() < best[0]:
+                best = (lengths[rows, cols].sum(), slots[cols])
+        return best[1]
 
     def _velocity_along(self, i: int, here: np.ndarray) -> np.ndarray:
         g, path = self.plan_gains, self.paths[i]
@@ -142,11 +187,12 @@ class Planner(APFController):
 
 
 def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", replan_every: int = 0,
-        rotations: int = 24) -> dict:
+        rotations: int = 24, assign: str = "latest", nearest: int = 0) -> dict:
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
     env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario})
-    planner = Planner(env.unwrapped, gains, replan_every=replan_every, rotations=rotations)
+    planner = Planner(env.unwrapped, gains, replan_every=replan_every, rotations=rotations, assign=assign,
+                      nearest=nearest)
     try:
         per_episode = [{"seed": s, **episode_metrics(run_episode(env, planner, EpisodeSpec(s, None)))}
                        for s in range(seed, seed + episodes)]
@@ -165,17 +211,22 @@ def main(argv=None) -> dict:
     p.add_argument("--replan-every", type=int, default=0,
                    help="env steps between plans (4: every decision of a learner, as a DAgger label); 0: once per episode")
     p.add_argument("--rotations", type=int, default=24, help="ring rotations searched per plan")
+    p.add_argument("--assign", default="latest", choices=ASSIGN, help="the ring's rotation and slots: soonest latest "
+                   "arrival, or least total clear path")
+    p.add_argument("--nearest", type=int, default=0, help="plan each drone round its k nearest obstacles only (2: "
+                   "those its observation lists); 0: round all")
     p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
 
     gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), clearance=args.clearance, look=args.look)
-    result = fly(args.episodes, args.seed, gains, args.scenario, args.replan_every, args.rotations)
+    result = fly(args.episodes, args.seed, gains, args.scenario, args.replan_every, args.rotations, args.assign, args.nearest)
     keys = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
             "ring_inter_uav_distance", "max_bearing_gap_deg", "mean_specific_thrust", "efficiency_steps")
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
+           "assign": args.assign, "nearest": args.nearest,
            "clearance": args.clearance, "look": args.look, **{k: result[k] for k in keys}}
     print(json.dumps(out, default=float, indent=1))
     return out
