@@ -71,16 +71,17 @@ class Planner(APFController):
     algo = "planner"
 
     def __init__(self, env, gains: PlannerGains = PlannerGains(), replan_every: int = 0, rotations: int = 24,
-                 assign: str = "latest", nearest: int = 0):
+                 assign: str = "latest", nearest: int = 0, hold: int = 1):
         super().__init__(env)
         if assign not in ASSIGN:
             raise ValueError(f"assign={assign!r} is not allowed; choose one of {list(ASSIGN)}")
         self.plan_gains, self.paths, self.slots, self.assign, self.nearest = gains, None, None, assign, nearest
+        self.hold, self.held = hold, None  # act every `hold` steps, the action held between (a learner's decisions)
         self.replan_every, self.rotations, self.age, self.layout, self.grown = replan_every, rotations, 0, None, {}
 
     def reset(self) -> None:
         """Plan afresh at the next act (a DAgger label read from the state alone replans at every decision)."""
-        self.paths = self.slots = None
+        self.paths = self.slots = self.held = None
         self.age = 0
 
     def grown_obstacles(self, indices: tuple[int, ...] | None = None) -> GrownObstacles:
@@ -173,6 +174,9 @@ class Planner(APFController):
         return push
 
     def act(self, obs=None, eval_mode: bool = True) -> np.ndarray:
+        if self.held is not None and self.age % self.hold:
+            self.age += 1
+            return self.held
         pos, vel, target = self.read_state()
         if self.paths is None or (self.replan_every and self.age % self.replan_every == 0):
             self.plan(pos, target)
@@ -183,16 +187,17 @@ class Planner(APFController):
                            for i in range(len(pos))])
         action = self.plan_gains.k_v * (wanted - vel) / self.env.config.a_max
         action[np.asarray(self.env.crashed, bool)] = 0.0
-        return np.clip(action, -1.0, 1.0)
+        self.held = np.clip(action, -1.0, 1.0)
+        return self.held
 
 
 def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", replan_every: int = 0,
-        rotations: int = 24, assign: str = "latest", nearest: int = 0) -> dict:
+        rotations: int = 24, assign: str = "latest", nearest: int = 0, hold: int = 1) -> dict:
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
     env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario})
     planner = Planner(env.unwrapped, gains, replan_every=replan_every, rotations=rotations, assign=assign,
-                      nearest=nearest)
+                      nearest=nearest, hold=hold)
     try:
         per_episode = [{"seed": s, **episode_metrics(run_episode(env, planner, EpisodeSpec(s, None)))}
                        for s in range(seed, seed + episodes)]
@@ -215,18 +220,21 @@ def main(argv=None) -> dict:
                    "arrival, or least total clear path")
     p.add_argument("--nearest", type=int, default=0, help="plan each drone round its k nearest obstacles only (2: "
                    "those its observation lists); 0: round all")
+    p.add_argument("--hold", type=int, default=1, help="act every N steps, the action held between (4: as a DAgger "
+                   "round flies it)")
     p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
 
     gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), clearance=args.clearance, look=args.look)
-    result = fly(args.episodes, args.seed, gains, args.scenario, args.replan_every, args.rotations, args.assign, args.nearest)
+    result = fly(args.episodes, args.seed, gains, args.scenario, args.replan_every, args.rotations, args.assign, args.nearest,
+                 args.hold)
     keys = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
             "ring_inter_uav_distance", "max_bearing_gap_deg", "mean_specific_thrust", "efficiency_steps")
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
-           "assign": args.assign, "nearest": args.nearest,
+           "assign": args.assign, "nearest": args.nearest, "hold": args.hold,
            "clearance": args.clearance, "look": args.look, **{k: result[k] for k in keys}}
     print(json.dumps(out, default=float, indent=1))
     return out

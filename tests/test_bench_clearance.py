@@ -1,5 +1,6 @@
 """bench/clearance_bound.py: the shortest path that keeps clear of the grown obstacles is the geometry's, and the
-ring bound along such paths is the evaluation's bound when nothing stands in the way."""
+ring bound along such paths is the evaluation's bound when nothing stands in the way; bench/planner_bars.py, the
+planner that flies such paths, and bench/planner_labels.py, which fits its labels."""
 
 import json
 import math
@@ -93,3 +94,39 @@ def test_the_planner_replanning_at_every_decision_rounds_up_a_moving_target():
     result = planner_main(["--episodes", "1", "--seed", "900930", "--scenario", "dynamic", "--replan-every", "4",
                            "--rotations", "12"])
     assert result["success_rate"] == 1.0 and result["max_bearing_gap_deg"]["mean"] < 100
+
+
+def test_the_label_bench_stores_every_teachers_label_for_each_decision_the_planner_flew():
+    """bench/planner_labels.py: one row per flying drone and decision, each teacher's label in the action box, the
+    planner flying (and rounding up), and a fit reported on held-out episodes."""
+    from planner_labels import collect, held_out_loss
+
+    obs, labels, episode, success = collect(1, 906000)
+    assert set(labels) == {"planner", "planner_no_neighbour_push", "planner_1m_clearance", "apf_ring"}
+    assert all(len(y) == len(obs) == len(episode) for y in labels.values()) and obs.shape[1] > 20
+    assert all(np.abs(y).max() <= 1.0 for y in labels.values())
+    assert success == [1.0]
+    assert not np.allclose(labels["planner"], labels["apf_ring"])  # two teachers, two labels on the same states
+    train = np.arange(len(obs)) < len(obs) // 2
+    loss = held_out_loss(obs, labels["planner"], train, (32,), 50, 0)
+    assert 0.0 < loss["train"] < 1.0 and 0.0 < loss["held_out"] < 4.0
+
+
+def test_a_planner_that_holds_its_action_acts_every_nth_step_and_afresh_after_a_reset():
+    import gymnasium as gym
+    from planner_bars import Planner
+
+    env = gym.make("swarm_mj/RoundUp-v0", observation="state")
+    try:
+        env.reset(seed=900900)
+        planner = Planner(env.unwrapped, hold=4, replan_every=4, rotations=6)
+        actions = []
+        for _ in range(5):
+            actions.append(planner.act())
+            env.step(actions[-1])
+        planner.reset()
+        fresh = planner.act()
+    finally:
+        env.close()
+    assert all(np.array_equal(actions[0], a) for a in actions[1:4])
+    assert not np.array_equal(actions[0], actions[4]) and np.array_equal(fresh, planner.held)

@@ -1,0 +1,134 @@
+"""Which part of the planner's label can a student not learn from its own observation? Fits on decisions the
+planner flew.
+
+bench/planner_bars.py's planner rounds up every held-out episode at issue 17's static bars, but its DAgger students
+(`apf_student.py --teacher planner`) plateau at 50-70% with a fit loss that grows round by round. This flies the
+planner (replanned every decision, its action held between, as a DAgger round flies it) on the `pixels` preset's env,
+and at every decision stores each flying drone's observation (what the cameras see of the neighbours) with the labels
+of several teachers on that same state: the planner, the planner without its neighbour pushes, the planner with a
+1 m clearance, and the APF ring that `apf_student.py` taught before. Then it fits the student's actor MLP (and a wider
+one) to each label set by the loss apf_student.py uses, and reports the loss on decisions of episodes held out of
+the fit: a label the observation determines is fitted about as well as the APF's.
+
+    MUJOCO_GL=egl python bench/planner_labels.py --episodes 40 --seed 906000 --out bench/results/planner_labels_epyc.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from apf_student import RING  # noqa: E402
+from common import machine  # noqa: E402
+from planner_bars import Planner, PlannerGains  # noqa: E402
+
+from swarm_mj.baselines.apf import APFController  # noqa: E402
+from swarm_mj.evaluate import parse_gains  # noqa: E402
+from swarm_mj.rl.networks import ACTOR_HIDDEN, mlp  # noqa: E402
+from swarm_mj.training import presets  # noqa: E402
+from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
+
+REPEAT = 4  # the preset's action repeat: decisions every 4th step
+WIDE = (512, 512, 256)
+
+
+def teachers(env) -> dict:
+    """Label name -> controller on the env's state; the first one flies."""
+    base = PlannerGains()
+    planner = dict(rotations=12)
+    return {"planner": Planner(env, base, **planner),
+            "planner_no_neighbour_push": Planner(env, dataclasses.replace(base, k_rep=0.0, k_close=0.0), **planner),
+            "planner_1m_clearance": Planner(env, dataclasses.replace(base, clearance=1.0), **planner),
+            "apf_ring": APFController(env, parse_gains(f"apf:{RING}"))}
+
+
+def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[float]]:
+    """(observations (D, obs), labels name -> (D, 2), episode index (D,), per-episode success) over the decisions
+    of `episodes` episodes flown by the planner."""
+    from swarm_mj.train import make_env
+
+    cfg = presets.preset("pixels")
+    env_cfg = cfg.env.replace(observation="state", scenario="static", approach_range=(16.0, 21.0))
+    env = make_env(cfg.env_id, cfg.replace(env=env_cfg, dagger=dataclasses.replace(cfg.dagger, teacher_steps=0)).env_kwargs())
+    labellers = teachers(env.unwrapped)
+    obs_rows, label_rows, episode_rows, success = [], {k: [] for k in labellers}, [], []
+    try:
+        for e in range(episodes):
+            obs, info = env.reset(seed=seed + e)
+            flying, age, over = info["present"], 0, False
+            while not over:
+                if age % REPEAT == 0:
+                    rows = np.flatnonzero(flying)
+                    for name, teacher in labellers.items():
+                        teacher.reset()  # every label planned afresh from the present state
+                        label = np.clip(teacher.act(), -1.0, 1.0)
+                        label_rows[name].append(label[rows])
+                        if name == "planner":
+                            action = label
+                    obs_rows.append(np.asarray(obs["state"])[rows])
+                    episode_rows.append(np.full(len(rows), e))
+                obs, _, terminated, truncated, info = env.step(action)
+                flying = ~info["crashed"] & info["present"]
+                age, over = age + 1, terminated or truncated
+            success.append(float(info["rounded_up"]))
+    finally:
+        env.close()
+    return (np.concatenate(obs_rows).astype(np.float32), {k: np.concatenate(v).astype(np.float32) for k, v in label_rows.items()},
+            np.concatenate(episode_rows), success)
+
+
+def held_out_loss(obs: np.ndarray, label: np.ndarray, train: np.ndarray, hidden: tuple[int, ...], updates: int,
+                  seed: int) -> dict:
+    """Fit tanh(MLP(obs)) to the label by MSE on the `train` rows; the loss on them and on the others."""
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(mlp(obs.shape[1], hidden), torch.nn.Linear(hidden[-1], label.shape[1]))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    x, y = torch.from_numpy(obs), torch.from_numpy(label)
+    rows, rng = np.flatnonzero(train), np.random.default_rng(seed)
+    for _ in range(updates):
+        batch = torch.from_numpy(rng.choice(rows, 256))
+        loss = torch.nn.functional.mse_loss(torch.tanh(net(x[batch])), y[batch])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        err = (torch.tanh(net(x)) - y).pow(2).mean(dim=1).numpy()
+    return {"train": float(err[train].mean()), "held_out": float(err[~train].mean())}
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=40)
+    p.add_argument("--seed", type=int, default=906000)
+    p.add_argument("--updates", type=int, default=6000)
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    start = time.time()
+    obs, labels, episode, success = collect(args.episodes, args.seed)
+    train = episode < int(0.75 * args.episodes)  # the last quarter of the episodes is held out of every fit
+    fits = {name: {"actor": held_out_loss(obs, y, train, ACTOR_HIDDEN, args.updates, 0),
+                   "wide": held_out_loss(obs, y, train, WIDE, args.updates, 0),
+                   "label_variance": float(y[~train].var(axis=0).sum() / y.shape[1])}
+            for name, y in labels.items()}
+    result = {"bench": "bench/planner_labels.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
+              "planner_success": float(np.mean(success)), "decisions": int(len(obs)), "updates": args.updates,
+              "actor_hidden": list(ACTOR_HIDDEN), "wide_hidden": list(WIDE), "fits": fits,
+              "wall_seconds": round(time.time() - start, 1)}
+    print(json.dumps(result, indent=1))
+    if args.out:
+        atomic_write_text(Path(args.out), json.dumps(result, indent=1))
+    return result
+
+
+if __name__ == "__main__":
+    main()
