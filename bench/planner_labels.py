@@ -10,7 +10,8 @@ of several teachers on that same state: the planner, the planner without its nei
 one) to each label set by the loss apf_student.py uses, and reports the loss on decisions of episodes held out of
 the fit: a label the observation determines is fitted about as well as the APF's.
 
-    MUJOCO_GL=egl python bench/planner_labels.py --episodes 40 --seed 906000 --out bench/results/planner_labels_epyc.json
+    MUJOCO_GL=egl python bench/planner_labels.py --episodes 64 --seed 906100 --updates 8000 \
+        --out bench/results/planner_labels_epyc.json
 """
 
 from __future__ import annotations
@@ -106,20 +107,28 @@ def held_out_loss(obs: np.ndarray, label: np.ndarray, train: np.ndarray, hidden:
     return {"train": float(err[train].mean()), "held_out": float(err[~train].mean())}
 
 
+def fit_report(obs: np.ndarray, label: np.ndarray, train: np.ndarray, updates: int) -> dict:
+    """Both MLPs' losses, the held-out label's variance (the loss of predicting its mean), and each held-out loss
+    over that variance: the share of the label the observation leaves unexplained (1: none explained)."""
+    variance = float(label[~train].var(axis=0).mean())
+    out = {"label_variance": variance}
+    for name, hidden in (("actor", ACTOR_HIDDEN), ("wide", WIDE)):
+        loss = held_out_loss(obs, label, train, hidden, updates, 0)
+        out[name] = {**loss, "unexplained": loss["held_out"] / variance}
+    return out
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=40)
-    p.add_argument("--seed", type=int, default=906000)
-    p.add_argument("--updates", type=int, default=6000)
+    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--seed", type=int, default=906100)
+    p.add_argument("--updates", type=int, default=8000)
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     start = time.time()
     obs, labels, episode, success = collect(args.episodes, args.seed)
     train = episode < int(0.75 * args.episodes)  # the last quarter of the episodes is held out of every fit
-    fits = {name: {"actor": held_out_loss(obs, y, train, ACTOR_HIDDEN, args.updates, 0),
-                   "wide": held_out_loss(obs, y, train, WIDE, args.updates, 0),
-                   "label_variance": float(y[~train].var(axis=0).sum() / y.shape[1])}
-            for name, y in labels.items()}
+    fits = {name: fit_report(obs, y, train, args.updates) for name, y in labels.items()}
     result = {"bench": "bench/planner_labels.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
               "planner_success": float(np.mean(success)), "decisions": int(len(obs)), "updates": args.updates,
               "actor_hidden": list(ACTOR_HIDDEN), "wide_hidden": list(WIDE), "fits": fits,
