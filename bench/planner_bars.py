@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from clearance_bound import GrownObstacles  # noqa: E402
 from common import machine  # noqa: E402
 
-from swarm_mj.baselines.apf import APFController  # noqa: E402
+from swarm_mj.baselines.apf import APFController, assign_slots  # noqa: E402
 from swarm_mj.metrics import aggregate, episode_metrics, fastest_ring  # noqa: E402
 
 
@@ -109,6 +109,8 @@ class Planner(APFController):
         pos = np.array([outside(p[None], g)[0] for p, g in zip(pos, seen)])  # a corner cut: plan from the edge
 
         def path_length(starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+            if not self.nearest:  # one set of obstacles for every drone: one call for all
+                return seen[0].path_length(starts, goals)
             return np.vstack([g.path_length(s[None], goals) for s, g in zip(starts, seen)])
 
         ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
@@ -130,15 +132,8 @@ class Planner(APFController):
     def shortest_ring(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
         """The slots (N, 2), drone by drone, of the ring and assignment of least total clear path (the APF's rule
         along clear paths): it moves little as the drones do, so a plan made afresh at every decision keeps it."""
-        best, n = (np.inf, None), len(pos)
-        for phase in np.linspace(0.0, 2 * math.pi / n, self.rotations, endpoint=False):
-            angles = phase + 2 * math.pi * np.arange(n) / n
-            slots = target + self.plan_gains.radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-            lengths = np.nan_to_num(path_length(pos, slots), posinf=1e3)
-            rows, cols = linear_sum_assignment(lengths)
-            if lengths[rows, cols].sum() < best[0]:
-                best = (lengths[rows, cols].sum(), slots[cols])
-        return best[1]
+        return assign_slots(pos, target, self.plan_gains.radius, self.rotations,
+                            distance=lambda a, b: np.nan_to_num(path_length(a, b), posinf=1e3))
 
     def _velocity_along(self, i: int, here: np.ndarray) -> np.ndarray:
         g, path = self.plan_gains, self.paths[i]
@@ -158,13 +153,15 @@ class Planner(APFController):
     def _repulsion(self, i: int, pos: np.ndarray, vel: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, push = self.plan_gains, np.zeros(2)
         for j in range(len(pos)):
+            if j == i:
+                continue
             offset = pos[i] - pos[j]
             d = np.linalg.norm(offset)
             away = offset / max(d, 1e-9)
-            if j != i and d < g.d_rep:
+            if d < g.d_rep:
                 push += g.k_rep * (g.d_rep - d) * away
             closing = (vel[j] - vel[i]) @ away
-            if j != i and d < g.d_close and closing > 0:
+            if d < g.d_close and closing > 0:
                 push += g.k_close * closing * (1 - d / g.d_close) * away
         radial = pos[i] - target
         r = np.linalg.norm(radial)
@@ -210,8 +207,9 @@ def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=900600)
-    p.add_argument("--clearance", type=float, default=PlannerGains.clearance)
-    p.add_argument("--look", type=float, default=PlannerGains.look)
+    p.add_argument("--clearance", type=float, default=None, help=f"m planned from the obstacles (default "
+                   f"{PlannerGains.clearance}; the same as --gains clearance=...)")
+    p.add_argument("--look", type=float, default=None, help=f"m of look-ahead (default {PlannerGains.look})")
     p.add_argument("--scenario", default="static", help="the target: static or dynamic (its velocity fed forward)")
     p.add_argument("--replan-every", type=int, default=0,
                    help="env steps between plans (4: every decision of a learner, as a DAgger label); 0: once per episode")
@@ -226,7 +224,8 @@ def main(argv=None) -> dict:
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
 
-    gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), clearance=args.clearance, look=args.look)
+    named = {k: v for k, v in (("clearance", args.clearance), ("look", args.look)) if v is not None}
+    gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), **named)
     result = fly(args.episodes, args.seed, gains, args.scenario, args.replan_every, args.rotations, args.assign, args.nearest,
                  args.hold)
     keys = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
@@ -235,7 +234,7 @@ def main(argv=None) -> dict:
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
            "assign": args.assign, "nearest": args.nearest, "hold": args.hold,
-           "clearance": args.clearance, "look": args.look, **{k: result[k] for k in keys}}
+           "clearance": gains.clearance, "look": gains.look, **{k: result[k] for k in keys}}
     print(json.dumps(out, default=float, indent=1))
     return out
 

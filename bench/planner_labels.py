@@ -29,28 +29,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from apf_student import RING  # noqa: E402
+from apf_student import PLAN_ROTATIONS, make_teacher  # noqa: E402
 from common import machine  # noqa: E402
 from planner_bars import Planner, PlannerGains  # noqa: E402
 
-from swarm_mj.baselines.apf import APFController  # noqa: E402
-from swarm_mj.evaluate import parse_gains  # noqa: E402
 from swarm_mj.rl.networks import ACTOR_HIDDEN, mlp  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 
-REPEAT = 4  # the preset's action repeat: decisions every 4th step
 WIDE = (512, 512, 256)
 
 
 def teachers(env) -> dict:
     """Label name -> controller on the env's state; the first one flies."""
-    base = PlannerGains()
-    planner = dict(rotations=12)
-    return {"planner": Planner(env, base, **planner),
-            "planner_no_neighbour_push": Planner(env, dataclasses.replace(base, k_rep=0.0, k_close=0.0), **planner),
-            "planner_1m_clearance": Planner(env, dataclasses.replace(base, clearance=1.0), **planner),
-            "apf_ring": APFController(env, parse_gains(f"apf:{RING}"))}
+    base, planner = PlannerGains(), dict(rotations=PLAN_ROTATIONS)
+    return {"planner": Planner(env.unwrapped, base, **planner),
+            "planner_no_neighbour_push": Planner(env.unwrapped, dataclasses.replace(base, k_rep=0.0, k_close=0.0), **planner),
+            "planner_1m_clearance": Planner(env.unwrapped, dataclasses.replace(base, clearance=1.0), **planner),
+            "apf_ring": make_teacher(env, "apf", None)}
 
 
 def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[float]]:
@@ -61,21 +57,21 @@ def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray]
     cfg = presets.preset("pixels")
     env_cfg = cfg.env.replace(observation="state", scenario="static", approach_range=(16.0, 21.0))
     env = make_env(cfg.env_id, cfg.replace(env=env_cfg, dagger=dataclasses.replace(cfg.dagger, teacher_steps=0)).env_kwargs())
-    labellers = teachers(env.unwrapped)
+    labellers = teachers(env)
     obs_rows, label_rows, episode_rows, success = [], {k: [] for k in labellers}, [], []
     try:
         for e in range(episodes):
             obs, info = env.reset(seed=seed + e)
             flying, age, over = info["present"], 0, False
             while not over:
-                if age % REPEAT == 0:
+                if age % cfg.action_repeat == 0:
                     rows = np.flatnonzero(flying)
-                    for name, teacher in labellers.items():
+                    for teacher in labellers.values():
                         teacher.reset()  # every label planned afresh from the present state
-                        label = np.clip(teacher.act(), -1.0, 1.0)
+                    labels = {name: np.clip(teacher.act(), -1.0, 1.0) for name, teacher in labellers.items()}
+                    for name, label in labels.items():
                         label_rows[name].append(label[rows])
-                        if name == "planner":
-                            action = label
+                    action = labels["planner"]
                     obs_rows.append(np.asarray(obs["state"])[rows])
                     episode_rows.append(np.full(len(rows), e))
                 obs, _, terminated, truncated, info = env.step(action)

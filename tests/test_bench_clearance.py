@@ -130,3 +130,12 @@ def test_a_planner_that_holds_its_action_acts_every_nth_step_and_afresh_after_a_
         env.close()
     assert all(np.array_equal(actions[0], a) for a in actions[1:4])
     assert not np.array_equal(actions[0], actions[4]) and np.array_equal(fresh, planner.held)
+
+
+def test_the_planner_bench_keeps_a_clearance_given_in_gains_unless_the_flag_names_one():
+    from planner_bars import main as planner_main
+
+    by_gains = planner_main(["--episodes", "1", "--seed", "900600", "--gains", "clearance=2.6,k_close=2"])
+    assert by_gains["gains"]["clearance"] == 2.6 == by_gains["clearance"] and by_gains["gains"]["k_close"] == 2.0
+    by_flag = planner_main(["--episodes", "1", "--seed", "900600", "--gains", "clearance=2.6", "--clearance", "2.3"])
+    assert by_flag["gains"]["clearance"] == 2.3

@@ -55,13 +55,16 @@ def ring_slots(target_xy: np.ndarray, n: int, radius: float, phase: float) -> np
     return target_xy[None, :] + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
-def assign_slots(pos_xy: np.ndarray, target_xy: np.ndarray, radius: float, phases: int = 24) -> np.ndarray:
-    """(N,2) slot per drone minimising total distance over ring phase and assignment."""
+def assign_slots(pos_xy: np.ndarray, target_xy: np.ndarray, radius: float, phases: int = 24,
+                 distance=None) -> np.ndarray:
+    """(N,2) slot per drone minimising total distance over ring phase and assignment. `distance(pos (N, 2),
+    slots (N, 2)) -> (N, N)` metres: straight lines unless given (bench/planner_bars.py's clear paths)."""
     n = len(pos_xy)
     best, best_cost = None, np.inf
     for phase in np.linspace(0, 2 * np.pi / n, phases, endpoint=False):
         slots = ring_slots(target_xy, n, radius, phase)
-        cost = np.linalg.norm(pos_xy[:, None, :] - slots[None, :, :], axis=-1)  # (drone, slot)
+        cost = (np.linalg.norm(pos_xy[:, None, :] - slots[None, :, :], axis=-1) if distance is None
+                else distance(pos_xy, slots))  # (drone, slot)
         perm = _best_permutation(cost)
         total = cost[np.arange(n), perm].sum()
         if total < best_cost:
