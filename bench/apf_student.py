@@ -69,6 +69,9 @@ class Args:
     """the planner's ring: the soonest latest arrival, or the least total clear path (planner_bars.ASSIGN)"""
     nearest: int = 0
     """the planner's paths go round each drone's `nearest` obstacles only (2: those its observation lists); 0: all"""
+    keep_slots: bool = False
+    """the planner without --reassign: its paths planned afresh at every decision from the present state into the
+    episode's first ring of slots (moving with the target), instead of flown as planned at the episode's start"""
     gains: str | None = None
     """the teacher's gains as evaluate.py's apf:FIELD=VALUE,... without the prefix (APFGains or PlannerGains
     fields); None: RING for the APF, PlannerGains' defaults for the planner"""
@@ -98,6 +101,10 @@ class Args:
     """label with slots assigned afresh at every decision, from where the drones are then, instead of once
     at the episode's start: the labels become a function of the present state, which is all a memoryless
     student knows (the APF flying round 0 reassigns too)"""
+    teacher_share: float = 0.0
+    """DAgger's mixing (Ross et al. 2011): in the k-th round the student flies, each drone's decision is the
+    teacher's with probability teacher_share**k (the labels are the teacher's either way), so the states flown stay
+    near the teacher's while the student takes over; 0: the student's alone"""
     seed: int = 0
     out: str = "runs/apf_student"
 
@@ -110,9 +117,10 @@ def earlier_decisions(init: str | None) -> dict[str, np.ndarray] | None:
 
 
 def fly(env, apf: APFController, student: OffPolicyAgent, data: DecisionSet, steps: int, repeat: int,
-        by_student: bool, reassign: bool, rng: np.random.Generator) -> dict:
+        by_student: bool, reassign: bool, rng: np.random.Generator, teacher_share: float = 0.0) -> dict:
     """Whole episodes until `steps` env steps: every `repeat` steps each flying drone's state is stored
-    with the APF's action, and the APF's (round 0) or the student's action is held until the next."""
+    with the APF's action, and the APF's (round 0) or the student's action is held until the next; with
+    `teacher_share` each drone's decision in a student's round is the APF's with that probability."""
     done, success, crashes = 0, [], []
     while done < steps:
         obs, info = env.reset(seed=int(rng.integers(2**31)))
@@ -125,6 +133,9 @@ def fly(env, apf: APFController, student: OffPolicyAgent, data: DecisionSet, ste
                 label = np.clip(apf.act(), -1.0, 1.0)
                 data.add(obs, np.flatnonzero(flying), label)
                 action = student.act(obs, eval_mode=True) if by_student else label
+                if by_student and teacher_share > 0:
+                    taught = rng.random(len(label)) < teacher_share
+                    action = np.where(taught[:, None], label, action)
             obs, _, terminated, truncated, info = env.step(action)
             flying = ~info["crashed"] & info["present"]
             age, done, over = age + 1, done + 1, terminated or truncated
@@ -154,13 +165,15 @@ def fit(student: OffPolicyAgent, optimiser, data: DecisionSet, updates: int, bat
     return float(np.mean(losses[-100:]))
 
 
-def make_teacher(env, teacher: str, gains: str | None, assign: str = "latest", nearest: int = 0) -> APFController:
-    """The labelling controller on the env's state (bad gains: one EvalError naming the field)."""
+def make_teacher(env, teacher: str, gains: str | None, assign: str = "latest", nearest: int = 0,
+                 keep_slots: bool = False) -> APFController:
+    """The labelling controller on the env's state (bad gains: one EvalError naming the field). It is asked once a
+    decision, so the planner keeping its slots replans its paths at every call."""
     from swarm_mj.evaluate import parse_gains
 
     if teacher == "planner":
         return Planner(env.unwrapped, parse_gains(f"planner:{gains or ''}", PlannerGains), rotations=PLAN_ROTATIONS,
-                       assign=assign, nearest=nearest)
+                       assign=assign, nearest=nearest, replan_every=int(keep_slots), keep_slots=keep_slots)
     return APFController(env.unwrapped, parse_gains(f"apf:{RING if gains is None else gains}"))
 
 
@@ -171,6 +184,12 @@ def teach(args: Args) -> dict:
         raise SystemExit(f"apf_student.py: --teacher planner plans a ring of every drone round a target that does not "
                          f"flee: --swarm-size-mix {list(args.swarm_size_mix)} and --scenarios {list(args.scenarios)} "
                          "must then hold no size mix and no evasive; use --teacher apf for those")
+    if not 0.0 <= args.teacher_share < 1.0:
+        raise SystemExit(f"apf_student.py: --teacher-share {args.teacher_share!r} is not allowed; it must be in [0, 1)")
+    if args.keep_slots and (args.teacher != "planner" or args.reassign):
+        raise SystemExit(f"apf_student.py: --keep-slots keeps the planner's first ring while it replans its paths: it "
+                         f"needs --teacher planner (not {args.teacher!r}) and no --reassign (which plans the ring afresh "
+                         "at every decision)")
     cfg: TrainConfig = presets.preset(args.preset)
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
     # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
@@ -189,7 +208,7 @@ def teach(args: Args) -> dict:
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     rng = seed_everything(args.seed)
     env = make_env(cfg.env_id, cfg.env_kwargs())
-    apf = make_teacher(env, args.teacher, args.gains, args.assign, args.nearest)
+    apf = make_teacher(env, args.teacher, args.gains, args.assign, args.nearest, args.keep_slots)
     student = OffPolicyAgent(env.observation_space, env.action_space, cfg.agent, cfg.torch_device())
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
     if args.init:
@@ -210,7 +229,11 @@ def teach(args: Args) -> dict:
     rows, steps, start = [], 0, time.time()
     for r in range(args.rounds):
         by_student, first = r > 0 or args.init is not None, data.size
-        stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, by_student, args.reassign, rng)
+        flown = r + (args.init is not None)  # the rounds the student has flown, this one included
+        share = args.teacher_share ** flown if by_student else 0.0
+        stats = fly(env, apf, student, data, args.steps_per_round, cfg.action_repeat, by_student, args.reassign, rng, share)
+        if share > 0:
+            stats["teacher_share"] = round(share, 4)
         if r == 0:  # the yardstick for what fitting gained: the untrained (or --init) actor on the first labels
             with torch.no_grad():
                 key = "untrained_loss" if args.init is None else "init_loss"
@@ -227,7 +250,9 @@ def teach(args: Args) -> dict:
     env.close()
     planner = args.teacher == "planner"
     return {"teacher": f"{args.teacher}:{args.gains or ''}", "assign": args.assign if planner else None,
-            "nearest": args.nearest if planner else None, "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
+            "nearest": args.nearest if planner else None, "keep_slots": args.keep_slots,
+            "teacher_share": args.teacher_share,
+            "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
             "obstacle_count_mix": list(counts), "approach_range": list(cfg.env.approach_range),
             "init": args.init, "init_decisions": kept,
             "reassign": args.reassign,

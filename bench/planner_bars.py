@@ -71,17 +71,19 @@ class Planner(APFController):
     algo = "planner"
 
     def __init__(self, env, gains: PlannerGains = PlannerGains(), replan_every: int = 0, rotations: int = 24,
-                 assign: str = "latest", nearest: int = 0, hold: int = 1):
+                 assign: str = "latest", nearest: int = 0, hold: int = 1, keep_slots: bool = False):
         super().__init__(env)
         if assign not in ASSIGN:
             raise ValueError(f"assign={assign!r} is not allowed; choose one of {list(ASSIGN)}")
         self.plan_gains, self.paths, self.slots, self.assign, self.nearest = gains, None, None, assign, nearest
         self.hold, self.held = hold, None  # act every `hold` steps, the action held between (a learner's decisions)
         self.replan_every, self.rotations, self.age, self.layout, self.grown = replan_every, rotations, 0, None, {}
+        # keep_slots: a replan keeps the episode's first ring (its slots' offsets from the target), paths only anew
+        self.keep_slots, self.offsets = keep_slots, None
 
     def reset(self) -> None:
         """Plan afresh at the next act (a DAgger label read from the state alone replans at every decision)."""
-        self.paths = self.slots = self.held = None
+        self.paths = self.slots = self.held = self.offsets = None
         self.age = 0
 
     def grown_obstacles(self, indices: tuple[int, ...] | None = None) -> GrownObstacles:
@@ -113,8 +115,12 @@ class Planner(APFController):
                 return seen[0].path_length(starts, goals)
             return np.vstack([g.path_length(s[None], goals) for s, g in zip(starts, seen)])
 
-        ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
-        self.slots = ring(pos, target, path_length)
+        if self.keep_slots and self.offsets is not None:
+            self.slots = target + self.offsets
+        else:
+            ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
+            self.slots = ring(pos, target, path_length)
+            self.offsets = self.slots - target
         self.paths = [g.path(p, slot) for p, slot, g in zip(pos, self.slots, seen)]
 
     def soonest_ring(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
@@ -188,13 +194,13 @@ class Planner(APFController):
         return self.held
 
 
-def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", replan_every: int = 0,
-        rotations: int = 24, assign: str = "latest", nearest: int = 0, hold: int = 1) -> dict:
+def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", controller=None, **options) -> dict:
+    """Aggregate metrics of `controller` (a Planner subclass; the Planner unless given), built with `options`
+    (replan_every, rotations, ...), over the episodes."""
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
     env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario})
-    planner = Planner(env.unwrapped, gains, replan_every=replan_every, rotations=rotations, assign=assign,
-                      nearest=nearest, hold=hold)
+    planner = (controller or Planner)(env.unwrapped, gains, **options)
     try:
         per_episode = [{"seed": s, **episode_metrics(run_episode(env, planner, EpisodeSpec(s, None)))}
                        for s in range(seed, seed + episodes)]
@@ -220,20 +226,22 @@ def main(argv=None) -> dict:
                    "those its observation lists); 0: round all")
     p.add_argument("--hold", type=int, default=1, help="act every N steps, the action held between (4: as a DAgger "
                    "round flies it)")
+    p.add_argument("--keep-slots", action="store_true", help="a replan keeps the episode's first ring of slots (moving "
+                   "with the target) and plans the paths alone afresh")
     p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
 
     named = {k: v for k, v in (("clearance", args.clearance), ("look", args.look)) if v is not None}
     gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), **named)
-    result = fly(args.episodes, args.seed, gains, args.scenario, args.replan_every, args.rotations, args.assign, args.nearest,
-                 args.hold)
+    options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold", "keep_slots")}
+    result = fly(args.episodes, args.seed, gains, args.scenario, **options)
     keys = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
             "ring_inter_uav_distance", "max_bearing_gap_deg", "mean_specific_thrust", "efficiency_steps")
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
-           "assign": args.assign, "nearest": args.nearest, "hold": args.hold,
+           "assign": args.assign, "nearest": args.nearest, "hold": args.hold, "keep_slots": args.keep_slots,
            "clearance": gains.clearance, "look": gains.look, **{k: result[k] for k in keys}}
     print(json.dumps(out, default=float, indent=1))
     return out

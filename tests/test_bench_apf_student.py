@@ -163,3 +163,43 @@ def test_the_planner_refuses_a_swarm_size_mix_and_the_fleeing_target(tmp_path):
     for args in (Args(teacher="planner", swarm_size_mix=(3, 5)), Args(teacher="planner", scenarios=("static", "evasive"))):
         with pytest.raises(SystemExit, match="--teacher planner"):
             teach(dataclasses.replace(args, out=str(tmp_path / "x")))
+
+
+def test_keeping_the_planners_slots_needs_the_planner_without_reassign(tmp_path):
+    for args in (Args(keep_slots=True), Args(teacher="planner", keep_slots=True, reassign=True)):
+        with pytest.raises(SystemExit, match="--keep-slots"):
+            teach(dataclasses.replace(args, out=str(tmp_path / "x")))
+
+
+
+class _StillStudent:
+    """A student whose every action is zero acceleration: drones it flies alone hover where they start."""
+
+    def act(self, obs, eval_mode=True):
+        return np.zeros((len(obs["state"]), 2), np.float32)
+
+
+def test_a_teacher_share_flies_that_part_of_the_students_decisions_by_the_teacher():
+    from apf_student import fly, make_teacher
+
+    from swarm_mj.train import make_env
+    from swarm_mj.training.decision_set import DecisionSet
+
+    env = make_env("swarm_mj/RoundUp-v0", {"observation": "state", "max_steps": 60})
+    travel = {}
+    try:
+        for share in (0.0, 0.5):
+            data = DecisionSet(400, {"state": env.observation_space["state"].shape[1:]}, 2, keys=("state",),
+                               labels=("action",))
+            stats = fly(env, make_teacher(env, "apf", None), _StillStudent(), data, 60, 4, True, False,
+                        np.random.default_rng(3), share)
+            assert stats["episodes"] == 1 and data.size == 15 * 5  # every decision labelled, whoever flew it
+            travel[share] = float(np.linalg.norm(np.asarray(env.unwrapped.sim.velocities)[:, :2], axis=1).mean())
+    finally:
+        env.close()
+    assert travel[0.0] < 0.05 < 0.3 < travel[0.5]  # hovering alone; the teacher's decisions set the drones going
+
+
+def test_a_teacher_share_of_one_or_more_is_refused_by_name(tmp_path):
+    with pytest.raises(SystemExit, match=r"--teacher-share 1.0 is not allowed; it must be in \[0, 1\)"):
+        teach(Args(teacher_share=1.0, out=str(tmp_path / "x")))

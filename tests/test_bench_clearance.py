@@ -1,6 +1,6 @@
 """bench/clearance_bound.py: the shortest path that keeps clear of the grown obstacles is the geometry's, and the
 ring bound along such paths is the evaluation's bound when nothing stands in the way; bench/planner_bars.py, the
-planner that flies such paths, and bench/planner_labels.py, which fits its labels."""
+planner that flies such paths, bench/planner_labels.py, which fits its labels, and bench/berth_bars.py's local heading."""
 
 import json
 import math
@@ -139,3 +139,46 @@ def test_the_planner_bench_keeps_a_clearance_given_in_gains_unless_the_flag_name
     assert by_gains["gains"]["clearance"] == 2.6 == by_gains["clearance"] and by_gains["gains"]["k_close"] == 2.0
     by_flag = planner_main(["--episodes", "1", "--seed", "900600", "--gains", "clearance=2.6", "--clearance", "2.3"])
     assert by_flag["gains"]["clearance"] == 2.3
+
+
+def test_the_local_heading_is_the_tangent_round_a_disc_in_the_way_and_never_deeper_inside_one():
+    from berth_bars import free_heading
+
+    goal, disc = np.array([10.0, 0.0]), np.array([[0.0, 0.0]])
+    assert np.allclose(free_heading(np.array([-10.0, 0.0]), goal, np.empty((0, 2)), 3.0), [1.0, 0.0])
+    heading = free_heading(np.array([-10.0, 0.0]), goal, disc, 3.0)
+    assert math.isclose(abs(math.atan2(heading[1], heading[0])), math.asin(0.3), abs_tol=2e-3)  # the tangent
+    offset = disc[0] - np.array([-10.0, 0.0])
+    assert abs(heading[0] * offset[1] - heading[1] * offset[0]) >= 3.0 - 1e-6  # the flight along it keeps out of the disc
+    inside = free_heading(np.array([-2.0, 0.5]), goal, disc, 3.0)
+    assert inside @ (disc[0] - np.array([-2.0, 0.5])) <= 1e-6  # not toward the centre it is within
+    goal_inside = free_heading(np.array([-10.0, 0.0]), np.array([1.0, 0.0]), disc, 3.0)
+    assert np.allclose(goal_inside, [1.0, 0.0])  # a goal inside the disc: flown to anyway
+
+
+def test_the_local_teacher_rounds_up_with_its_drones_outside_their_berth():
+    from berth_bars import main as berth
+
+    out = berth(["--episodes", "1", "--seed", "901200", "--nearest", "0"])
+    assert out["success_rate"] == 1.0 and out["min_obstacle_clearance"]["mean"] > 2.0
+
+
+def test_a_planner_keeping_its_slots_replans_its_paths_into_the_first_ring():
+    import gymnasium as gym
+    from planner_bars import Planner
+
+    env = gym.make("swarm_mj/RoundUp-v0", observation="state", scenario="dynamic")
+    try:
+        env.reset(seed=900901)
+        planner = Planner(env.unwrapped, replan_every=1, rotations=6, keep_slots=True)
+        planner.act()
+        offsets, paths = planner.slots - env.unwrapped.target_xy[:2], planner.paths
+        for _ in range(8):
+            env.step(planner.act())
+        planner.act()
+        assert np.allclose(planner.slots - env.unwrapped.target_xy[:2], offsets)  # the ring moves with the target
+        assert not np.array_equal(planner.paths[0], paths[0])  # from where the drone is now
+        planner.reset()
+        assert planner.offsets is None  # a new episode plans a new ring
+    finally:
+        env.close()
