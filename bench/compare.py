@@ -11,7 +11,8 @@ over seeds), shared vs independent curves, trajectory figures, and a reading gen
 
 --recipe trains each method with the `state` preset's knobs that apply to it (recipe_sections);
 --policies NAME=PATH[,PATH...] evaluates policy files (the camera-only preset's runs) beside the runs, a row
-each NAME, its files that row's seeds.
+each NAME, its files that row's seeds; evaluate.py's guards may follow for that row alone
+('NAME=PATH --depth-shield 0.3 --geofence 0.5'), which is then evaluated in its own call, under the group's folder.
 
 Resumable: a run directory whose policy.pt reached --total-steps is not retrained, any other holding
 checkpoints/latest.pt is resumed (a larger --total-steps continues finished runs, their pools
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -40,7 +42,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import tyro  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-from compare_report import write_results  # noqa: E402
+from compare_report import guarded_dir, write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS, EnvConfig, check_positive  # noqa: E402
@@ -50,6 +52,9 @@ from swarm_mj.rl.offpolicy import OffPolicyConfig  # noqa: E402
 from swarm_mj.training.sweep import pending, run_on_ray, train_on_ray, trained_steps  # noqa: E402
 from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
+
+
+GUARDS = ("depth-shield", "geofence")  # evaluate.py's flags that a --policies row may carry
 
 
 @dataclass
@@ -81,7 +86,9 @@ class CompareConfig:
     batch_size: int | None = None  # SAC/DDPG batch, PPO minibatch
     policies: tuple[str, ...] = ()
     """policy files evaluated beside the runs, a row each: NAME=PATH[,PATH...] (the row's seeds, one file
-    each), or PATH (named by its file), e.g. 'SAC camera-only (pixels preset)=seed0/policy.pt,seed1/policy.pt'."""
+    each), or PATH (named by its file), e.g. 'SAC camera-only (pixels preset)=seed0/policy.pt,seed1/policy.pt';
+    evaluate.py's guards may follow, for that row alone (evaluated apart from the others, without APF):
+    'SAC camera-only, shielded=results/pixels_targets.pt --depth-shield 0.3 --geofence 0.5'."""
     methods: tuple[str, ...] = ()
     """only these rows, trained and evaluated (names as in RESULTS.md: SAC, DDPG, PPO, 'SAC independent',
     'SAC pixels'); empty: all. Two commands with disjoint --methods can share one --out on two machines."""
@@ -99,11 +106,39 @@ class CompareConfig:
             for path in paths:
                 if not Path(path).is_file():
                     raise ValueError(f"policies: {name}={path!r} is not a policy file")
+        self.policy_guards()  # each row's guards, checked by name
+
+    def _rows(self) -> list[tuple[str, list[str], list[str]]]:
+        """--policies as (row name, its files, the words after them)."""
+        rows = []
+        for entry in self.policies:
+            files, *guards = entry.split(" --")
+            name, paths = files.split("=", 1) if "=" in files else (Path(files.strip()).stem, files)
+            rows.append((name.strip(), [path.strip() for path in paths.split(",")], guards))
+        return rows
 
     def extra_policies(self) -> dict[str, list[str]]:
         """--policies as {row name: its files, one a seed}."""
-        pairs = (p.split("=", 1) if "=" in p else (Path(p).stem, p) for p in self.policies)
-        return {name.strip(): [path.strip() for path in paths.split(",")] for name, paths in pairs}
+        return {name: paths for name, paths, _ in self._rows()}
+
+    def policy_guards(self) -> dict[str, list[str]]:
+        """{row name: its evaluate.py guard flags, e.g. ['--depth-shield', '0.3']} for the rows that name any."""
+        out = {}
+        for name, _, guards in self._rows():
+            argv = []
+            for guard in guards:
+                flag, _, value = guard.strip().partition(" ")
+                try:
+                    margin = float(value)
+                except ValueError:
+                    margin = math.nan
+                if flag not in GUARDS or not margin > 0:
+                    raise ValueError(f"policies: {name}: {'--' + guard.strip()!r} is not allowed; a row's guards are "
+                                     f"{[f'--{g} M' for g in GUARDS]}, M a positive number of metres")
+                argv += [f"--{flag}", value.strip()]
+            if argv:
+                out[name] = argv
+        return out
 
 
 @dataclass(frozen=True)
@@ -231,44 +266,58 @@ def groups(methods: list[Method]) -> list[Group]:
             Group("dynamic", "dynamic", False, [m for m in methods if m.scenario == "dynamic"])]
 
 
-def group_job(cfg: CompareConfig, g: Group) -> tuple[Path, list[str] | None]:
-    """The group's report folder and the evaluate.py argv over its existing runs, the --policies and APF;
-    None for the argv when the report is newer than all of them (nothing to rerun)."""
-    runs = [r for m in g.methods for s in cfg.seeds if policy_file(r := m.run_dir(Path(cfg.out), s))]
-    extra = [path for paths in cfg.extra_policies().values() for path in paths]
-    out = Path(cfg.out) / "eval" / g.name
+def up_to_date(out: Path, files: list[Path]) -> bool:
+    """Whether out/report.json has evaluated every one of `files` (policies or run directories) since they
+    last changed."""
     report = out / "report.json"
-    if report.is_file():
-        sources = [Path(e["source"]) for e in json.loads(report.read_text())["results"]]
-        done = {str(run_of(p).resolve()) for p in sources} | {str(p.resolve()) for p in sources}
-        newest = max([policy_file(r).stat().st_mtime for r in runs] + [Path(p).stat().st_mtime for p in extra], default=0.0)
-        wanted = {str(r.resolve()) for r in runs} | {str(Path(p).resolve()) for p in extra}
-        if wanted <= done and report.stat().st_mtime > newest:
-            print(f"[compare] eval {g.name}: up to date, skipped", flush=True)
-            return out, None
+    if not report.is_file():
+        return False
+    sources = [Path(e["source"]) for e in json.loads(report.read_text())["results"]]
+    done = {str(run_of(p).resolve()) for p in sources} | {str(p.resolve()) for p in sources}
+    newest = max([(policy_file(f) or f).stat().st_mtime for f in files], default=0.0)
+    return {str(f.resolve()) for f in files} <= done and report.stat().st_mtime > newest
+
+
+def group_jobs(cfg: CompareConfig, g: Group) -> list[tuple[Path, list[str] | None]]:
+    """The group's evaluate.py calls, each (its report folder, its argv; None when that report is newer than all
+    it flies): the existing runs, the --policies without guards and APF; then each guarded row on its own."""
+    runs = [r for m in g.methods for s in cfg.seeds if policy_file(r := m.run_dir(Path(cfg.out), s))]
+    guards = cfg.policy_guards()
+    plain = [Path(p) for name, paths in cfg.extra_policies().items() if name not in guards for p in paths]
+    out = Path(cfg.out) / "eval" / g.name
     # Every policy is flown on the compared dynamics (a shipped policy keeps its own observations).
     # Absolute paths: a Ray task's working directory is Ray's, not this shell's.
-    argv = [*(str(r.resolve()) for r in runs), *(str(Path(p).resolve()) for p in extra), "apf",
-            "--scenario", g.scenario, "--dynamics", cfg.dynamics, "--seed", str(cfg.eval_seed),
-            "--out", str(out.resolve()), "--no-progress"]
-    argv += ["--layouts", ",".join(LAYOUTS)] if g.layouts else ["--episodes", str(cfg.episodes)]
+    tail = ["--scenario", g.scenario, "--dynamics", cfg.dynamics, "--seed", str(cfg.eval_seed), "--no-progress"]
+    tail += ["--layouts", ",".join(LAYOUTS)] if g.layouts else ["--episodes", str(cfg.episodes)]
     if cfg.eval_max_steps is not None:
-        argv += ["--max-steps", str(cfg.eval_max_steps)]
-    print(f"[compare] eval {g.name}: {len(runs)} runs + {len(extra)} policies + apf", flush=True)
-    return out, argv
+        tail += ["--max-steps", str(cfg.eval_max_steps)]
+    calls = [(out, [*runs, *plain], ["apf"], [])]
+    calls += [(out / guarded_dir(name, flags), [Path(p) for p in cfg.extra_policies()[name]], [], flags)
+              for name, flags in guards.items()]
+    jobs = []
+    for folder, files, also, flags in calls:
+        if up_to_date(folder, files):
+            print(f"[compare] eval {g.name} ({folder.name}): up to date, skipped", flush=True)
+            jobs.append((folder, None))
+            continue
+        argv = [*(str(f.resolve()) for f in files), *also, *tail, *flags, "--out", str(folder.resolve())]
+        print(f"[compare] eval {g.name} ({folder.name}): {len(files)} policies{' + apf' if also else ''} "
+              f"{' '.join(flags)}".rstrip(), flush=True)
+        jobs.append((folder, argv))
+    return jobs
 
 
 def evaluate_groups(cfg: CompareConfig, gs: list[Group]) -> dict[str, Path]:
     """Each group's evaluate.py call where its report is out of date: in turn here, or with --jobs /
     --ray-address as Ray tasks of one CPU each (static and dynamic take about as long, so 2 jobs halve it)."""
-    jobs = {g.name: group_job(cfg, g) for g in gs}
-    todo = [argv for _, argv in jobs.values() if argv]
+    jobs = {g.name: group_jobs(cfg, g) for g in gs}
+    todo = [argv for calls in jobs.values() for _, argv in calls if argv]
     if todo:
         local = cfg.jobs == 1 and cfg.ray_address is None
         codes = map(eval_cli.main, todo) if local else run_on_ray(eval_cli.main, todo, cfg.jobs, cfg.ray_address, retries=0)
         if any(code != 0 for code in codes):
             raise SystemExit("compare: evaluate.py failed on a group (its error is printed above)")
-    return {name: out for name, (out, _) in jobs.items()}
+    return {name: calls[0][0] for name, calls in jobs.items()}  # the guarded rows' reports lie under it
 
 
 def main(cfg: CompareConfig) -> Path:

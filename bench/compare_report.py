@@ -40,18 +40,29 @@ def _cell(stat: tuple[float, float] | None, digits: int, pct: bool = False) -> s
     return f"{stat[0] * scale:.{digits}f} ± {stat[1] * scale:.{digits}f}{unit}"
 
 
+def guarded_dir(name: str, guards: list[str]) -> str:
+    """The folder, under a group's report folder, of a --policies row flown behind evaluate.py's guards (named by
+    both, so that other guards evaluate afresh)."""
+    return "guarded/" + slug(" ".join([name, *guards]).lower())
+
+
 def load_entries(evals: dict, runs: dict) -> dict[str, dict[str, list[dict]]]:
-    """group -> method name (or "APF") -> report.json entries, one per seed."""
+    """group -> method name (or "APF") -> report.json entries, one per seed: the group's report, and those of its
+    guarded --policies rows in the folders below it."""
     out: dict[str, dict[str, list[dict]]] = {}
     for group, path in evals.items():
         table: dict[str, list[dict]] = {}
-        for e in json.loads((Path(path) / "report.json").read_text())["results"]:
-            src = Path(e["source"])
-            run = src.parent.parent if src.parent.name == "checkpoints" else src.parent
-            # A run is known by its directory, a --policies file by its own (resolved) path.
-            name = "APF" if e["policy"] == "apf" else runs.get(str(run.resolve()), runs.get(str(src.resolve()), (None,)))[0]
-            if name:
-                table.setdefault(name, []).append(e)
+        guarded = sorted(d for d in (Path(path) / "guarded").glob("*") if (d / "report.json").is_file())
+        for folder, key in [(Path(path), ""), *((d, f"guarded/{d.name}|") for d in guarded)]:
+            for e in json.loads((folder / "report.json").read_text())["results"]:
+                src = Path(e["source"])
+                run = src.parent.parent if src.parent.name == "checkpoints" else src.parent
+                # A run is known by its directory, a --policies file by its own (resolved) path, a guarded row's
+                # by its folder's name beside it.
+                name = "APF" if e["policy"] == "apf" else runs.get(key + str(run.resolve()),
+                                                                    runs.get(key + str(src.resolve()), (None,)))[0]
+                if name:
+                    table.setdefault(name, []).append(e)
         out[group] = table
     return out
 
@@ -207,7 +218,8 @@ def row_names(cfg, methods) -> dict[str, tuple[str, int]]:
     """Each run directory and --policies file, resolved, -> (its row in the tables, its seed there)."""
     out = Path(cfg.out)
     runs = {str(m.run_dir(out, s).resolve()): (m.name, s) for m in methods for s in cfg.seeds}
-    runs.update({str(Path(path).resolve()): (name, seed)
+    guards = cfg.policy_guards()
+    runs.update({(f"{guarded_dir(name, guards[name])}|" if name in guards else "") + str(Path(path).resolve()): (name, seed)
                  for name, paths in cfg.extra_policies().items() for seed, path in enumerate(paths)})
     return runs
 

@@ -95,6 +95,30 @@ def test_a_policy_row_of_several_files_is_summarised_over_them_as_seeds(tmp_path
     assert compare_report.summarise(entries["state preset"])["seeds"] == 2
 
 
+def test_a_policy_row_may_fly_behind_guards_apart_from_the_other_rows(tmp_path, monkeypatch):
+    cfg = compare.CompareConfig(out=str(tmp_path), episodes=1, eval_max_steps=20, dynamics="quadrotor",
+                                policies=(f"bare={SHIPPED}", f"fenced={SHIPPED} --geofence 0.5"))
+    assert cfg.extra_policies() == {"bare": [str(SHIPPED)], "fenced": [str(SHIPPED)]}
+    assert cfg.policy_guards() == {"fenced": ["--geofence", "0.5"]}
+    group = [compare.Group("static", "static", False, [])]
+    out = compare.evaluate_groups(cfg, group)["static"]
+    entries = compare_report.load_entries({"static": out}, compare_report.row_names(cfg, []))["static"]
+    assert set(entries) == {"bare", "fenced", "APF"} and len(entries["APF"]) == 1  # APF flies bare, once
+    assert entries["fenced"][0]["policy"].endswith("+geofence") and not entries["bare"][0]["policy"].endswith("+geofence")
+
+    def evaluated(argv):
+        raise AssertionError(f"evaluated again: {argv}")
+
+    monkeypatch.setattr(compare.eval_cli, "main", evaluated)
+    assert compare.evaluate_groups(cfg, group)["static"] == out  # both reports up to date: nothing flown again
+
+
+@pytest.mark.parametrize("guard", ["--speed 3", "--geofence -1", "--depth-shield x"])
+def test_a_guard_a_policy_row_cannot_carry_is_refused_by_name(guard):
+    with pytest.raises(ValueError, match=f"policies: x: '{guard}' is not allowed; a row's guards are"):
+        compare.CompareConfig(policies=(f"x={SHIPPED} {guard}",))
+
+
 def test_a_missing_policy_file_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="nope.pt"):
         compare.CompareConfig(policies=(f"x={tmp_path / 'nope.pt'}",))
