@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
-from planner_bars import ASSIGN, Planner, PlannerGains, fly  # noqa: E402
+from planner_bars import ASSIGN, BAR_KEYS, Planner, PlannerGains, fly  # noqa: E402
 
 from swarm_mj.metrics import straight_lines  # noqa: E402
 
@@ -89,8 +89,7 @@ class Berth(Planner):
         radius = cfg.obstacle_radius + g.clearance
         heading = free_heading(here, self.slots[i], centres, radius)
         left = float(np.linalg.norm(self.slots[i] - here))
-        speed = min(g.v_cap, math.sqrt(2 * g.a_brake * left), 1.5 * left)
-        velocity = speed * heading
+        velocity = self.speed(left, left) * heading
         for c in centres:  # inside a berth (a corner cut): out again, by the depth of the intrusion
             offset = here - c
             r = float(np.linalg.norm(offset))
@@ -118,13 +117,10 @@ def main(argv=None) -> dict:
     gains = parse_gains(f"berth:{args.gains}", BerthGains)
     options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold")}
     result = fly(args.episodes, args.seed, gains, args.scenario, controller=Berth, **options)
-    keys = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
-            "min_inter_uav_distance", "ring_inter_uav_distance", "max_bearing_gap_deg", "mean_specific_thrust",
-            "efficiency_steps")
     out = {"bench": "bench/berth_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains), "scenario": args.scenario, "replan_every": args.replan_every,
            "rotations": args.rotations, "assign": args.assign, "nearest": args.nearest, "hold": args.hold,
-           **{k: result[k] for k in keys}}
+           **{k: result[k] for k in BAR_KEYS}}
     print(json.dumps(out, default=float, indent=1))
     return out
 

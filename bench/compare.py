@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import sys
 import time
@@ -46,6 +45,7 @@ from compare_report import guarded_dir, write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS, EnvConfig, check_positive  # noqa: E402
+from swarm_mj.geofence import check_margin  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.legacy import nest_flat_config  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyConfig  # noqa: E402
@@ -129,10 +129,10 @@ class CompareConfig:
             for guard in guards:
                 flag, _, value = guard.strip().partition(" ")
                 try:
-                    margin = float(value)
+                    check_margin(float(value), flag)
                 except ValueError:
-                    margin = math.nan
-                if flag not in GUARDS or not margin > 0:
+                    flag = None
+                if flag not in GUARDS:
                     raise ValueError(f"policies: {name}: {'--' + guard.strip()!r} is not allowed; a row's guards are "
                                      f"{[f'--{g} M' for g in GUARDS]}, M a positive number of metres")
                 argv += [f"--{flag}", value.strip()]

@@ -35,6 +35,11 @@ from swarm_mj.baselines.apf import APFController, assign_slots  # noqa: E402
 from swarm_mj.metrics import aggregate, episode_metrics, fastest_ring  # noqa: E402
 
 
+# What the bars benches report of the aggregate: issue 17 item 1's figures.
+BAR_KEYS = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
+            "min_inter_uav_distance", "ring_inter_uav_distance", "max_bearing_gap_deg", "mean_specific_thrust",
+            "efficiency_steps")
+
 # How a plan picks the ring's rotation and who takes which slot: the soonest latest arrival (then the least total,
 # among those), or the least total clear path.
 ASSIGN = ("latest", "total")
@@ -152,9 +157,13 @@ class Planner(APFController):
         leg = min(int(np.searchsorted(np.cumsum(lengths), aim_at)), len(legs) - 1)
         carrot = path[leg] + legs[leg] / lengths[leg] * min(aim_at - lengths[:leg].sum(), lengths[leg])
         heading = (self.slots[i] if total - travelled < 0.3 else carrot) - here
-        speed = min(g.v_cap, math.sqrt(2 * g.a_brake * max(total - travelled, 0.0)),
-                    1.5 * np.linalg.norm(self.slots[i] - here))
+        speed = self.speed(total - travelled, float(np.linalg.norm(self.slots[i] - here)))
         return speed * heading / max(np.linalg.norm(heading), 1e-9)
+
+    def speed(self, left: float, to_slot: float) -> float:
+        """m/s with `left` metres still to fly and the slot `to_slot` away: v_cap, braking at a_brake to stop there."""
+        g = self.plan_gains
+        return min(g.v_cap, math.sqrt(2 * g.a_brake * max(left, 0.0)), 1.5 * to_slot)
 
     def _repulsion(self, i: int, pos: np.ndarray, vel: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, push = self.plan_gains, np.zeros(2)
@@ -236,13 +245,11 @@ def main(argv=None) -> dict:
     gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), **named)
     options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold", "keep_slots")}
     result = fly(args.episodes, args.seed, gains, args.scenario, **options)
-    keys = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio", "min_obstacle_clearance",
-            "ring_inter_uav_distance", "max_bearing_gap_deg", "mean_specific_thrust", "efficiency_steps")
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
            "assign": args.assign, "nearest": args.nearest, "hold": args.hold, "keep_slots": args.keep_slots,
-           "clearance": gains.clearance, "look": gains.look, **{k: result[k] for k in keys}}
+           "clearance": gains.clearance, "look": gains.look, **{k: result[k] for k in BAR_KEYS}}
     print(json.dumps(out, default=float, indent=1))
     return out
 
