@@ -8,7 +8,9 @@ and at every decision stores each flying drone's observation (what the cameras s
 of several teachers on that same state: the planner, the planner without its neighbour pushes, the planner with a
 1 m clearance, and the APF ring that `apf_student.py` taught before. Then it fits the student's actor MLP (and a wider
 one) to each label set by the loss apf_student.py uses, and reports the loss on decisions of episodes held out of
-the fit: a label the observation determines is fitted about as well as the APF's.
+the fit: a label the observation determines is fitted about as well as the APF's. The planner's label is fitted
+again from the observation with what it leaves out appended (every obstacle, the drone's slot, both, its path's next
+corner), to name the part a student would need to be given or to infer.
 
     MUJOCO_GL=egl python bench/planner_labels.py --episodes 64 --seed 906100 --updates 8000 \
         --out bench/results/planner_labels_epyc.json
@@ -34,6 +36,7 @@ from common import machine  # noqa: E402
 from planner_bars import Planner, PlannerGains  # noqa: E402
 
 from swarm_mj.rl.networks import ACTOR_HIDDEN, mlp  # noqa: E402
+from swarm_mj.task.observations import LOCAL_SCALE, OBS_LIMIT  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 
@@ -49,16 +52,34 @@ def teachers(env) -> dict:
             "apf_ring": make_teacher(env, "apf", None)}
 
 
-def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[float]]:
-    """(observations (D, obs), labels name -> (D, 2), episode index (D,), per-episode success) over the decisions
-    of `episodes` episodes flown by the planner."""
+def privileged(planner: Planner, rows: np.ndarray) -> dict[str, np.ndarray]:
+    """What the observation leaves out, per drone in `rows`, on the observation's 5 m scale (clipped alike), from the
+    plan just made: every obstacle's offset (nearest first), the drone's slot's offset and its path's next corner's."""
+    pos = planner.read_state()[0][rows]
+    centres = np.asarray(planner.env.obstacle_xy, float).reshape(-1, 2)
+    offsets = centres[None] - pos[:, None]
+    order = np.argsort(np.linalg.norm(offsets, axis=-1), axis=1)
+    every = np.take_along_axis(offsets, order[..., None], axis=1).reshape(len(rows), -1)
+    corner = np.array([planner.paths[i][1] for i in rows]) - pos
+    scale = lambda x: np.clip(x / LOCAL_SCALE, -OBS_LIMIT, OBS_LIMIT)  # noqa: E731
+    return {"every_obstacle": scale(every), "slot": scale(planner.slots[rows] - pos), "path_corner": scale(corner)}
+
+
+# Observations the planner's label is fitted from besides the student's own: which missing part explains it.
+AUGMENTED = (("every_obstacle",), ("slot",), ("slot", "every_obstacle"), ("path_corner",))
+
+
+def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[float],
+                                                dict[str, np.ndarray]]:
+    """(observations (D, obs), labels name -> (D, 2), episode index (D,), per-episode success, `privileged`
+    features name -> (D, k)) over the decisions of `episodes` episodes flown by the planner."""
     from swarm_mj.train import make_env
 
     cfg = presets.preset("pixels")
     env_cfg = cfg.env.replace(observation="state", scenario="static", approach_range=(16.0, 21.0))
     env = make_env(cfg.env_id, cfg.replace(env=env_cfg, dagger=dataclasses.replace(cfg.dagger, teacher_steps=0)).env_kwargs())
     labellers = teachers(env)
-    obs_rows, label_rows, episode_rows, success = [], {k: [] for k in labellers}, [], []
+    obs_rows, label_rows, episode_rows, success, extra_rows = [], {k: [] for k in labellers}, [], [], []
     try:
         for e in range(episodes):
             obs, info = env.reset(seed=seed + e)
@@ -72,6 +93,7 @@ def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray]
                     for name, label in labels.items():
                         label_rows[name].append(label[rows])
                     action = labels["planner"]
+                    extra_rows.append(privileged(labellers["planner"], rows))
                     obs_rows.append(np.asarray(obs["state"])[rows])
                     episode_rows.append(np.full(len(rows), e))
                 obs, _, terminated, truncated, info = env.step(action)
@@ -80,8 +102,9 @@ def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray]
             success.append(float(info["rounded_up"]))
     finally:
         env.close()
+    extras = {k: np.concatenate([row[k] for row in extra_rows]).astype(np.float32) for k in extra_rows[0]}
     return (np.concatenate(obs_rows).astype(np.float32), {k: np.concatenate(v).astype(np.float32) for k, v in label_rows.items()},
-            np.concatenate(episode_rows), success)
+            np.concatenate(episode_rows), success, extras)
 
 
 def held_out_loss(obs: np.ndarray, label: np.ndarray, train: np.ndarray, hidden: tuple[int, ...], updates: int,
@@ -122,12 +145,15 @@ def main(argv=None) -> dict:
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     start = time.time()
-    obs, labels, episode, success = collect(args.episodes, args.seed)
+    obs, labels, episode, success, extras = collect(args.episodes, args.seed)
     train = episode < int(0.75 * args.episodes)  # the last quarter of the episodes is held out of every fit
     fits = {name: fit_report(obs, y, train, args.updates) for name, y in labels.items()}
+    augmented = {"+".join(names): fit_report(np.hstack([obs, *(extras[k] for k in names)]), labels["planner"], train,
+                                             args.updates) for names in AUGMENTED}
     result = {"bench": "bench/planner_labels.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
               "planner_success": float(np.mean(success)), "decisions": int(len(obs)), "updates": args.updates,
               "actor_hidden": list(ACTOR_HIDDEN), "wide_hidden": list(WIDE), "fits": fits,
+              "planner_fits_given": augmented,
               "wall_seconds": round(time.time() - start, 1)}
     print(json.dumps(result, indent=1))
     if args.out:

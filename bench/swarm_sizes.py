@@ -3,7 +3,8 @@
 The observation lists the nearest obstacles and neighbours, whatever their number, so a policy trained
 with 5 drones and 4 obstacles can fly any other; this measures how far that holds. Each case is an
 `evaluate.py POLICY --num-drones N --num-obstacles M` run (static target, 16-21 m starts, seeds from
-`--seed`), its report kept under `--out`/<case>; a case whose report exists is read, not re-run.
+`--seed`), its report kept under `--out`/<case>; a case whose report exists is read, not re-run. With
+--depth-shield M (a camera policy) and --geofence M every case flies behind those guards.
 Prints one JSON document and writes `--out`/table.md.
 
     python bench/swarm_sizes.py results/pixels_quadrotor.pt --episodes 100 --seed 70000
@@ -44,6 +45,8 @@ class Args:
     """drones in the obstacle cases; None: the trained number (a policy trained on a swarm_size_mix was
     trained with num_drones, the largest: fly it at 5, the paper's, instead)"""
     out: str = "runs/swarm_sizes"  # each case's evaluation report, table.md
+    depth_shield: float | None = None  # evaluate.py --depth-shield M for every case (a camera policy); None: bare
+    geofence: float | None = None  # evaluate.py --geofence M for every case; None: none
 
 
 def cases(args: Args) -> list[tuple[str, list[str]]]:
@@ -57,9 +60,15 @@ def cases(args: Args) -> list[tuple[str, list[str]]]:
     return sizes + fields
 
 
+def guards(args: Args) -> list[str]:
+    """evaluate.py's guard flags, the same for every case (evaluate.py checks their margins)."""
+    named = (("--depth-shield", args.depth_shield), ("--geofence", args.geofence))
+    return [item for flag, margin in named if margin is not None for item in (flag, str(margin))]
+
+
 def run_case(args: Args, name: str, flags: list[str]) -> dict:
-    entry = evaluated("swarm_sizes", args.policy, [*flags, "--episodes", str(args.episodes), "--seed", str(args.seed)],
-                      Path(args.out) / name)
+    entry = evaluated("swarm_sizes", args.policy, [*flags, *guards(args), "--episodes", str(args.episodes), "--seed",
+                                                    str(args.seed)], Path(args.out) / name)
     kw = entry["env_kwargs"]
     steps = entry["efficiency_steps"]
     crash_free = sum(1 for e in entry["per_episode"] if not any(e["collisions"].values()))
@@ -84,7 +93,8 @@ def table(rows: list[dict]) -> str:
 def main(args: Args) -> dict:
     rows = [run_case(args, name, flags) for name, flags in cases(args)]
     atomic_write_text(Path(args.out) / "table.md", table(rows))
-    return {"bench": "swarm_sizes", "policy": args.policy, "seed": args.seed, "episodes": args.episodes, "cases": rows}
+    return {"bench": "swarm_sizes", "policy": args.policy, "seed": args.seed, "episodes": args.episodes,
+            "depth_shield": args.depth_shield, "geofence": args.geofence, "cases": rows}
 
 
 if __name__ == "__main__":

@@ -98,15 +98,23 @@ def test_the_planner_replanning_at_every_decision_rounds_up_a_moving_target():
 
 def test_the_label_bench_stores_every_teachers_label_for_each_decision_the_planner_flew():
     """bench/planner_labels.py: one row per flying drone and decision, each teacher's label in the action box, the
-    planner flying (and rounding up), and a fit reported on held-out episodes."""
+    planner flying (and rounding up), what the observation leaves out beside it, and a fit reported on held-out
+    episodes."""
     from planner_labels import collect, held_out_loss
 
-    obs, labels, episode, success = collect(1, 906000)
+    obs, labels, episode, success, extras = collect(1, 906000)
     assert set(labels) == {"planner", "planner_no_neighbour_push", "planner_1m_clearance", "apf_ring"}
     assert all(len(y) == len(obs) == len(episode) for y in labels.values()) and obs.shape[1] > 20
     assert all(np.abs(y).max() <= 1.0 for y in labels.values())
     assert success == [1.0]
     assert not np.allclose(labels["planner"], labels["apf_ring"])  # two teachers, two labels on the same states
+    # What the observation leaves out, per row: all 4 obstacles nearest first, the slot, the path's next corner.
+    assert {k: v.shape for k, v in extras.items()} == {"every_obstacle": (len(obs), 8), "slot": (len(obs), 2),
+                                                        "path_corner": (len(obs), 2)}
+    near = np.linalg.norm(extras["every_obstacle"].reshape(len(obs), 4, 2), axis=-1)
+    assert np.all(np.diff(near, axis=1) >= 0)
+    # the drones close on their slots: the first decisions' slots are far, the last ones' within a metre (0.2 units)
+    assert np.linalg.norm(extras["slot"][0]) > 2.0 and np.linalg.norm(extras["slot"][-1]) < 0.2
     train = np.arange(len(obs)) < len(obs) // 2
     loss = held_out_loss(obs, labels["planner"], train, (32,), 50, 0)
     assert 0.0 < loss["train"] < 1.0 and 0.0 < loss["held_out"] < 4.0

@@ -253,3 +253,16 @@ def test_checkpoint_curve_flies_each_kept_checkpoint_on_the_same_held_out_episod
         main(Args(str(run), steps=(150,)))
     with pytest.raises(SystemExit, match="no step_"):
         main(Args(str(tmp_path), steps=()))
+
+
+def test_swarm_sizes_bench_flies_every_case_behind_the_guards_it_is_given(tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from swarm_sizes import Args, guards, main
+
+    assert guards(Args("run")) == []
+    assert guards(Args("run", depth_shield=0.3, geofence=0.5)) == ["--depth-shield", "0.3", "--geofence", "0.5"]
+    policy = str(Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt")
+    result = main(Args(policy, episodes=1, seed=3, drones=(3,), obstacles=(), geofence=0.5, out=str(tmp_path)))
+    report = json.loads((tmp_path / "drones_3" / "report.json").read_text())
+    assert report["meta"]["geofence"] == 0.5 and result["geofence"] == 0.5 and result["depth_shield"] is None
+    assert result["cases"][0]["num_drones"] == 3 and result["cases"][0]["episodes"] == 1
