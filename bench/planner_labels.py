@@ -61,8 +61,8 @@ def privileged(planner: Planner, rows: np.ndarray) -> dict[str, np.ndarray]:
     order = np.argsort(np.linalg.norm(offsets, axis=-1), axis=1)
     every = np.take_along_axis(offsets, order[..., None], axis=1).reshape(len(rows), -1)
     corner = np.array([planner.paths[i][1] for i in rows]) - pos
-    scale = lambda x: np.clip(x / LOCAL_SCALE, -OBS_LIMIT, OBS_LIMIT)  # noqa: E731
-    return {"every_obstacle": scale(every), "slot": scale(planner.slots[rows] - pos), "path_corner": scale(corner)}
+    parts = {"every_obstacle": every, "slot": planner.slots[rows] - pos, "path_corner": corner}
+    return {name: np.clip(offset / LOCAL_SCALE, -OBS_LIMIT, OBS_LIMIT) for name, offset in parts.items()}
 
 
 # Observations the planner's label is fitted from besides the student's own: which missing part explains it.
