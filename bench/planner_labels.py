@@ -6,9 +6,10 @@ bench/planner_bars.py's planner rounds up every held-out episode at issue 17's s
 planner (replanned every decision, its action held between, as a DAgger round flies it) on the `pixels` preset's env,
 and at every decision stores each flying drone's observation (what the cameras see of the neighbours) with the labels
 of several teachers on that same state: the planner, the planner without its neighbour pushes, the planner with a
-1 m clearance, and the APF ring that `apf_student.py` taught before. Then it fits the student's actor MLP (and a wider
+1 m clearance, the APF ring that `apf_student.py` taught before, and the planner keeping the ring it chose at the
+episode's start (its paths planned afresh). Then it fits the student's actor MLP (and a wider
 one) to each label set by the loss apf_student.py uses, and reports the loss on decisions of episodes held out of
-the fit: a label the observation determines is fitted about as well as the APF's. The planner's label is fitted
+the fit: a label the observation determines is fitted about as well as the APF's. The planners' labels are fitted
 again from the observation with what it leaves out appended (every obstacle, the drone's slot, both, its path's next
 corner), to name the part a student would need to be given or to infer.
 
@@ -43,13 +44,17 @@ from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 WIDE = (512, 512, 256)
 
 
+KEEP = "planner_keep_slots"  # the planner's ring chosen once an episode, its paths afresh at every decision
+
+
 def teachers(env) -> dict:
     """Label name -> controller on the env's state; the first one flies."""
     base, planner = PlannerGains(), dict(rotations=PLAN_ROTATIONS)
     return {"planner": Planner(env.unwrapped, base, **planner),
             "planner_no_neighbour_push": Planner(env.unwrapped, dataclasses.replace(base, k_rep=0.0, k_close=0.0), **planner),
             "planner_1m_clearance": Planner(env.unwrapped, dataclasses.replace(base, clearance=1.0), **planner),
-            "apf_ring": make_teacher(env, "apf", None)}
+            "apf_ring": make_teacher(env, "apf", None),
+            KEEP: Planner(env.unwrapped, base, keep_slots=True, **planner)}
 
 
 def privileged(planner: Planner, rows: np.ndarray) -> dict[str, np.ndarray]:
@@ -65,8 +70,11 @@ def privileged(planner: Planner, rows: np.ndarray) -> dict[str, np.ndarray]:
     return {name: np.clip(offset / LOCAL_SCALE, -OBS_LIMIT, OBS_LIMIT) for name, offset in parts.items()}
 
 
-# Observations the planner's label is fitted from besides the student's own: which missing part explains it.
-AUGMENTED = (("every_obstacle",), ("slot",), ("slot", "every_obstacle"), ("path_corner",))
+# (label, what is appended to the student's observation to fit it): which missing part explains the label. The
+# keep-slots planner's parts are its own ("keep_" ...): a slot it would be given once, as a mission order.
+AUGMENTED = (("planner", ("every_obstacle",)), ("planner", ("slot",)), ("planner", ("slot", "every_obstacle")),
+             ("planner", ("path_corner",)), (KEEP, ("keep_slot",)), (KEEP, ("keep_slot", "every_obstacle")),
+             (KEEP, ("keep_path_corner",)))
 
 
 def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, list[float],
@@ -87,13 +95,17 @@ def collect(episodes: int, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray]
             while not over:
                 if age % cfg.action_repeat == 0:
                     rows = np.flatnonzero(flying)
-                    for teacher in labellers.values():
-                        teacher.reset()  # every label planned afresh from the present state
+                    for name, teacher in labellers.items():
+                        if name != KEEP or age == 0:
+                            teacher.reset()  # every label planned afresh from the present state
+                        else:
+                            teacher.paths = teacher.held = None  # the episode's first ring, paths from here
                     labels = {name: np.clip(teacher.act(), -1.0, 1.0) for name, teacher in labellers.items()}
                     for name, label in labels.items():
                         label_rows[name].append(label[rows])
                     action = labels["planner"]
-                    extra_rows.append(privileged(labellers["planner"], rows))
+                    kept = {f"keep_{k}": v for k, v in privileged(labellers[KEEP], rows).items() if k != "every_obstacle"}
+                    extra_rows.append({**privileged(labellers["planner"], rows), **kept})
                     obs_rows.append(np.asarray(obs["state"])[rows])
                     episode_rows.append(np.full(len(rows), e))
                 obs, _, terminated, truncated, info = env.step(action)
@@ -148,12 +160,12 @@ def main(argv=None) -> dict:
     obs, labels, episode, success, extras = collect(args.episodes, args.seed)
     train = episode < int(0.75 * args.episodes)  # the last quarter of the episodes is held out of every fit
     fits = {name: fit_report(obs, y, train, args.updates) for name, y in labels.items()}
-    augmented = {"+".join(names): fit_report(np.hstack([obs, *(extras[k] for k in names)]), labels["planner"], train,
-                                             args.updates) for names in AUGMENTED}
+    augmented = {f"{label}+{'+'.join(names)}": fit_report(np.hstack([obs, *(extras[k] for k in names)]), labels[label],
+                                                          train, args.updates) for label, names in AUGMENTED}
     result = {"bench": "bench/planner_labels.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
               "planner_success": float(np.mean(success)), "decisions": int(len(obs)), "updates": args.updates,
               "actor_hidden": list(ACTOR_HIDDEN), "wide_hidden": list(WIDE), "fits": fits,
-              "planner_fits_given": augmented,
+              "fits_given": augmented,
               "wall_seconds": round(time.time() - start, 1)}
     print(json.dumps(result, indent=1))
     if args.out:

@@ -103,18 +103,25 @@ def test_the_label_bench_stores_every_teachers_label_for_each_decision_the_plann
     from planner_labels import collect, held_out_loss
 
     obs, labels, episode, success, extras = collect(1, 906000)
-    assert set(labels) == {"planner", "planner_no_neighbour_push", "planner_1m_clearance", "apf_ring"}
+    assert set(labels) == {"planner", "planner_no_neighbour_push", "planner_1m_clearance", "apf_ring", "planner_keep_slots"}
     assert all(len(y) == len(obs) == len(episode) for y in labels.values()) and obs.shape[1] > 20
     assert all(np.abs(y).max() <= 1.0 for y in labels.values())
     assert success == [1.0]
     assert not np.allclose(labels["planner"], labels["apf_ring"])  # two teachers, two labels on the same states
     # What the observation leaves out, per row: all 4 obstacles nearest first, the slot, the path's next corner.
-    assert {k: v.shape for k, v in extras.items()} == {"every_obstacle": (len(obs), 8), "slot": (len(obs), 2),
-                                                        "path_corner": (len(obs), 2)}
+    two = (len(obs), 2)
+    assert {k: v.shape for k, v in extras.items()} == {"every_obstacle": (len(obs), 8), "slot": two, "path_corner": two,
+                                                        "keep_slot": two, "keep_path_corner": two}
     near = np.linalg.norm(extras["every_obstacle"].reshape(len(obs), 4, 2), axis=-1)
     assert np.all(np.diff(near, axis=1) >= 0)
     # the drones close on their slots: the first decisions' slots are far, the last ones' within a metre (0.2 units)
     assert np.linalg.norm(extras["slot"][0]) > 2.0 and np.linalg.norm(extras["slot"][-1]) < 0.2
+    # the kept ring moves only with the target (static here): each drone's slot stays where it was first put, its own
+    # position (entries 2-3, by the 15 m half-width) plus the slot's offset (by 5 m) the same at every decision
+    assert len(obs) % 5 == 0  # every drone flew every decision: row r is drone r % 5
+    slot_world = (obs[:, 2:4] * 15.0 + extras["keep_slot"] * 5.0).reshape(-1, 5, 2)
+    assert np.allclose(slot_world, slot_world[0], atol=1e-2)
+    assert np.linalg.norm(extras["keep_slot"][0]) > 2.0  # ... while the drone closes on it
     train = np.arange(len(obs)) < len(obs) // 2
     loss = held_out_loss(obs, labels["planner"], train, (32,), 50, 0)
     assert 0.0 < loss["train"] < 1.0 and 0.0 < loss["held_out"] < 4.0
