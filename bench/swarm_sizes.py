@@ -67,8 +67,10 @@ def guards(args: Args) -> list[str]:
 
 
 def run_case(args: Args, name: str, flags: list[str]) -> dict:
+    # A guarded case keeps its report apart (a report found is read, not re-run: a bare one must not stand in for it).
+    folder = "_".join([name, *(part.lstrip("-").replace("-", "_") for part in guards(args))])
     entry = evaluated("swarm_sizes", args.policy, [*flags, *guards(args), "--episodes", str(args.episodes), "--seed",
-                                                    str(args.seed)], Path(args.out) / name)
+                                                    str(args.seed)], Path(args.out) / folder)
     kw = entry["env_kwargs"]
     steps = entry["efficiency_steps"]
     crash_free = sum(1 for e in entry["per_episode"] if not any(e["collisions"].values()))

@@ -263,6 +263,6 @@ def test_swarm_sizes_bench_flies_every_case_behind_the_guards_it_is_given(tmp_pa
     assert guards(Args("run", depth_shield=0.3, geofence=0.5)) == ["--depth-shield", "0.3", "--geofence", "0.5"]
     policy = str(Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt")
     result = main(Args(policy, episodes=1, seed=3, drones=(3,), obstacles=(), geofence=0.5, out=str(tmp_path)))
-    report = json.loads((tmp_path / "drones_3" / "report.json").read_text())
+    report = json.loads((tmp_path / "drones_3_geofence_0.5" / "report.json").read_text())  # apart from a bare one
     assert report["meta"]["geofence"] == 0.5 and result["geofence"] == 0.5 and result["depth_shield"] is None
     assert result["cases"][0]["num_drones"] == 3 and result["cases"][0]["episodes"] == 1
