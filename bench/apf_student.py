@@ -72,6 +72,10 @@ class Args:
     keep_slots: bool = False
     """the planner without --reassign: its paths planned afresh at every decision from the present state into the
     episode's first ring of slots (moving with the target), instead of flown as planned at the episode's start"""
+    mission_slots: bool = False
+    """the env's mission order gives each drone its ring slot at reset (EnvConfig.mission_slots, 2 more entries of
+    state): the planner flies to those slots, its paths planned afresh at every decision; an --init student
+    without the entries is widened by zero weights for them"""
     gains: str | None = None
     """the teacher's gains as evaluate.py's apf:FIELD=VALUE,... without the prefix (APFGains or PlannerGains
     fields); None: RING for the APF, PlannerGains' defaults for the planner"""
@@ -172,8 +176,9 @@ def make_teacher(env, teacher: str, gains: str | None, assign: str = "latest", n
     from swarm_mj.evaluate import parse_gains
 
     if teacher == "planner":
+        fixed = keep_slots or env.unwrapped.config.mission_slots  # slots fixed for the episode: paths planned anew
         return Planner(env.unwrapped, parse_gains(f"planner:{gains or ''}", PlannerGains), rotations=PLAN_ROTATIONS,
-                       assign=assign, nearest=nearest, replan_every=int(keep_slots), keep_slots=keep_slots)
+                       assign=assign, nearest=nearest, replan_every=int(fixed), keep_slots=keep_slots)
     return APFController(env.unwrapped, parse_gains(f"apf:{RING if gains is None else gains}"))
 
 
@@ -190,6 +195,9 @@ def teach(args: Args) -> dict:
         raise SystemExit(f"apf_student.py: --keep-slots keeps the planner's first ring while it replans its paths: it "
                          f"needs --teacher planner (not {args.teacher!r}) and no --reassign (which plans the ring afresh "
                          "at every decision)")
+    if args.mission_slots and (args.teacher != "planner" or args.reassign):
+        raise SystemExit(f"apf_student.py: --mission-slots gives the planner the order's slots for the episode: it "
+                         f"needs --teacher planner (not {args.teacher!r}) and no --reassign")
     cfg: TrainConfig = presets.preset(args.preset)
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
     # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
@@ -201,6 +209,8 @@ def teach(args: Args) -> dict:
         swarm |= dict(num_obstacles=max(counts), obstacle_count_mix=counts)
     if args.approach_range is not None:
         swarm |= dict(approach_range=tuple(args.approach_range))
+    if args.mission_slots:
+        swarm |= dict(mission_slots=True)
     cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix, **swarm),
                       dagger=dataclasses.replace(cfg.dagger, teacher_steps=0), total_steps=args.rounds * args.steps_per_round,
                       out=args.out, seed=args.seed)
@@ -213,7 +223,8 @@ def teach(args: Args) -> dict:
     student.num_updates = 1  # counted as trained: evaluate.py and a resumed run act with the actor at once
     if args.init:
         try:
-            load_actor(student, load_checkpoint(resolve_checkpoint(args.init)), env.observation_space, f"--init {args.init}")
+            load_actor(student, load_checkpoint(resolve_checkpoint(args.init)), env.observation_space, f"--init {args.init}",
+                       widen=args.mission_slots)
         except CheckpointError as err:
             raise SystemExit(str(err)) from err
     optimiser = adam(student.actor.parameters(), args.lr)
@@ -251,6 +262,7 @@ def teach(args: Args) -> dict:
     planner = args.teacher == "planner"
     return {"teacher": f"{args.teacher}:{args.gains or ''}", "assign": args.assign if planner else None,
             "nearest": args.nearest if planner else None, "keep_slots": args.keep_slots,
+            "mission_slots": args.mission_slots,
             "teacher_share": args.teacher_share,
             "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
             "obstacle_count_mix": list(counts), "approach_range": list(cfg.env.approach_range),

@@ -4,8 +4,9 @@ it reads the whole state, as `evaluate.py apf` does (`bench/apf_student.py --tea
 
 A plan picks a ring of slots at `radius` round the target (its rotation and the drone-to-slot assignment minimise
 the latest arrival along clear paths, then the total; or with --assign total, the total alone) and each drone's
-shortest path that keeps `clearance` from every cylinder's surface (bench/clearance_bound.py's grown obstacles; with
---nearest k, round its k nearest only). It plans once at reset, or afresh every --replan-every steps. Each step a
+shortest path that keeps `clearance` from every cylinder's surface (swarm_mj.task.paths' grown obstacles; with
+--nearest k, round its k nearest only). With the env's mission order (EnvConfig.mission_slots) the slots are the
+order's, the paths its own. It plans once at reset, or afresh every --replan-every steps. Each step a
 drone flies toward a point `look` metres further along its path at up to v_cap, slowing to stop at its slot, with a
 moving target's velocity fed forward; neighbours nearer than d_rep push it away, and harder when closing in (two
 paths through one gap), but near the ring never outward, out of capture. The action tracks that velocity. The path
@@ -25,14 +26,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from clearance_bound import GrownObstacles  # noqa: E402
 from common import machine  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController, assign_slots  # noqa: E402
-from swarm_mj.metrics import aggregate, episode_metrics, fastest_ring  # noqa: E402
+from swarm_mj.metrics import aggregate, episode_metrics  # noqa: E402
+from swarm_mj.task.mission import soonest_ring  # noqa: E402
+from swarm_mj.task.paths import GrownObstacles, outside  # noqa: E402
 
 
 # What the bars benches report of the aggregate: issue 17 item 1's figures.
@@ -57,17 +58,6 @@ class PlannerGains:
     k_rep: float = 1.5  # 1/s
     d_close: float = 2.5  # m centre to centre: neighbours nearer that close in push harder (two paths through one gap)
     k_close: float = 1.0  # push per m/s of closing speed, fading to 0 at d_close
-
-
-def outside(points: np.ndarray, grown: GrownObstacles) -> np.ndarray:
-    """Each point inside a grown disc moved out radially to just past its edge, the others as they are."""
-    points = np.array(points, float)
-    for centre in grown.centres:
-        offset = points - centre
-        r = np.linalg.norm(offset, axis=1)
-        inside = r < grown.radius + 1e-6
-        points[inside] = centre + offset[inside] / np.maximum(r[inside, None], 1e-9) * (grown.radius + 1e-6)
-    return points
 
 
 class Planner(APFController):
@@ -120,7 +110,9 @@ class Planner(APFController):
                 return seen[0].path_length(starts, goals)
             return np.vstack([g.path_length(s[None], goals) for s, g in zip(starts, seen)])
 
-        if self.keep_slots and self.offsets is not None:
+        if self.env.config.mission_slots:  # the env's mission order names each drone's slot: fly to that one
+            self.slots = target + self.env.slot_offsets
+        elif self.keep_slots and self.offsets is not None:
             self.slots = target + self.offsets
         else:
             ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
@@ -129,16 +121,11 @@ class Planner(APFController):
         self.paths = [g.path(p, slot) for p, slot, g in zip(pos, self.slots, seen)]
 
     def soonest_ring(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
-        """The slots (N, 2), drone by drone, of the ring whose latest arrival along clear paths is soonest."""
-        cfg, g = self.env.config, self.plan_gains
-        ring = dict(v_max=cfg.v_max, a_max=cfg.a_max, radius=g.radius, rotations=self.rotations)
-        latest, slots, times = fastest_ring(pos, target, path_length=path_length, **ring)
-        if slots is None:  # no ring reachable along clear paths (a slot inside the clearance): fly straight
-            latest, slots, times = fastest_ring(pos, target, **ring)
-        # Among the assignments that meet the latest arrival, the shortest in total: its paths do not cross.
-        lengths = path_length(pos, slots) if np.isfinite(latest) else np.zeros_like(times)
-        _, chosen = linear_sum_assignment(np.where(times <= latest + 1e-9, np.nan_to_num(lengths, posinf=1e3), 1e6))
-        return slots[chosen]
+        """The slots (N, 2), drone by drone, of the ring whose latest arrival along clear paths is soonest (the
+        mission order's rule, task/mission.py)."""
+        cfg = self.env.config
+        return soonest_ring(pos, target, v_max=cfg.v_max, a_max=cfg.a_max, radius=self.plan_gains.radius,
+                            rotations=self.rotations, path_length=path_length)
 
     def shortest_ring(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
         """The slots (N, 2), drone by drone, of the ring and assignment of least total clear path (the APF's rule
@@ -203,12 +190,14 @@ class Planner(APFController):
         return self.held
 
 
-def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", controller=None, **options) -> dict:
+def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", controller=None,
+        mission_slots: bool = False, **options) -> dict:
     """Aggregate metrics of `controller` (a Planner subclass; the Planner unless given), built with `options`
-    (replan_every, rotations, ...), over the episodes."""
+    (replan_every, rotations, ...), over the episodes; with `mission_slots`, to the env's mission order's slots."""
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
-    env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario})
+    env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario,
+                    "mission_slots": mission_slots})
     planner = (controller or Planner)(env.unwrapped, gains, **options)
     try:
         per_episode = [{"seed": s, **episode_metrics(run_episode(env, planner, EpisodeSpec(s, None)))}
@@ -237,18 +226,22 @@ def main(argv=None) -> dict:
                    "round flies it)")
     p.add_argument("--keep-slots", action="store_true", help="a replan keeps the episode's first ring of slots (moving "
                    "with the target) and plans the paths alone afresh")
+    p.add_argument("--mission-slots", action="store_true", help="fly to the slots the env's mission order gives "
+                   "(EnvConfig.mission_slots: the ring bound's, straight flights), the paths planned round the obstacles")
     p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
 
     named = {k: v for k, v in (("clearance", args.clearance), ("look", args.look)) if v is not None}
     gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), **named)
-    options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold", "keep_slots")}
+    options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold", "keep_slots",
+                                             "mission_slots")}
     result = fly(args.episodes, args.seed, gains, args.scenario, **options)
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
            "assign": args.assign, "nearest": args.nearest, "hold": args.hold, "keep_slots": args.keep_slots,
+           "mission_slots": args.mission_slots,
            "clearance": gains.clearance, "look": gains.look, **{k: result[k] for k in BAR_KEYS}}
     print(json.dumps(out, default=float, indent=1))
     return out

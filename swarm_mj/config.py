@@ -149,6 +149,12 @@ class EnvConfig:
     # policies before the plain floor saw); plain: one flat colour, the checker's mean, which makes their
     # render loop about 1.1x cheaper. Depth is the same either way; the overview and videos keep the checker.
     camera_floor: CameraFloor = "checker"
+    # Not in the paper: a mission order gives each drone its slot on the ring at reset, as a ground station
+    # knowing the GPS fixes and the field's map would: a ring at the ring bound's 1.9 m whose latest arrival
+    # along paths keeping 2.4 m from the obstacles is soonest (task/mission.py), fixed in angle and moving
+    # with the target. `state` (and `proprio`) end with the offset to it (2 more entries), so that a student
+    # of a teacher that keeps its ring knows which slot is its own.
+    mission_slots: bool = False
 
     def __post_init__(self) -> None:
         _choice("scenario", self.scenario, SCENARIOS)
@@ -165,7 +171,7 @@ class EnvConfig:
             check_positive(name, getattr(self, name), integer=True)
         object.__setattr__(self, "swarm_size_mix", _counts("swarm_size_mix", self.swarm_size_mix, "swarm sizes", 1,
                                                             self.num_drones, "num_drones"))
-        for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls"):
+        for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls", "mission_slots"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
         if not isinstance(self.num_cameras, int) or isinstance(self.num_cameras, bool) or self.num_cameras not in (1, 3, 5, 7):

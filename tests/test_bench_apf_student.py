@@ -203,3 +203,31 @@ def test_a_teacher_share_flies_that_part_of_the_students_decisions_by_the_teache
 def test_a_teacher_share_of_one_or_more_is_refused_by_name(tmp_path):
     with pytest.raises(SystemExit, match=r"--teacher-share 1.0 is not allowed; it must be in \[0, 1\)"):
         teach(Args(teacher_share=1.0, out=str(tmp_path / "x")))
+
+
+def test_mission_slots_widen_an_init_student_that_acts_as_before_and_the_planner_flies_to_the_orders_slots(tmp_path):
+    from apf_student import make_teacher
+
+    from swarm_mj.train import make_env
+
+    teach(Args(rounds=1, steps_per_round=100, updates_per_round=20, out=str(tmp_path / "plain")))
+    result = teach(Args(teacher="planner", mission_slots=True, rounds=1, steps_per_round=100, updates_per_round=1,
+                        lr=1e-12, init=str(tmp_path / "plain" / "policy.pt"), out=str(tmp_path / "ordered")))
+    assert result["mission_slots"] and result["rounds"][0]["flown_by"] == "student"
+    plain, ordered = (resolve_policy(str(tmp_path / name)) for name in ("plain", "ordered"))
+    assert ordered.env_kwargs["mission_slots"] and not plain.env_kwargs.get("mission_slots", False)
+    env = make_env("swarm_mj/RoundUp-v0", ordered.env_kwargs)
+    try:
+        obs, _ = env.reset(seed=5)
+        before = torch.load(tmp_path / "plain" / "policy.pt", weights_only=False)["agent"]["actor"]["trunk.0.weight"]
+        after = torch.load(tmp_path / "ordered" / "policy.pt", weights_only=False)["agent"]["actor"]["trunk.0.weight"]
+        assert after.shape[1] == before.shape[1] + 2
+        torch.testing.assert_close(after[:, :-2], before, atol=1e-6, rtol=0)  # lr 1e-12: the old weights as they were
+        assert after[:, -2:].abs().max() < 1e-6  # the new inputs' weights start at 0
+        planner = make_teacher(env, "planner", None)
+        planner.act()
+        np.testing.assert_allclose(planner.slots, env.unwrapped.target_xy + env.unwrapped.slot_offsets)
+        with pytest.raises(SystemExit, match="--mission-slots"):
+            teach(Args(mission_slots=True, out=str(tmp_path / "apf")))
+    finally:
+        env.close()

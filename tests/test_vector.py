@@ -61,7 +61,9 @@ def test_make_vec_vector_entry_point_gives_the_batched_env():
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
 @pytest.mark.parametrize("scenario", ["static", "evasive", "dynamic"])
 def test_every_world_flies_the_single_envs_episodes_step_for_step(mode, scenario):
-    batched, single = pair(3, mode, scenario=scenario, max_steps=40, observation="state")
+    # the dynamic target's episodes carry the mission order's slots too: they move with it, world by world
+    batched, single = pair(3, mode, scenario=scenario, max_steps=40, observation="state",
+                           mission_slots=scenario == "dynamic")
     assert_same(batched.reset(seed=11), single.reset(seed=11), "reset")
     rng = np.random.default_rng(0)
     ended = 0

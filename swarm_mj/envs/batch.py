@@ -15,6 +15,7 @@ from swarm_mj.config import EnvConfig
 from swarm_mj.sim.simulator import BatchSimulator
 from swarm_mj.task import geometry, target_motion
 from swarm_mj.task.layouts import layout_from_options, random_layout
+from swarm_mj.task.mission import ring_slot_offsets
 from swarm_mj.task.observations import OBS_LIMIT, proprio_dim, proprio_from_state, state_dim, state_observation
 from swarm_mj.task.reward import TERM_NAMES, reward_terms, total_reward
 from swarm_mj.task.success import RoundUpTracker
@@ -58,6 +59,7 @@ class RoundUpBatch:
         self.crashed = np.zeros((b, n), dtype=bool)
         self.crash_kind = np.zeros((b, n), dtype=np.int64)
         self.present = np.ones((b, n), dtype=bool)  # drones flying this episode (swarm_size_mix draws how many)
+        self.slot_offset = np.zeros((b, n, 2))  # each drone's mission slot minus the target (mission_slots)
         self.trajectory: list[target_motion.KnownTrajectory | None] = [None] * b
         self.trajectory_kind: list[str | None] = [None] * b
         self.scenario: list[str] = [cfg.scenario] * b  # each world's current episode's (scenario_mix draws it)
@@ -90,6 +92,8 @@ class RoundUpBatch:
             target_xy, target_velocity = self.trajectory[w].state(0)
         self.sim.reset(w, drones, obstacles, target_xy, heading)
         self.sim.set_target(w, target_xy, target_velocity)
+        if cfg.mission_slots:
+            self.slot_offset[w] = ring_slot_offsets(cfg, drones, target_xy, obstacles, self.present[w])
         self.crashed[w] = False
         self.crash_kind[w] = CRASH_NONE
         self.tracker.reset(w)
@@ -193,8 +197,9 @@ class RoundUpBatch:
         """Observations and infos of the listed worlds; their cameras render where `render` is set."""
         cfg, sim = self.config, self.sim
         pos, vel = sim.positions[worlds], sim.velocities[worlds]
+        slot_xy = sim.target_xy[worlds][:, None, :] + self.slot_offset[worlds] if cfg.mission_slots else None
         state = state_observation(cfg, pos[..., :2], vel[..., :2], sim.target_xy[worlds], sim.target_velocity[worlds],
-                                  sim.obstacle_xy[worlds], sim.yaw[worlds], absent=~self.present[worlds])
+                                  sim.obstacle_xy[worlds], sim.yaw[worlds], absent=~self.present[worlds], slot_xy=slot_xy)
         obs = {"state": state}
         if self.cameras is not None:
             obs["proprio"] = proprio_from_state(state, cfg)

@@ -73,6 +73,11 @@ class RoundUpEnv(gym.Env):
         return self.batch.present[0]
 
     @property
+    def slot_offsets(self) -> np.ndarray:
+        """(N, 2) each drone's mission slot minus the target's position (EnvConfig.mission_slots; else 0)."""
+        return self.batch.slot_offset[0]
+
+    @property
     def crash_kind(self) -> np.ndarray:
         return self.batch.crash_kind[0]
 

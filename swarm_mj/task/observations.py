@@ -10,6 +10,8 @@ in the state rather than left to be guessed from one frame (24 in all). With `En
 and velocities when those are on), as if the drones shared their GPS fixes by radio: the cameras then
 have to find only the obstacles. With `EnvConfig.visible_neighbours` (not in the paper) the neighbour
 entries list only drones the depth camera could see (`hidden_neighbours`), the others read as missing.
+With `EnvConfig.mission_slots` (not in the paper) `state` and `proprio` end with 2 more: the offset to
+the drone's ring slot given by the mission order (task/mission.py), on the 5 m scale of the target's.
 
 Scales: velocities by v_max; the own position by the region half-width (15 m by default); every
 relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m; the neighbours' by
@@ -41,14 +43,18 @@ FAR = 1e3  # m: where a missing obstacle or neighbour is put; clipped to the far
 # Where the neighbours' entries begin in `state` (12): after proprio and the nearest obstacles' offsets.
 NEIGHBOUR_START = PROPRIO_DIM + 2 * NEAREST_OBSTACLES
 NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
+MISSION_DIM = 2  # the offset to the mission order's slot, last in `state` and `proprio`
 
 
 def state_dim(cfg: EnvConfig) -> int:
-    return STATE_DIM + (NEIGHBOUR_VELOCITY_DIM if cfg.neighbour_velocities else 0)
+    return (STATE_DIM + (NEIGHBOUR_VELOCITY_DIM if cfg.neighbour_velocities else 0)
+            + (MISSION_DIM if cfg.mission_slots else 0))
 
 
 def proprio_dim(cfg: EnvConfig) -> int:
-    return PROPRIO_DIM + (state_dim(cfg) - NEIGHBOUR_START if cfg.proprio_neighbours else 0)
+    if cfg.proprio_neighbours:  # the neighbour entries of `state` and, when on, the slot after them
+        return PROPRIO_DIM + state_dim(cfg) - NEIGHBOUR_START
+    return PROPRIO_DIM + (MISSION_DIM if cfg.mission_slots else 0)
 
 
 def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.ndarray | None = None
@@ -128,10 +134,12 @@ def state_observation(
     obstacle_xy: np.ndarray,
     yaw: np.ndarray | None = None,
     absent: np.ndarray | None = None,
+    slot_xy: np.ndarray | None = None,
 ) -> np.ndarray:
     """(..., N, state_dim(cfg)) float32 state observation for every drone of one world (drones (N, 2),
     target (2,), obstacles (M, 2)) or of a batch (a leading axis on each); `yaw` (..., N) headings are
-    needed only with cfg.visible_neighbours; drones `absent` (..., N) this episode are nobody's neighbour."""
+    needed only with cfg.visible_neighbours; drones `absent` (..., N) this episode are nobody's neighbour;
+    `slot_xy` (..., N, 2), each drone's mission slot, only with cfg.mission_slots."""
     lead = drone_xy.shape[:-1]  # (..., N)
     half = cfg.region_half
     hidden = hidden_neighbours(cfg, drone_xy, yaw)
@@ -148,11 +156,17 @@ def state_observation(
     ]
     if cfg.neighbour_velocities:
         parts.append(_neighbour_velocities(drone_vel_xy, index).reshape(*lead, -1) / cfg.v_max)
+    if cfg.mission_slots:
+        if slot_xy is None:
+            raise ValueError("mission_slots is on: state_observation needs each drone's slot_xy (..., N, 2)")
+        parts.append((slot_xy - drone_xy) / LOCAL_SCALE)
     obs = np.concatenate(parts, axis=-1)
     return np.clip(obs, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
 
 def proprio_from_state(state: np.ndarray, cfg: EnvConfig) -> np.ndarray:
-    if cfg.proprio_neighbours:  # own 8 entries, then every neighbour entry (state[12:])
+    if cfg.proprio_neighbours:  # own 8 entries, then every neighbour entry (state[12:]) and the slot's
         return np.concatenate([state[..., :PROPRIO_DIM], state[..., NEIGHBOUR_START:]], axis=-1)
+    if cfg.mission_slots:  # own 8 entries, then the slot's
+        return np.concatenate([state[..., :PROPRIO_DIM], state[..., -MISSION_DIM:]], axis=-1)
     return np.ascontiguousarray(state[..., :PROPRIO_DIM])

@@ -113,17 +113,33 @@ def check_compatible(ckpt: dict, obs_space: gym.spaces.Dict, act_space: gym.spac
                               f"{ckpt['action_shape']}, env obs {obs_shapes} action {action_shape}")
 
 
-def load_actor(agent, ckpt: dict, obs_space: gym.spaces.Dict, where: str) -> None:
+def load_actor(agent, ckpt: dict, obs_space: gym.spaces.Dict, where: str, widen: bool = False) -> None:
     """Load a checkpoint's actor into `agent`; refused, naming `where`, unless it read the same observations
     per drone. The swarm's size may differ (the actor is one drone's), so a student of a mix of up to 8
-    drones can go on flying 5."""
+    drones can go on flying 5. With `widen`, the actor's vector input (`state`, or a pixel actor's `proprio`)
+    may have grown by entries appended at its end (EnvConfig.mission_slots): the first layer's weights
+    for them start at 0, so the widened actor acts exactly as the checkpoint's did until it learns them."""
     from swarm_mj.rl.offpolicy import per_agent_shapes
 
     theirs = {k: list(s[1:]) for k, s in ckpt["obs_shapes"].items()}
     ours = {k: list(s) for k, s in per_agent_shapes(obs_space).items()}
-    if theirs != ours:
+    weights = ckpt["agent"]["actor"]
+    if widen and theirs != ours:
+        weights = _widened(weights, theirs, ours, agent.actor.vector_key, where)
+    elif theirs != ours:
         raise CheckpointError(f"{where}: its observation shapes per drone {theirs} are not this env's {ours}")
-    _load_weights(agent.actor, ckpt["agent"]["actor"])
+    _load_weights(agent.actor, weights)
+
+
+def _widened(weights: dict, theirs: dict, ours: dict, key: str, where: str) -> dict:
+    """The actor's weights with zero columns in its first layer for the entries `ours[key]` has beyond `theirs`."""
+    others_match = {k: v for k, v in theirs.items() if k != key} == {k: v for k, v in ours.items() if k != key}
+    if key not in theirs or not others_match or theirs[key][:-1] != ours[key][:-1] or theirs[key][-1] > ours[key][-1]:
+        raise CheckpointError(f"{where}: its observation shapes per drone {theirs} are not this env's {ours}, nor "
+                              f"this env's with entries appended to {key!r} alone")
+    first = weights["trunk.0.weight"]
+    extra = first.new_zeros(first.shape[0], ours[key][-1] - theirs[key][-1])
+    return {**weights, "trunk.0.weight": torch.cat([first, extra], dim=1)}
 
 
 def spaces_from(ckpt: dict) -> tuple[gym.spaces.Dict, gym.spaces.Box]:

@@ -1,0 +1,91 @@
+"""The mission order's ring slots (EnvConfig.mission_slots): each drone is given a slot of the soonest ring along
+clear paths at reset, read as the last two entries of its state and proprio, kept in angle round a moving target."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import swarm_mj  # noqa: E402
+from swarm_mj.config import EnvConfig  # noqa: E402
+from swarm_mj.metrics import fastest_ring, time_to_cover  # noqa: E402
+from swarm_mj.task.mission import MISSION_CLEARANCE, MISSION_ROTATIONS, ring_slot_offsets  # noqa: E402
+from swarm_mj.task.observations import LOCAL_SCALE  # noqa: E402
+from swarm_mj.task.paths import GrownObstacles, outside  # noqa: E402
+
+
+def make(**kw):
+    return gym.make(swarm_mj.ENV_ID, mission_slots=True, **kw)
+
+
+def test_the_slots_are_a_ring_of_one_drone_a_slot_with_the_soonest_latest_arrival_along_clear_paths():
+    cfg = EnvConfig()
+    rng = np.random.default_rng(0)
+    kin = dict(v_max=cfg.v_max, a_max=cfg.a_max)
+    for obstacles in (np.zeros((0, 2)), np.array([[-4.0, -3.0], [2.0, -6.0]])):
+        grown = GrownObstacles(obstacles, cfg.obstacle_radius + MISSION_CLEARANCE)
+        for _ in range(4):
+            drones, target = rng.uniform(-15, -8, (5, 2)), rng.uniform(2, 5, 2)
+            offsets = ring_slot_offsets(cfg, drones, target, obstacles, np.ones(5, bool))
+            np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), 1.9)
+            angles = np.sort(np.degrees(np.arctan2(offsets[:, 1], offsets[:, 0])) % 360)
+            np.testing.assert_allclose(np.diff(np.r_[angles, angles[0] + 360]), 72.0, atol=1e-6)  # one drone a slot
+            start = outside(drones, grown)
+            latest, _, _ = fastest_ring(start, target, rotations=MISSION_ROTATIONS, path_length=grown.path_length, **kin)
+            arrivals = time_to_cover(np.diag(grown.path_length(start, target + offsets)), **kin)
+            assert arrivals.max() == pytest.approx(latest)
+            if not len(obstacles):  # no map: the kinematic ring bound's own ring
+                assert latest == pytest.approx(fastest_ring(drones, target, rotations=MISSION_ROTATIONS, **kin)[0])
+
+
+def test_absent_drones_get_no_slot_and_the_flying_ones_share_the_ring():
+    offsets = ring_slot_offsets(EnvConfig(), np.array([[0.0, 0], [10, 0], [0, 10], [1e3, 1e3]]), np.array([5.0, 5]),
+                                np.zeros((0, 2)), np.array([True, True, True, False]))
+    np.testing.assert_array_equal(offsets[3], 0.0)
+    np.testing.assert_allclose(np.linalg.norm(offsets[:3], axis=1), 1.9)
+
+
+def test_state_and_proprio_end_with_the_offset_to_the_slot():
+    env = make(observation="pixels", camera_size=(16, 16), neighbour_velocities=True)
+    assert env.observation_space["state"].shape == (5, 26) and env.observation_space["proprio"].shape == (5, 10)
+    obs, info = env.reset(seed=4)
+    for _ in range(3):
+        obs, *_, info = env.step(env.action_space.sample())
+    slot = env.unwrapped.target_xy + env.unwrapped.slot_offsets
+    want = (slot - info["positions"][:, :2]) / LOCAL_SCALE
+    np.testing.assert_allclose(obs["state"][:, -2:], want, atol=1e-6)
+    np.testing.assert_array_equal(obs["proprio"][:, -2:], obs["state"][:, -2:])
+    np.testing.assert_array_equal(obs["proprio"][:, :8], obs["state"][:, :8])
+    env.close()
+
+
+def test_the_slots_keep_their_angle_round_a_moving_target():
+    env = make(scenario="dynamic", observation="state")
+    env.reset(seed=2)
+    given, start = env.unwrapped.slot_offsets.copy(), env.unwrapped.target_xy.copy()
+    for _ in range(40):
+        env.step(np.zeros((5, 2), np.float32))
+    assert np.linalg.norm(env.unwrapped.target_xy - start) > 0.5  # the target moved ...
+    np.testing.assert_array_equal(env.unwrapped.slot_offsets, given)  # ... and the slots with it
+    env.close()
+
+
+def test_the_env_checker_passes_and_without_the_order_the_state_is_as_before():
+    env = make(observation="state")
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(env.unwrapped, skip_render_check=True)
+    plain = gym.make(swarm_mj.ENV_ID, observation="state")
+    a, _ = env.reset(seed=7)
+    b, _ = plain.reset(seed=7)
+    np.testing.assert_array_equal(a["state"][:, :-2], b["state"])
+    env.close()
+    plain.close()
+
+
+def test_a_bad_value_is_one_clear_error():
+    with pytest.raises(ValueError, match="mission_slots='yes'"):
+        EnvConfig(mission_slots="yes")
