@@ -227,7 +227,7 @@ def main(argv=None) -> dict:
     p.add_argument("--keep-slots", action="store_true", help="a replan keeps the episode's first ring of slots (moving "
                    "with the target) and plans the paths alone afresh")
     p.add_argument("--mission-slots", action="store_true", help="fly to the slots the env's mission order gives "
-                   "(EnvConfig.mission_slots: the ring bound's, straight flights), the paths planned round the obstacles")
+                   "(EnvConfig.mission_slots: the soonest ring along paths clear of the obstacles), the paths planned anew")
     p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains

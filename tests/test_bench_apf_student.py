@@ -218,7 +218,7 @@ def test_mission_slots_widen_an_init_student_that_acts_as_before_and_the_planner
     assert ordered.env_kwargs["mission_slots"] and not plain.env_kwargs.get("mission_slots", False)
     env = make_env("swarm_mj/RoundUp-v0", ordered.env_kwargs)
     try:
-        obs, _ = env.reset(seed=5)
+        env.reset(seed=5)
         before = torch.load(tmp_path / "plain" / "policy.pt", weights_only=False)["agent"]["actor"]["trunk.0.weight"]
         after = torch.load(tmp_path / "ordered" / "policy.pt", weights_only=False)["agent"]["actor"]["trunk.0.weight"]
         assert after.shape[1] == before.shape[1] + 2

@@ -40,8 +40,9 @@ def outside(points: np.ndarray, grown: GrownObstacles) -> np.ndarray:
 
 class GrownObstacles:
     """Shortest paths in the plane outside discs of `radius` round `centres`: a visibility graph over the
-    vertices of polygons that enclose the discs (the discs do not overlap: obstacle surfaces stand 4.4 m
-    apart, so discs grown by up to 2.2 m at most touch)."""
+    vertices of polygons that enclose the discs. Obstacle surfaces stand 4.4 m apart, so discs grown by up to
+    2.2 m at most touch; grown by more (the planner's and the mission order's 2.4 m) they may overlap, and a
+    vertex inside another disc has no clear leg, so no path goes through it."""
 
     def __init__(self, centres: np.ndarray, radius: float) -> None:
         self.centres, self.radius = np.asarray(centres, float).reshape(-1, 2), float(radius)
