@@ -30,7 +30,8 @@ def pair(sim: Simulator, gray_hw, depth_hw) -> tuple[DroneCameras, DroneCameras]
 ])
 def test_culled_cameras_draw_the_same_bytes_as_drawing_every_geom(cameras, gray_hw, depth_hw):
     """A swarm flying among obstacles and each other, drawn from every drone's cameras at every step of
-    a 3 s flight: gray and depth identical, while culling left out geoms in every frame (and kept some)."""
+    a 3 s flight, with every drone and with some absent: gray and depth identical, while culling left out
+    geoms in every frame (and kept some)."""
     sim = Simulator(EnvConfig(dynamics="quadrotor", visible_hulls=True, **cameras))
     everything, culled = pair(sim, gray_hw, depth_hw)
     rng = np.random.default_rng(0)
@@ -38,9 +39,11 @@ def test_culled_cameras_draw_the_same_bytes_as_drawing_every_geom(cameras, gray_
     try:
         for _ in range(60):
             sim.step(rng.uniform(-4.0, 4.0, (5, 2)))
-            (gray_a, depth_a), (gray_b, depth_b) = everything.render(sim.data), culled.render(sim.data)
-            np.testing.assert_array_equal(gray_b, gray_a)
-            np.testing.assert_array_equal(depth_b, depth_a)
+            # Every drone, then some absent (their cameras are skipped, so the culled scene jumps cameras).
+            for drones in (None, rng.random(5) < 0.6):
+                (gray_a, depth_a), (gray_b, depth_b) = everything.render(sim.data, drones), culled.render(sim.data, drones)
+                np.testing.assert_array_equal(gray_b, gray_a)
+                np.testing.assert_array_equal(depth_b, depth_a)
             outside = culled._cull._outside
             assert outside.any() and not outside.all()
     finally:

@@ -38,41 +38,67 @@ class FrustumCull:
             raise ValueError(f"frustum culling needs perspective cameras set by fovy; {bad} are not "
                              "(orthographic, fisheye, or a sensorsize and focal length)")
         tan_y = np.tan(np.radians(model.cam_fovy[self.cam_ids]) / 2.0)
-        self.tan = np.stack([aspect * tan_y, tan_y], axis=-1)[:, None, :]  # (C, 1, 2): x, y half-widths a metre out
-        self.sec = np.sqrt(1.0 + self.tan ** 2)  # a side plane's distance is (|x| - tan depth) / sec
         extent = model.stat.extent
         self.near, self.far = model.vis.map.znear * extent, model.vis.map.zfar * extent
+        # The view volume's six planes in camera axes (x right, y up, the view along -z), each as an outward
+        # unit normal (columns of `normals`, (C, 3, 6)) and an offset: a point p lies outside by p.n + offset.
+        normals = np.zeros((len(self.cam_ids), 3, 6))
+        for axis, tan in ((0, aspect * tan_y), (1, tan_y)):
+            sec = np.sqrt(1.0 + tan ** 2)
+            for side in (0, 1):
+                normals[:, axis, 2 * axis + side] = (1.0, -1.0)[side] / sec
+                normals[:, 2, 2 * axis + side] = tan / sec
+        normals[:, 2, 4], normals[:, 2, 5] = 1.0, -1.0  # near and far
+        self.normals, self.offsets = normals, np.array([0.0, 0.0, 0.0, 0.0, self.near, -self.far])
         self.radius = model.geom_rbound + MARGIN
         self.cullable = ~np.isin(model.geom_type, NEVER_CULLED) & (model.geom_rbound > 0)
-        self._geoms: tuple = ()
+        self._geoms: list = []  # the cullable geoms of the scene
         self._slots = self._ids = self._types = np.zeros(0, dtype=int)  # scene slot, model geom, its type
-        self._hidden = np.zeros(0, dtype=bool)  # the slots set to mjGEOM_NONE now
         self._outside = np.zeros((len(self.cam_ids), 0), dtype=bool)
+        # Row 0 of _rows hides nothing, row c + 1 what camera c cannot see, the last row nothing again;
+        # _steps[j] lists the (geom, type) writes from row j to row j + 1; _row is the row the scene is in.
+        self._rows = np.zeros((len(self.cam_ids) + 2, 0), dtype=bool)
+        self._steps: list[list] = []
+        self._row = 0
 
     def plan(self, scene: mujoco.MjvScene, data: mujoco.MjData) -> None:
-        """Which of the scene's geoms each camera cannot see, from the data's geom and camera poses."""
-        self._geoms = scene.geoms
-        rows = [(slot, geom.objid, geom.type) for slot, geom in enumerate(self._geoms[:scene.ngeom])
+        """Which of the scene's geoms each camera cannot see, from the data's geom and camera poses, and the
+        writes that take the scene from one camera's view to the next."""
+        rows = [(slot, geom.objid, geom.type) for slot, geom in enumerate(scene.geoms[:scene.ngeom])
                 if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and self.cullable[geom.objid]]
         self._slots, self._ids, self._types = np.array(rows, dtype=int).reshape(-1, 3).T
+        self._geoms = [scene.geoms[slot] for slot in self._slots.tolist()]
         ids = self._ids
-        self._hidden = np.zeros(len(ids), dtype=bool)
         offset = data.geom_xpos[ids][None] - data.cam_xpos[self.cam_ids][:, None]  # (C, G, 3), world axes
-        # In camera axes (cam_xmat's columns): x right, y up, the view along -z.
-        local = np.einsum("cgi,cij->cgj", offset, data.cam_xmat[self.cam_ids].reshape(-1, 3, 3))
-        depth, radius = -local[..., 2], self.radius[ids]
-        beside = ((np.abs(local[..., :2]) - self.tan * depth[..., None]) / self.sec > radius[:, None]).any(axis=-1)
-        self._outside = beside | (depth + radius < self.near) | (depth - radius > self.far)
+        # The planes' normals in world axes (cam_xmat's columns are the camera's axes); a geom is outside
+        # when its bounding sphere lies wholly beyond one plane.
+        normals = data.cam_xmat[self.cam_ids].reshape(-1, 3, 3) @ self.normals
+        beyond = offset @ normals + self.offsets  # (C, G, 6)
+        self._outside = (beyond > self.radius[ids][:, None]).any(axis=-1)
+        none = np.zeros((1, len(ids)), dtype=bool)
+        self._rows = np.concatenate([none, self._outside, none])
+        # Every write of the whole sequence from one numpy pass: per camera, a Python list to walk.
+        step, k = np.nonzero(self._rows[1:] != self._rows[:-1])
+        types = np.where(self._rows[step + 1, k], NONE, self._types[k]).tolist()
+        bounds = np.searchsorted(step, np.arange(len(self._rows))).tolist()
+        writes = [(self._geoms[g], t) for g, t in zip(k.tolist(), types)]
+        self._steps = [writes[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+        self._row = 0
 
     def show(self, camera: int) -> None:
-        """Hide what camera `camera` (its index in cam_ids) cannot see, show the rest: only the slots
-        whose state changes since the previous camera are written."""
-        self._set(self._outside[camera])
+        """Hide what camera `camera` (its index in cam_ids) cannot see, show the rest: only the geoms whose
+        state changes since the previous camera drawn are written."""
+        self._go(camera + 1)
 
     def restore(self) -> None:
-        self._set(np.zeros_like(self._hidden))
+        self._go(len(self._rows) - 1)
+        self._row = 0  # the same state as the first row
 
-    def _set(self, hide: np.ndarray) -> None:
-        for k in np.flatnonzero(hide != self._hidden):
-            self._geoms[self._slots[k]].type = NONE if hide[k] else self._types[k]
-        self._hidden = hide.copy()
+    def _go(self, row: int) -> None:
+        if row == self._row + 1:  # the next camera in draw order: its writes are listed
+            for geom, kind in self._steps[self._row]:
+                geom.type = kind
+        else:  # a camera skipped (an absent drone's): write what differs
+            for k in np.flatnonzero(self._rows[row] != self._rows[self._row]).tolist():
+                self._geoms[k].type = NONE if self._rows[row, k] else int(self._types[k])
+        self._row = row
