@@ -9,6 +9,11 @@ times the latency (the images are up to render_every - 1 steps old, and an actio
 `margin` metres to spare before its hull touches. Where a column leaves less room than that, the drone gets full
 braking along the ray of the worst column; the part of its action across that ray is kept. Nothing is learned.
 
+An obstacle may be given a wider berth than the rest (`obstacle_margin`): a column whose nearest surface still
+stands, at the same range, TALL metres above the cameras is a pillar (the obstacles rise 2 m above the flight
+altitude; a neighbour's hull 0.25 m, the target's marker 0.2 m), so a berth kept from the obstacles need not
+keep the drones off the target or each other.
+
 The images are in the drone's body frame, the action in world axes: the shield tracks the heading as the flight
 controller turns it (HeadingTracker): toward the direction of travel once faster than TRAVEL_SPEED, through the
 yaw loop; at reset each drone faces the target. So it reads only the drone's own depth images and proprio entries
@@ -33,7 +38,10 @@ from swarm_mj.sim.dynamics import TRAVEL_SPEED, QuadrotorController
 
 CAMERA_AHEAD = 0.26  # m from the drone centre to each camera, along its axis (docs/task.md, "Camera")
 GUARD = "depth shield"  # its name in a refused margin's message
+OBSTACLE_GUARD = "depth shield obstacle"  # its name in a refused obstacle margin's message
 ARENA_TIMESTEP = 0.0125  # s: assets/arena.xml's physics step; make_controller passes the env model's own
+TALL = 0.75  # m above the cameras: what a column shows that high at the range of its nearest surface is a pillar
+SAME_SURFACE = 0.3  # m: two depths of one column this close are one upright surface (bytes are 0.04 m apart)
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,18 +58,24 @@ class DepthShield:
     dt: float  # s: a control step
     substep: float  # s: a physics step, at which the flight controller's inner loop (yaw included) runs
     dynamics: str  # how the heading turns: "quadrotor" (the yaw loop) or "point_mass" (at once)
+    rise: np.ndarray  # (H,) tangent of each depth image row's elevation above the camera's axis, top row first
+    obstacle_margin: float  # m left before an obstacle (a column that shows a pillar); `margin` unless widened
 
     @classmethod
-    def for_env(cls, cfg: EnvConfig, margin: float, substep: float = ARENA_TIMESTEP) -> DepthShield:
+    def for_env(cls, cfg: EnvConfig, margin: float, substep: float = ARENA_TIMESTEP,
+                obstacle_margin: float | None = None) -> DepthShield:
         k = cfg.num_cameras
         height, per_camera = cfg.depth_hw  # each camera's; the strip holds k of them side by side
         tangent = math.tan(cfg.camera_half_width)
         local = -np.arctan(((np.arange(per_camera) + 0.5) / (per_camera / 2) - 1.0) * tangent)  # left is +yaw
         axes = np.radians([360.0 * ((k - 1) / 2 - c) / k for c in range(k)])  # strip order: +120, 0, -120 for 3
         bearing = (axes[:, None] + local[None]).reshape(-1)
+        rise = (1.0 - (np.arange(height) + 0.5) / (height / 2)) * math.tan(math.radians(cfg.camera_fovy_deg) / 2)
+        margin = check_margin(margin, GUARD)
+        obstacle_margin = margin if obstacle_margin is None else check_margin(obstacle_margin, OBSTACLE_GUARD)
         return cls(bearing, np.tile(np.cos(local), k), horizon_rows(cfg, height), cfg.depth_max, cfg.a_max,
-                   cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, check_margin(margin, GUARD), cfg.dt, substep,
-                   cfg.dynamics)
+                   cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, margin, cfg.dt, substep,
+                   cfg.dynamics, rise, obstacle_margin)
 
 
 def horizon_rows(cfg: EnvConfig, height: int) -> slice:
@@ -99,7 +113,10 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     angle = heading[:, None] + bearing[None]
     ray = xp.stack([xp.cos(angle), xp.sin(angle)], -1)  # (N, W, 2) world directions
     closing = (ray * velocity[:, None, :]).sum(-1)
-    needed = closing * closing / (2.0 * shield.a_max) + closing * shield.latency + shield.margin
+    margin = shield.margin
+    if shield.obstacle_margin != shield.margin:
+        margin = xp.where(pillars(shield, depth, along_axis, xp), shield.obstacle_margin, shield.margin)
+    needed = closing * closing / (2.0 * shield.a_max) + closing * shield.latency + margin
     shortfall = xp.where(seen & (closing > 0), needed - (distance - shield.hull), -math.inf)
     worst = shortfall.argmax(1)
     drones = xp.arange(action.shape[0])
@@ -107,6 +124,16 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     u = ray[drones, worst]  # (N, 2)
     across = action - (action * u).sum(-1)[:, None] * u
     return xp.where(braking[:, None], xp.clip(across - u, -1.0, 1.0), action)
+
+
+def pillars(shield: DepthShield, depth, along_axis, xp=np):
+    """(N, W) bool: the columns whose nearest surface in the horizon band, `along_axis` metres out, is upright and
+    rises TALL metres above the cameras (the same depth, within SAME_SURFACE, at a row that high at that range)."""
+    rise = shield.rise if xp is np else xp.as_tensor(shield.rise, dtype=along_axis.dtype)
+    metres = depth * (shield.depth_max / 255.0)  # (N, H, W) along each camera's axis
+    same = xp.abs(metres - along_axis[:, None, :]) < SAME_SURFACE
+    high = metres * rise[None, :, None] >= TALL
+    return xp.any(same & high & (depth < 255), 1)
 
 
 class HeadingTracker:

@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-shield", type=float, default=None, metavar="M",
                    help="fly every camera policy behind a braking shield that stops each drone M metres short of "
                         "what its depth cameras show ahead (swarm_mj.depth_shield; default: none)")
+    p.add_argument("--obstacle-berth", type=float, default=None, metavar="M",
+                   help="with --depth-shield: stop each drone M metres short of an obstacle instead (a column of "
+                        "its depth images that shows a pillar; swarm_mj.depth_shield; default: the shield's margin)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -88,7 +91,10 @@ def check_inputs(args):
         raise EvalError(f"--video-episodes {args.video_episodes} is not valid; it must be >= 0")
     specs = [resolve_policy(name, args.obs, args.dynamics) for name in args.policies]
     field = {k: v for k, v in (("num_drones", args.num_drones), ("num_obstacles", args.num_obstacles)) if v is not None}
-    for flag, margin in (("--geofence", args.geofence), ("--depth-shield", args.depth_shield)):
+    if args.obstacle_berth is not None and args.depth_shield is None:
+        raise EvalError(f"--obstacle-berth {args.obstacle_berth} needs --depth-shield: it widens the shield's margin")
+    for flag, margin in (("--geofence", args.geofence), ("--depth-shield", args.depth_shield),
+                         ("--obstacle-berth", args.obstacle_berth)):
         try:
             if margin is not None:
                 check_margin(margin)
@@ -102,7 +108,7 @@ def check_inputs(args):
     for s in specs:
         s.env_kwargs.update(field)
         if args.depth_shield is not None:
-            s.depth_shield, s.label = args.depth_shield, f"{s.label}+depth-shield"
+            s.depth_shield, s.obstacle_berth, s.label = args.depth_shield, args.obstacle_berth, f"{s.label}+depth-shield"
         if args.geofence is not None:
             s.geofence, s.label = args.geofence, f"{s.label}+geofence"
     labels = [s.label for s in specs]
@@ -167,7 +173,7 @@ def _meta(args, scenarios, layouts, plan) -> dict:
     return {"scenarios": scenarios, "layouts": layouts, "episodes": len(plan), "seed": args.seed,
             "max_steps": args.max_steps or EnvConfig().max_steps,
             "num_drones": args.num_drones, "num_obstacles": args.num_obstacles, "geofence": args.geofence,
-            "depth_shield": args.depth_shield,
+            "depth_shield": args.depth_shield, "obstacle_berth": args.obstacle_berth,
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 

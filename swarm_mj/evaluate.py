@@ -41,6 +41,7 @@ class PolicySpec:
     gains: APFGains | None = None  # the APF's: its defaults, or those "apf:field=value,..." changes
     geofence: float | None = None  # m: the braking geofence's margin (swarm_mj.geofence), None: no fence
     depth_shield: float | None = None  # m: the depth cameras' braking shield's margin (swarm_mj.depth_shield)
+    obstacle_berth: float | None = None  # m: the shield's margin before an obstacle; None: depth_shield's
 
 
 @dataclass
@@ -196,8 +197,8 @@ def make_controller(spec: PolicySpec, env, seed: int):
     controller = _bare_controller(spec, env, seed)
     cfg = env.unwrapped.config
     if spec.depth_shield is not None:
-        controller = DepthShielded(controller, DepthShield.for_env(cfg, spec.depth_shield,
-                                                                    env.unwrapped.model.opt.timestep))
+        controller = DepthShielded(controller, DepthShield.for_env(cfg, spec.depth_shield, env.unwrapped.model.opt.timestep,
+                                                                    spec.obstacle_berth))
     if spec.geofence is not None:
         controller = Geofenced(controller, Fence.for_env(cfg, spec.geofence))
     return controller

@@ -9,7 +9,8 @@ the graph, so the file needs nothing of this project. With `--geofence M` the gr
 geofence of `evaluate.py --geofence M` (swarm_mj.geofence), reading the drone's own entries of its input. With
 `--depth-shield M` (camera policies) it holds the depth cameras' braking shield of `evaluate.py --depth-shield M`
 (swarm_mj.depth_shield) and takes one more input, `heading` float32 (drones,): each drone's yaw in radians, which
-its flight controller knows (evaluation tracks it from the drone's own velocity instead).
+its flight controller knows (evaluation tracks it from the drone's own velocity instead); `--obstacle-berth B`
+widens that shield's margin before the obstacles, as `evaluate.py --obstacle-berth B` does.
 
 Exporter: torch.onnx.export(dynamo=True), torch's default since 2.9; it needs onnxscript (a dependency).
 The legacy TorchScript exporter (dynamo=False) still gives a matching graph in torch 2.14, but it warns
@@ -38,7 +39,7 @@ from torch import nn
 
 from swarm_mj import depth_shield
 from swarm_mj.config import EnvConfig
-from swarm_mj.depth_shield import DepthShield, shielded
+from swarm_mj.depth_shield import CAMERA_AHEAD, DepthShield, shielded
 from swarm_mj.geofence import Fence, check_margin, fenced, own_key
 from swarm_mj.training import checkpoint
 from swarm_mj.training.checkpoint import CheckpointError
@@ -129,6 +130,18 @@ def surface_ahead(obs: dict[str, np.ndarray], shield: DepthShield) -> dict[str, 
     return {**obs, "proprio": proprio, "depth": depth}
 
 
+def pillar_ahead(obs: dict[str, np.ndarray], shield: DepthShield) -> dict[str, np.ndarray]:
+    """`obs` (with `heading`) with every drone flying along its heading at v_max at a pillar that its centre camera
+    shows from the top row down to the horizon band, between the two margins' stopping points: where only a
+    shield with a wider obstacle berth brakes."""
+    proprio, depth = obs["proprio"].copy(), obs["depth"].copy()
+    proprio[:, 0], proprio[:, 1] = np.cos(obs["heading"]), np.sin(obs["heading"])
+    stop = shield.v_max ** 2 / (2 * shield.a_max) + shield.v_max * shield.latency + shield.hull - CAMERA_AHEAD
+    ahead = stop + (shield.margin + shield.obstacle_margin) / 2
+    depth[:, : shield.rows.stop, int(np.abs(shield.bearing).argmin())] = round(ahead / shield.depth_max * 255)
+    return {**obs, "proprio": proprio, "depth": depth}
+
+
 def at_the_edge(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """`obs` with every drone on the region's +x edge flying out at v_max: where a fence must brake."""
     key = own_key(obs)
@@ -178,10 +191,10 @@ def describe(path: str | Path) -> str:
 
 
 def export(policy: str | Path, out: str | Path, seed: int = 0, geofence: float | None = None,
-           depth_shield_margin: float | None = None) -> str:
+           depth_shield_margin: float | None = None, obstacle_berth: float | None = None) -> str:
     """Write the ONNX actor of `policy` to `out` (atomically, once it agrees with torch); returns the report line.
     `geofence` / `depth_shield_margin`: the margin (m) of a braking geofence / depth shield built into the graph,
-    None for none."""
+    None for none; `obstacle_berth`: the shield's margin before an obstacle, None for the shield's own."""
     ckpt, agent = load_agent(policy)
     cfg = EnvConfig(**ckpt["env_kwargs"])
     fence = None if geofence is None else Fence.for_env(cfg, geofence)
@@ -190,12 +203,14 @@ def export(policy: str | Path, out: str | Path, seed: int = 0, geofence: float |
         reason = depth_shield.why_not(cfg)
         if reason:
             raise CheckpointError(f"--depth-shield cannot fly {policy}: {reason}")
-        shield = DepthShield.for_env(cfg, depth_shield_margin)
+        shield = DepthShield.for_env(cfg, depth_shield_margin, obstacle_margin=obstacle_berth)
     obs = real_observation(ckpt, seed)
     checks = [obs]
     if shield is not None:
         obs = with_heading(obs)
         checks = [obs, surface_ahead(obs, shield)]
+        if shield.obstacle_margin != shield.margin:
+            checks.append(pillar_ahead(obs, shield))
     if fence is not None:
         checks.append(at_the_edge(obs))
     diff = float("nan")
@@ -210,6 +225,8 @@ def export(policy: str | Path, out: str | Path, seed: int = 0, geofence: float |
     checkpoint.atomic_write(out, write_and_check)
     n = len(next(iter(obs.values())))
     guards = "" if shield is None else f", depth shield {shield.margin:g} m (checked at a surface ahead too)"
+    if shield is not None and shield.obstacle_margin != shield.margin:
+        guards += f", obstacle berth {shield.obstacle_margin:g} m (checked at a pillar ahead too)"
     guards += "" if fence is None else f", geofence {fence.margin:g} m (checked at the edge too)"
     return (f"wrote {out}: inputs {describe(out)}; max |onnx - torch| = {diff:.1e} on a real observation "
             f"({n} drones){guards}")
@@ -225,17 +242,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--depth-shield", type=float, default=None, metavar="M",
                         help="build in the depth cameras' braking shield that stops each drone M metres short of "
                              "what they show ahead (camera policies; adds the input `heading`)")
+    parser.add_argument("--obstacle-berth", type=float, default=None, metavar="M",
+                        help="with --depth-shield: the shield stops each drone M metres short of an obstacle instead")
     args = parser.parse_args(argv)
     try:
         if args.geofence is not None:
             check_margin(args.geofence)
         if args.depth_shield is not None:
             check_margin(args.depth_shield, depth_shield.GUARD)
+        if args.obstacle_berth is not None:
+            if args.depth_shield is None:
+                raise ValueError(f"--obstacle-berth {args.obstacle_berth} needs --depth-shield: it widens its margin")
+            check_margin(args.obstacle_berth, depth_shield.OBSTACLE_GUARD)
     except ValueError as err:
         print(f"swarm_mj.export: {err}", file=sys.stderr)
         return 2
     try:
-        print(export(args.policy, args.out, args.seed, args.geofence, args.depth_shield))
+        print(export(args.policy, args.out, args.seed, args.geofence, args.depth_shield, args.obstacle_berth))
     except CheckpointError as err:
         print(f"swarm_mj.export: {err}; {EXPORTABLE}", file=sys.stderr)
         return 2
