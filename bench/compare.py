@@ -54,7 +54,7 @@ from swarm_mj.training.train_config import TrainConfig  # noqa: E402
 from swarm_mj.train import train  # noqa: E402
 
 
-GUARDS = ("depth-shield", "geofence")  # evaluate.py's flags that a --policies row may carry
+GUARDS = ("depth-shield", "obstacle-berth", "geofence")  # evaluate.py's flags that a --policies row may carry
 
 
 @dataclass

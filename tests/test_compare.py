@@ -113,6 +113,11 @@ def test_a_policy_row_may_fly_behind_guards_apart_from_the_other_rows(tmp_path, 
     assert compare.evaluate_groups(cfg, group)["static"] == out  # both reports up to date: nothing flown again
 
 
+def test_a_policy_row_may_carry_the_shield_with_its_obstacle_berth():
+    cfg = compare.CompareConfig(policies=(f"berth={SHIPPED} --depth-shield 0.3 --obstacle-berth 1.0",))
+    assert cfg.policy_guards() == {"berth": ["--depth-shield", "0.3", "--obstacle-berth", "1.0"]}
+
+
 @pytest.mark.parametrize("guard", ["--speed 3", "--geofence -1", "--depth-shield x"])
 def test_a_guard_a_policy_row_cannot_carry_is_refused_by_name(guard):
     with pytest.raises(ValueError, match=f"policies: x: '{guard}' is not allowed; a row's guards are"):
