@@ -23,24 +23,32 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import emit  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-CASES = ["state", "pixels_ring", "pixels_preset"]
-# Each case as env_throughput's (observation, dynamics, env keywords); the rings render every step.
+CASES = ["state", "pixels_ring", "pixels_preset", "pixels_flown"]
+# Each case as env_throughput's (observation, dynamics, env keywords); the rings render every step. Random actions
+# crash drones, whose cameras are then off, so a random-action camera case draws fewer frames than its bare render
+# loops do; "pixels_flown" is the three-target camera policy's own env and flight (no drone lost), drawn every step.
 CASE_CODE = {
     "state": '("state", "quadrotor", None)',
     "pixels_ring": '("pixels", "quadrotor", RING)',
     "pixels_preset": '("pixels", "quadrotor", {**RING, "visible_hulls": True})',
+    "pixels_flown": 'flown_case()',
 }
+FLOWN = "results/pixels_targets.pt"
 RUNNER = """
 import json, sys
 sys.path.insert(0, "bench")
-from env_throughput import world_steps_per_second, RING
-print(json.dumps(world_steps_per_second(*{case}, {worlds}, {steps})))
+from env_throughput import world_steps_per_second, policy_case, RING
+def flown_case():
+    observation, dynamics, extra = policy_case("{policy}")
+    return observation, dynamics, {{**extra, "render_every": 1}}
+print(json.dumps(world_steps_per_second(*{case}, {worlds}, {steps}{flown})))
 """
 
 
 def measure(tree: Path, case: str, worlds: int, steps: int) -> dict:
     """One case in a fresh process of `tree`'s code (its own swarm_mj first on the path)."""
-    code = RUNNER.format(case=CASE_CODE[case], worlds=worlds, steps=steps)
+    flown = f', policy="{FLOWN}"' if case == "pixels_flown" else ""
+    code = RUNNER.format(case=CASE_CODE[case], worlds=worlds, steps=steps, policy=FLOWN, flown=flown)
     env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
     out = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
