@@ -46,6 +46,7 @@ class Args:
     trained with num_drones, the largest: fly it at 5, the paper's, instead)"""
     out: str = "runs/swarm_sizes"  # each case's evaluation report, table.md
     depth_shield: float | None = None  # evaluate.py --depth-shield M for every case (a camera policy); None: bare
+    obstacle_berth: float | None = None  # evaluate.py --obstacle-berth B with the shield; None: the shield's margin
     geofence: float | None = None  # evaluate.py --geofence M for every case; None: none
 
 
@@ -62,7 +63,7 @@ def cases(args: Args) -> list[tuple[str, list[str]]]:
 
 def guards(args: Args) -> list[str]:
     """evaluate.py's guard flags, the same for every case (evaluate.py checks their margins)."""
-    named = (("--depth-shield", args.depth_shield), ("--geofence", args.geofence))
+    named = (("--depth-shield", args.depth_shield), ("--obstacle-berth", args.obstacle_berth), ("--geofence", args.geofence))
     return [item for flag, margin in named if margin is not None for item in (flag, str(margin))]
 
 
@@ -96,7 +97,7 @@ def main(args: Args) -> dict:
     rows = [run_case(args, name, flags) for name, flags in cases(args)]
     atomic_write_text(Path(args.out) / "table.md", table(rows))
     return {"bench": "swarm_sizes", "policy": args.policy, "seed": args.seed, "episodes": args.episodes,
-            "depth_shield": args.depth_shield, "geofence": args.geofence, "cases": rows}
+            "depth_shield": args.depth_shield, "obstacle_berth": args.obstacle_berth, "geofence": args.geofence, "cases": rows}
 
 
 if __name__ == "__main__":

@@ -261,6 +261,7 @@ def test_swarm_sizes_bench_flies_every_case_behind_the_guards_it_is_given(tmp_pa
 
     assert guards(Args("run")) == []
     assert guards(Args("run", depth_shield=0.3, geofence=0.5)) == ["--depth-shield", "0.3", "--geofence", "0.5"]
+    assert guards(Args("run", depth_shield=0.3, obstacle_berth=1.0)) == ["--depth-shield", "0.3", "--obstacle-berth", "1.0"]
     policy = str(Path(__file__).resolve().parents[1] / "results" / "state_quadrotor.pt")
     result = main(Args(policy, episodes=1, seed=3, drones=(3,), obstacles=(), geofence=0.5, out=str(tmp_path)))
     report = json.loads((tmp_path / "drones_3_geofence_0.5" / "report.json").read_text())  # apart from a bare one
