@@ -77,6 +77,11 @@ class DepthShield:
                    cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, margin, cfg.dt, substep,
                    cfg.dynamics, rise, obstacle_margin)
 
+    @property
+    def wider_berth(self) -> bool:
+        """Whether the obstacles get a margin of their own (then the pillars are looked for)."""
+        return self.obstacle_margin != self.margin
+
 
 def horizon_rows(cfg: EnvConfig, height: int) -> slice:
     """The depth image rows whose rays, from a level drone at cfg.altitude, meet the floor beyond depth_max."""
@@ -114,7 +119,7 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     ray = xp.stack([xp.cos(angle), xp.sin(angle)], -1)  # (N, W, 2) world directions
     closing = (ray * velocity[:, None, :]).sum(-1)
     margin = shield.margin
-    if shield.obstacle_margin != shield.margin:
+    if shield.wider_berth:
         margin = xp.where(pillars(shield, depth, along_axis, xp), shield.obstacle_margin, shield.margin)
     needed = closing * closing / (2.0 * shield.a_max) + closing * shield.latency + margin
     shortfall = xp.where(seen & (closing > 0), needed - (distance - shield.hull), -math.inf)

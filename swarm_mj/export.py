@@ -209,7 +209,7 @@ def export(policy: str | Path, out: str | Path, seed: int = 0, geofence: float |
     if shield is not None:
         obs = with_heading(obs)
         checks = [obs, surface_ahead(obs, shield)]
-        if shield.obstacle_margin != shield.margin:
+        if shield.wider_berth:
             checks.append(pillar_ahead(obs, shield))
     if fence is not None:
         checks.append(at_the_edge(obs))
@@ -225,7 +225,7 @@ def export(policy: str | Path, out: str | Path, seed: int = 0, geofence: float |
     checkpoint.atomic_write(out, write_and_check)
     n = len(next(iter(obs.values())))
     guards = "" if shield is None else f", depth shield {shield.margin:g} m (checked at a surface ahead too)"
-    if shield is not None and shield.obstacle_margin != shield.margin:
+    if shield is not None and shield.wider_berth:
         guards += f", obstacle berth {shield.obstacle_margin:g} m (checked at a pillar ahead too)"
     guards += "" if fence is None else f", geofence {fence.margin:g} m (checked at the edge too)"
     return (f"wrote {out}: inputs {describe(out)}; max |onnx - torch| = {diff:.1e} on a real observation "

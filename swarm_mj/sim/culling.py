@@ -53,7 +53,7 @@ class FrustumCull:
         self.radius = model.geom_rbound + MARGIN
         self.cullable = ~np.isin(model.geom_type, NEVER_CULLED) & (model.geom_rbound > 0)
         self._geoms: list = []  # the cullable geoms of the scene
-        self._slots = self._ids = self._types = np.zeros(0, dtype=int)  # scene slot, model geom, its type
+        self._ids = self._types = np.zeros(0, dtype=int)  # each one's model geom and its type
         self._outside = np.zeros((len(self.cam_ids), 0), dtype=bool)
         # Row 0 of _rows hides nothing, row c + 1 what camera c cannot see, the last row nothing again;
         # _steps[j] lists the (geom, type) writes from row j to row j + 1; _row is the row the scene is in.
@@ -64,10 +64,9 @@ class FrustumCull:
     def plan(self, scene: mujoco.MjvScene, data: mujoco.MjData) -> None:
         """Which of the scene's geoms each camera cannot see, from the data's geom and camera poses, and the
         writes that take the scene from one camera's view to the next."""
-        rows = [(slot, geom.objid, geom.type) for slot, geom in enumerate(scene.geoms[:scene.ngeom])
-                if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and self.cullable[geom.objid]]
-        self._slots, self._ids, self._types = np.array(rows, dtype=int).reshape(-1, 3).T
-        self._geoms = [scene.geoms[slot] for slot in self._slots.tolist()]
+        self._geoms = [geom for geom in scene.geoms[:scene.ngeom]
+                       if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and self.cullable[geom.objid]]
+        self._ids, self._types = np.array([(g.objid, g.type) for g in self._geoms], dtype=int).reshape(-1, 2).T
         ids = self._ids
         offset = data.geom_xpos[ids][None] - data.cam_xpos[self.cam_ids][:, None]  # (C, G, 3), world axes
         # The planes' normals in world axes (cam_xmat's columns are the camera's axes); a geom is outside
