@@ -37,16 +37,32 @@ SAMPLES = 72  # fallback headings, 5 degrees apart, beside the exact tangents
 class BerthGains(PlannerGains):
     clearance: float = 2.4  # m from an obstacle surface: no heading may enter it
     k_out: float = 1.0  # 1/s: inside the berth, pushed out by the depth of the intrusion
+    gap_slack: float = -1.0  # m; >= 0: each cylinder's berth capped at half its surface gap to the nearest other
+    # cylinder heeded, less this, so that no two berths meet and no gap closes (< 0: every berth whole)
 
 
-def free_heading(here: np.ndarray, goal: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+def berth_radii(centres: np.ndarray, obstacle_radius: float, gains: BerthGains) -> np.ndarray:
+    """(M,) radii of the discs a heading keeps out of: the obstacle grown by the clearance, or, with gap_slack >= 0,
+    by no more than half the free gap to its nearest neighbour less the slack (at least 0.3 m)."""
+    berth = np.full(len(centres), gains.clearance)
+    if gains.gap_slack >= 0 and len(centres) > 1:
+        apart = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
+        np.fill_diagonal(apart, np.inf)
+        half_gap = 0.5 * (apart.min(1) - 2 * obstacle_radius) - gains.gap_slack
+        berth = np.clip(half_gap, 0.3, gains.clearance)
+    return obstacle_radius + berth
+
+
+def free_heading(here: np.ndarray, goal: np.ndarray, centres: np.ndarray, radius) -> np.ndarray:
     """The unit heading nearest the direction to `goal` along which a straight flight, as far as the goal, keeps out
-    of every disc (centres (M, 2), radius) that does not hold the goal; inside a disc, any that does not go deeper.
+    of every disc (centres (M, 2), radius: one or (M,)) that does not hold the goal; inside a disc, any that does not go deeper.
     The goal's own direction when nothing blocks it; the least-blocked sample when everything does."""
     to_goal = goal - here
     reach = float(np.linalg.norm(to_goal))
     aim = math.atan2(to_goal[1], to_goal[0])
-    centres = centres[np.linalg.norm(centres - goal, axis=1) >= radius]  # a slot in a berth: go there anyway
+    radius = np.broadcast_to(np.asarray(radius, float), (len(centres),))
+    keep = np.linalg.norm(centres - goal, axis=1) >= radius  # a slot in a berth: go there anyway
+    centres, radius = centres[keep], radius[keep]
     if reach < 1e-6 or not len(centres):
         return to_goal / max(reach, 1e-9)
     to_centre = centres - here
@@ -77,8 +93,11 @@ class Berth(Planner):
                          nearest=nearest, hold=hold)
 
     def plan(self, pos: np.ndarray, target: np.ndarray) -> None:
-        ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
-        self.slots = ring(pos, target, straight_lines)
+        if self.env.config.mission_slots:  # the env's mission order names each drone's slot: fly to that one
+            self.slots = target + self.env.slot_offsets
+        else:
+            ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
+            self.slots = ring(pos, target, straight_lines)
         self.paths = [None] * len(pos)  # no path: a heading each step
 
     def _velocity_along(self, i: int, here: np.ndarray) -> np.ndarray:
@@ -86,11 +105,11 @@ class Berth(Planner):
         centres = np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
         if self.nearest:
             centres = centres[np.argsort(np.linalg.norm(centres - here, axis=1))[:self.nearest]]
-        radius = cfg.obstacle_radius + g.clearance
-        heading = free_heading(here, self.slots[i], centres, radius)
+        radii = berth_radii(centres, cfg.obstacle_radius, g)
+        heading = free_heading(here, self.slots[i], centres, radii)
         left = float(np.linalg.norm(self.slots[i] - here))
         velocity = self.speed(left, left) * heading
-        for c in centres:  # inside a berth (a corner cut): out again, by the depth of the intrusion
+        for c, radius in zip(centres, radii):  # inside a berth (a corner cut): out again, by the intrusion's depth
             offset = here - c
             r = float(np.linalg.norm(offset))
             if r < radius and np.linalg.norm(self.slots[i] - c) >= radius:
@@ -110,16 +129,20 @@ def main(argv=None) -> dict:
     p.add_argument("--nearest", type=int, default=2, help="each drone heads round its k nearest obstacles (2: those "
                    "its observation lists); 0: all")
     p.add_argument("--hold", type=int, default=1, help="act every N steps, the action held between")
+    p.add_argument("--mission-slots", action="store_true", help="fly to the slots the env's mission order gives "
+                   "(EnvConfig.mission_slots: the soonest ring along paths clear of the obstacles)")
     p.add_argument("--gains", default="", help="BerthGains fields, FIELD=VALUE,... (e.g. clearance=2.4,k_out=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
 
     gains = parse_gains(f"berth:{args.gains}", BerthGains)
     options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold")}
-    result = fly(args.episodes, args.seed, gains, args.scenario, controller=Berth, **options)
+    result = fly(args.episodes, args.seed, gains, args.scenario, controller=Berth, mission_slots=args.mission_slots,
+                 **options)
     out = {"bench": "bench/berth_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains), "scenario": args.scenario, "replan_every": args.replan_every,
            "rotations": args.rotations, "assign": args.assign, "nearest": args.nearest, "hold": args.hold,
+           "mission_slots": args.mission_slots,
            **{k: result[k] for k in BAR_KEYS}}
     print(json.dumps(out, default=float, indent=1))
     return out
