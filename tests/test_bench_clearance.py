@@ -171,6 +171,20 @@ def test_the_local_heading_is_the_tangent_round_a_disc_in_the_way_and_never_deep
     assert np.allclose(goal_inside, [1.0, 0.0])  # a goal inside the disc: flown to anyway
 
 
+def test_capped_berths_never_meet_and_a_gap_between_two_discs_stays_open_for_the_heading():
+    from berth_bars import BerthGains, berth_radii, free_heading
+
+    centres = np.array([[0.0, 3.0], [0.0, -3.0], [20.0, 0.0]])  # surfaces 4 m apart, a third far off
+    whole = berth_radii(centres, 1.0, BerthGains(clearance=2.4))
+    assert np.allclose(whole, 3.4)  # the gap between the first two is closed: 3.4 + 3.4 > 6
+    capped = berth_radii(centres, 1.0, BerthGains(clearance=2.4, gap_slack=0.1))
+    assert np.allclose(capped, [2.9, 2.9, 3.4])  # half the 4 m gap less 0.1 m; the far one keeps its whole berth
+    heading = free_heading(np.array([-10.0, 0.0]), np.array([10.0, 0.0]), centres[:2], capped[:2])
+    assert np.allclose(heading, [1.0, 0.0])  # straight through the gap that the whole berths closed
+    blocked = free_heading(np.array([-10.0, 0.0]), np.array([10.0, 0.0]), centres[:2], whole[:2])
+    assert abs(blocked[1]) > 0.3
+
+
 def test_the_local_teacher_rounds_up_with_its_drones_outside_their_berth():
     from berth_bars import main as berth
 
