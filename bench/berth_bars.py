@@ -7,7 +7,9 @@ of it unexplained, against the APF's 0.33). Here a drone's heading is the free d
 to its slot: a direction is free when a straight flight along it, as far as the slot, keeps `clearance` from the
 surfaces of its `nearest` obstacles (inside that berth: any direction that does not go deeper, plus a push out).
 Round one cylinder that is the shortest path (a tangent, then the arc); it needs no memory and no map. The slots are
-the planner's (the soonest latest arrival, straight lines), chosen afresh every --replan-every steps.
+the planner's (the soonest latest arrival, straight lines), chosen afresh every --replan-every steps, or the env's
+mission order's (--mission-slots). With gap_slack >= 0 no two berths meet: each is capped at half its cylinder's
+surface gap to the nearest other one heeded, less the slack, so every gap between two cylinders stays open.
 
     python bench/berth_bars.py --episodes 100 --seed 901200 --replan-every 4
 """
