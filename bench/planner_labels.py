@@ -6,10 +6,11 @@ bench/planner_bars.py's planner rounds up every held-out episode at issue 17's s
 planner (replanned every decision, its action held between, as a DAgger round flies it) on the `pixels` preset's env,
 and at every decision stores each flying drone's observation (what the cameras see of the neighbours) with the labels
 of several teachers on that same state: the planner, the planner without its neighbour pushes, the planner with a
-1 m clearance, the APF ring that `apf_student.py` taught before, and the planner keeping the ring it chose at the
-episode's start (its paths planned afresh). Then it fits the student's actor MLP (and a wider
-one) to each label set by the loss apf_student.py uses, and reports the loss on decisions of episodes held out of
-the fit: a label the observation determines is fitted about as well as the APF's. The planners' labels are fitted
+1 m clearance, the APF ring that `apf_student.py` taught before, the planner keeping the ring it chose at the
+episode's start (its paths planned afresh), and bench/berth_bars.py's local heading round the 2 nearest cylinders.
+Then it fits the student's actor MLP (and a wider one) to each label set by the loss apf_student.py uses, and
+reports the loss on decisions of episodes held out of the fit: a label the observation determines is fitted about
+as well as the APF's. The planners' labels are fitted
 again from the observation with what it leaves out appended (every obstacle, the drone's slot, both, its path's next
 corner), to name the part a student would need to be given or to infer.
 
@@ -34,6 +35,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from apf_student import PLAN_ROTATIONS, make_teacher  # noqa: E402
 from common import machine  # noqa: E402
+from berth_bars import Berth, BerthGains  # noqa: E402
 from planner_bars import Planner, PlannerGains  # noqa: E402
 
 from swarm_mj.rl.networks import ACTOR_HIDDEN, mlp  # noqa: E402
@@ -54,7 +56,9 @@ def teachers(env) -> dict:
             "planner_no_neighbour_push": Planner(env.unwrapped, dataclasses.replace(base, k_rep=0.0, k_close=0.0), **planner),
             "planner_1m_clearance": Planner(env.unwrapped, dataclasses.replace(base, clearance=1.0), **planner),
             "apf_ring": make_teacher(env, "apf", None),
-            KEEP: Planner(env.unwrapped, base, keep_slots=True, **planner)}
+            KEEP: Planner(env.unwrapped, base, keep_slots=True, **planner),
+            "berth_2_nearest": Berth(env.unwrapped, BerthGains(d_rep=1.8, gap_slack=0.1), replan_every=4, rotations=12,
+                                     nearest=2)}
 
 
 def privileged(planner: Planner, rows: np.ndarray) -> dict[str, np.ndarray]:

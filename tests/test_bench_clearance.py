@@ -103,11 +103,13 @@ def test_the_label_bench_stores_every_teachers_label_for_each_decision_the_plann
     from planner_labels import collect, held_out_loss
 
     obs, labels, episode, success, extras = collect(1, 906000)
-    assert set(labels) == {"planner", "planner_no_neighbour_push", "planner_1m_clearance", "apf_ring", "planner_keep_slots"}
+    assert set(labels) == {"planner", "planner_no_neighbour_push", "planner_1m_clearance", "apf_ring", "planner_keep_slots",
+                           "berth_2_nearest"}
     assert all(len(y) == len(obs) == len(episode) for y in labels.values()) and obs.shape[1] > 20
     assert all(np.abs(y).max() <= 1.0 for y in labels.values())
     assert success == [1.0]
     assert not np.allclose(labels["planner"], labels["apf_ring"])  # two teachers, two labels on the same states
+    assert not np.allclose(labels["planner"], labels["berth_2_nearest"])
     # What the observation leaves out, per row: all 4 obstacles nearest first, the slot, the path's next corner.
     two = (len(obs), 2)
     assert {k: v.shape for k, v in extras.items()} == {"every_obstacle": (len(obs), 8), "slot": two, "path_corner": two,
