@@ -95,11 +95,7 @@ class Berth(Planner):
                          nearest=nearest, hold=hold)
 
     def plan(self, pos: np.ndarray, target: np.ndarray) -> None:
-        if self.env.config.mission_slots:  # the env's mission order names each drone's slot: fly to that one
-            self.slots = target + self.env.slot_offsets
-        else:
-            ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
-            self.slots = ring(pos, target, straight_lines)
+        self.slots = self.choose_slots(pos, target, straight_lines)
         self.paths = [None] * len(pos)  # no path: a heading each step
 
     def _velocity_along(self, i: int, here: np.ndarray) -> np.ndarray:

@@ -110,15 +110,20 @@ class Planner(APFController):
                 return seen[0].path_length(starts, goals)
             return np.vstack([g.path_length(s[None], goals) for s, g in zip(starts, seen)])
 
-        if self.env.config.mission_slots:  # the env's mission order names each drone's slot: fly to that one
-            self.slots = target + self.env.slot_offsets
-        elif self.keep_slots and self.offsets is not None:
-            self.slots = target + self.offsets
-        else:
-            ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
-            self.slots = ring(pos, target, path_length)
-            self.offsets = self.slots - target
+        self.slots = self.choose_slots(pos, target, path_length)
         self.paths = [g.path(p, slot) for p, slot, g in zip(pos, self.slots, seen)]
+
+    def choose_slots(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
+        """Each drone's slot (N, 2): the env's mission order's, the episode's kept ring (keep_slots), or the ring
+        chosen now along `path_length`, which is then the ring kept."""
+        if self.env.config.mission_slots:  # the env's mission order names each drone's slot: fly to that one
+            return target + self.env.slot_offsets
+        if self.keep_slots and self.offsets is not None:
+            return target + self.offsets
+        ring = self.shortest_ring if self.assign == "total" else self.soonest_ring
+        slots = ring(pos, target, path_length)
+        self.offsets = slots - target
+        return slots
 
     def soonest_ring(self, pos: np.ndarray, target: np.ndarray, path_length) -> np.ndarray:
         """The slots (N, 2), drone by drone, of the ring whose latest arrival along clear paths is soonest (the

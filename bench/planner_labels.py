@@ -10,9 +10,9 @@ of several teachers on that same state: the planner, the planner without its nei
 episode's start (its paths planned afresh), and bench/berth_bars.py's local heading round the 2 nearest cylinders.
 Then it fits the student's actor MLP (and a wider one) to each label set by the loss apf_student.py uses, and
 reports the loss on decisions of episodes held out of the fit: a label the observation determines is fitted about
-as well as the APF's. The planners' labels are fitted
-again from the observation with what it leaves out appended (every obstacle, the drone's slot, both, its path's next
-corner), to name the part a student would need to be given or to infer.
+as well as the APF's. The planners' labels are fitted again from the observation with what it leaves out appended
+(every obstacle, the drone's slot, both, its path's next corner), to name the part a student would need to be given
+or to infer.
 
     MUJOCO_GL=egl python bench/planner_labels.py --episodes 64 --seed 906100 --updates 8000 \
         --out bench/results/planner_labels_epyc.json
