@@ -1,0 +1,160 @@
+"""One command for the camera-only policy of the three targets (`results/pixels_targets.pt`): the twelve stages
+that made it, each started from the ones before, with the flags BENCHMARKS.md records for them.
+
+    MUJOCO_GL=egl python bench/pixels_targets_recipe.py --out runs/pixels_targets
+    MUJOCO_GL=egl python evaluate.py runs/pixels_targets/targets_cams --scenario dynamic --depth-shield 0.3
+
+Six state students learn the scripted ring by DAgger (bench/apf_student.py): a mix of swarm sizes, then of
+fields, then the three targets. Six camera stages (distill.py) teach a teacher's actions to the camera-only actor,
+each going on from the last. The last stage's run directory is the policy.
+
+A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe: a
+camera stage at its next round (distill.py --resume), a state stage from its first. Each stage's output goes to
+<out>/logs/<stage>.log. About 4 hours on a 2-core CPU (the plan prints each stage's recorded time); `--smoke` flies
+every stage one short round, to check the whole chain on a new install in minutes (its policy is untrained).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
+
+RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1,chord_range=0.92"  # the scripted ring for 3-8 drones
+STATE = ("--preset", "pixels", "--reassign", "--gains", RING)  # every state stage: what the cameras see of others
+# The torch threads the camera stages were recorded with (a sum over other threads may round otherwise).
+ONE = ("--torch-threads", "1")
+TOOLS = {"apf_student": "bench/apf_student.py", "distill": "distill.py"}
+RECORD = "recipe.json"
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str  # its run directory under --out; "{name}" in a later stage's flags is that directory
+    tool: Literal["apf_student", "distill"]
+    rounds: int
+    flags: tuple[str, ...]
+    seconds: int  # its wall time in BENCHMARKS.md (2-core AMD EPYC VM, mostly beside another job)
+
+
+def sizes(*n: int) -> tuple[str, ...]:
+    return tuple(str(k) for k in n)
+
+
+STAGES = (
+    Stage("ring_sizes30", "apf_student", 30, (*STATE, "--swarm-size-mix", *sizes(3, 4, 5, 6, 8)), 2299),
+    Stage("ring_sizes_cams", "distill", 6, ("--teacher", "{ring_sizes30}"), 998),
+    # A bare .pt: the students' decisions were not kept between these stages when the policy was made.
+    Stage("fields", "apf_student", 10, (*STATE, "--swarm-size-mix", *sizes(3, 4, 5, 6, 8, 8), "--obstacle-count-mix",
+                                        *sizes(0, 2, 4, 6, 8), "--init", "{ring_sizes30}/policy.pt", "--seed", "1"), 780),
+    Stage("fields_cams", "distill", 6, ("--teacher", "{fields}", "--init-actor", "{ring_sizes_cams}", *ONE), 1706),
+    Stage("fields3", "apf_student", 15, (*STATE, "--swarm-size-mix", *sizes(3, 3, 4, 5, 6, 8, 8, 8),
+                                         "--obstacle-count-mix", *sizes(0, 2, 4, 6, 8), "--init", "{fields}/policy.pt",
+                                         "--seed", "3"), 1032),
+    Stage("fields3_cams", "distill", 4, ("--teacher", "{fields3}", "--init-actor", "{fields_cams}", *ONE), 933),
+    Stage("cams8", "distill", 6, ("--teacher", "{fields3}", "--init-actor", "{fields3_cams}", "--seed", "4", *ONE), 1278),
+    Stage("evasive", "apf_student", 14, (*STATE, "--scenarios", "static", "dynamic", "evasive", "evasive",
+                                         "--init", "{fields3}/policy.pt", "--seed", "5"), 906),
+    Stage("evasive2", "apf_student", 10, (*STATE, "--scenarios", "dynamic", "evasive", "evasive", "evasive",
+                                          "--init", "{evasive}", "--seed", "6"), 660),
+    Stage("evasive3", "apf_student", 10, (*STATE, "--scenarios", "dynamic", "evasive", "evasive", "evasive",
+                                          "--approach-range", "16", "21", "--init", "{evasive2}", "--seed", "8"), 952),
+    Stage("evasive_cams", "distill", 6, ("--teacher", "{evasive2}", "--init-actor", "{cams8}", "--seed", "7", *ONE), 1622),
+    Stage("targets_cams", "distill", 6, ("--teacher", "{evasive3}", "--init-actor", "{evasive_cams}", "--seed", "9",
+                                         "--keep-decisions", *ONE), 1462),
+)
+
+
+@dataclass
+class Args:
+    out: str = "runs/pixels_targets"  # the recipe's folder: a run directory per stage, logs/, recipe.json
+    smoke: bool = False
+    """every stage one round of 100 env steps and 2 updates (distill.py on 2 worlds): the chain end to end in
+    minutes, to check an install; the policy it leaves is untrained"""
+    dry_run: bool = False  # print the stages' commands and stop
+
+
+def budget(stage: Stage, smoke: bool) -> tuple[str, ...]:
+    """The stage's rounds, env steps and updates: the recorded ones, or --smoke's."""
+    rounds, steps, updates = (1, 100, 2) if smoke else (stage.rounds, 20_000, 12_000 if stage.tool == "apf_student"
+                                                                                  else 4_000)
+    if stage.tool == "apf_student":
+        return "--rounds", str(rounds), "--steps-per-round", str(steps), "--updates-per-round", str(updates)
+    return ("--dagger.num-worlds", "2" if smoke else "8", "--dagger.rounds", str(rounds), "--dagger.steps-per-round",
+            str(steps), "--dagger.updates-per-round", str(updates))
+
+
+def command(stage: Stage, out: Path, smoke: bool) -> list[str]:
+    """The stage's command line, run from the repository root; a camera stage resumes a stopped run of itself."""
+    dirs = {s.name: str(out / s.name) for s in STAGES}
+    flags = [flag.format(**dirs) for flag in stage.flags]
+    resume = ("--resume",) if stage.tool == "distill" else ()
+    return [sys.executable, TOOLS[stage.tool], *flags, *budget(stage, smoke), *resume, "--out", dirs[stage.name]]
+
+
+def load_record(out: Path, smoke: bool) -> dict:
+    """<out>/recipe.json: the finished stages. A smoke recipe's folder is refused for a full one and back."""
+    path = out / RECORD
+    record = json.loads(path.read_text()) if path.is_file() else {"smoke": smoke, "stages": {}}
+    if record["smoke"] != smoke:
+        raise SystemExit(f"pixels_targets_recipe.py: {out} holds a {'smoke' if record['smoke'] else 'full'} recipe; "
+                         f"--smoke={smoke} needs another --out")
+    return record
+
+
+def run_stage(stage: Stage, out: Path, smoke: bool) -> float:
+    """Runs one stage to its end, its output in <out>/logs/<name>.log; its wall seconds. A failed stage ends the
+    recipe, naming the stage and its log."""
+    log = out / "logs" / f"{stage.name}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    argv, start = command(stage, out, smoke), time.time()
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    if stage.tool == "apf_student":  # it leaves torch its default threads; the recorded runs had one
+        env["OMP_NUM_THREADS"] = "1"
+    with log.open("a") as f:
+        f.write(f"$ {' '.join(argv[1:])}\n")
+        f.flush()
+        code = subprocess.call(argv, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env=env)
+    if code != 0:
+        raise SystemExit(f"pixels_targets_recipe.py: stage {stage.name} exited {code}; see {log}. The same command "
+                         "goes on from it")
+    return time.time() - start
+
+
+def main(args: Args) -> Path:
+    out = Path(args.out).resolve()
+    if args.dry_run:
+        for stage in STAGES:
+            print(" ".join(command(stage, out, args.smoke)[1:]))
+        return out
+    out.mkdir(parents=True, exist_ok=True)
+    record = load_record(out, args.smoke)
+    todo = [s for s in STAGES if s.name not in record["stages"]]
+    hours = sum(s.seconds for s in todo) / 3600
+    print(f"{len(STAGES) - len(todo)} of {len(STAGES)} stages done; {len(todo)} to run"
+          + ("" if args.smoke else f", about {hours:.1f} h on a 2-core CPU"), flush=True)
+    for i, stage in enumerate(todo):
+        print(f"[{i + 1}/{len(todo)}] {stage.name}: {stage.tool} {stage.rounds if not args.smoke else 1} rounds"
+              + ("" if args.smoke else f" (recorded {stage.seconds / 60:.0f} min)"), flush=True)
+        seconds = run_stage(stage, out, args.smoke)
+        record["stages"][stage.name] = {"command": command(stage, out, args.smoke)[1:], "wall_seconds": round(seconds, 1)}
+        atomic_write_text(out / RECORD, json.dumps(record, indent=2))
+    final = out / STAGES[-1].name
+    print(f"the policy: {final} (python evaluate.py {final})")
+    return final
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
