@@ -1,23 +1,30 @@
-"""One command for the camera-only policy of the three targets (`results/pixels_targets.pt`): the twelve stages
-that made it, each started from the ones before, with the flags BENCHMARKS.md records for them.
+"""One command for each shipped DAgger policy: the stages that made it, each started from the ones before, with
+the flags BENCHMARKS.md records for them.
 
-    MUJOCO_GL=egl python bench/pixels_targets_recipe.py --out runs/pixels_targets
-    MUJOCO_GL=egl python evaluate.py runs/pixels_targets/targets_cams --scenario dynamic --depth-shield 0.3
+    MUJOCO_GL=egl python bench/recipes.py pixels_targets --out runs/recipes
+    MUJOCO_GL=egl python evaluate.py runs/recipes/targets_cams --scenario dynamic --depth-shield 0.3
 
-Six state students learn the scripted ring by DAgger (bench/apf_student.py): a mix of swarm sizes, then of
-fields, then the three targets. Six camera stages (distill.py) teach a teacher's actions to the camera-only actor,
-each going on from the last. The last stage's run directory is the policy.
+The policies share their first stages. State students learn the scripted ring by DAgger (bench/apf_student.py):
+a mix of swarm sizes, then of fields, then the three targets. Camera stages (distill.py) teach a teacher's
+actions to the camera-only actor, each going on from the last. A policy is its last stage's run directory:
 
-A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe: a
-camera stage at its next round (distill.py --resume), a state stage from its first. Each stage's output goes to
-<out>/logs/<stage>.log. About 4 hours on a 2-core CPU (the plan prints each stage's recorded time); `--smoke` flies
-every stage one short round, to check the whole chain on a new install in minutes (its policy is untrained).
+    results/state_ring_sizes_student.pt   ring_sizes30   1 stage
+    results/pixels_sizes_fields.pt        fields_cams    4 stages
+    results/state_ring_fields_student.pt  fields3        3 stages (state only)
+    results/state_ring_targets_student.pt ev6_evasive    9 stages (state only)
+    results/pixels_targets.pt             targets_cams   12 stages, about 4 hours on a 2-core CPU
+
+A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
+camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
+same --out reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log. `--smoke` flies every
+stage one short round, to check a whole chain on a new install in minutes (its policy is untrained).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import string
 import subprocess
 import sys
 import time
@@ -36,6 +43,7 @@ RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1,chord_range=0.92"  # the scr
 STATE = ("--preset", "pixels", "--reassign", "--gains", RING)  # every state stage: what the cameras see of others
 # The torch threads the camera stages were recorded with (a sum over other threads may round otherwise).
 ONE = ("--torch-threads", "1")
+FAR = ("--approach-range", "16", "21")  # evaluation's starts
 TOOLS = {"apf_student": "bench/apf_student.py", "distill": "distill.py"}
 RECORD = "recipe.json"
 
@@ -70,16 +78,27 @@ STAGES = (
     Stage("evasive2", "apf_student", 10, (*STATE, "--scenarios", "dynamic", "evasive", "evasive", "evasive",
                                           "--init", "{evasive}", "--seed", "6"), 660),
     Stage("evasive3", "apf_student", 10, (*STATE, "--scenarios", "dynamic", "evasive", "evasive", "evasive",
-                                          "--approach-range", "16", "21", "--init", "{evasive2}", "--seed", "8"), 952),
+                                          *FAR, "--init", "{evasive2}", "--seed", "8"), 952),
     Stage("evasive_cams", "distill", 6, ("--teacher", "{evasive2}", "--init-actor", "{cams8}", "--seed", "7", *ONE), 1622),
+    Stage("ev4_control", "apf_student", 10, (*STATE, *FAR, "--scenarios", "static", "dynamic", "evasive", "evasive",
+                                             "--init", "{evasive3}/policy.pt", "--seed", "10"), 660),
+    Stage("ev5_evasive", "apf_student", 10, (*STATE, *FAR, "--scenarios", "evasive", "--init", "{ev4_control}",
+                                             "--seed", "12"), 632),
+    Stage("ev6_evasive", "apf_student", 10, (*STATE, *FAR, "--scenarios", "evasive", "--init", "{ev5_evasive}",
+                                             "--seed", "13"), 813),
     Stage("targets_cams", "distill", 6, ("--teacher", "{evasive3}", "--init-actor", "{evasive_cams}", "--seed", "9",
                                          "--keep-decisions", *ONE), 1462),
 )
 
 
+POLICIES = {"pixels_targets": "targets_cams", "pixels_sizes_fields": "fields_cams", "state_ring_sizes_student": "ring_sizes30",
+            "state_ring_fields_student": "fields3", "state_ring_targets_student": "ev6_evasive"}  # results/<key>.pt
+
+
 @dataclass
 class Args:
-    out: str = "runs/pixels_targets"  # the recipe's folder: a run directory per stage, logs/, recipe.json
+    policy: tyro.conf.Positional[Literal[tuple(POLICIES)]] = "pixels_targets"  # the results/<policy>.pt to make
+    out: str = "runs/recipes"  # the recipes' folder: a run directory per stage, logs/, recipe.json
     smoke: bool = False
     """every stage one round of 100 env steps and 2 updates (distill.py on 2 worlds): the chain end to end in
     minutes, to check an install; the policy it leaves is untrained"""
@@ -96,6 +115,22 @@ def budget(stage: Stage, smoke: bool) -> tuple[str, ...]:
             str(steps), "--dagger.updates-per-round", str(updates))
 
 
+def chain(policy: str) -> list[Stage]:
+    """The stages a policy needs, in the order they run: its last stage and every stage it starts from."""
+    by_name = {s.name: s for s in STAGES}
+    needed, todo = set(), [POLICIES[policy]]
+    while todo:
+        name = todo.pop()
+        if name not in needed:
+            needed.add(name)
+            todo += [field for flag in by_name[name].flags for field in placeholders(flag)]
+    return [s for s in STAGES if s.name in needed]
+
+
+def placeholders(flag: str) -> list[str]:
+    return [name for _, name, _, _ in string.Formatter().parse(flag) if name]
+
+
 def command(stage: Stage, out: Path, smoke: bool) -> list[str]:
     """The stage's command line, run from the repository root; a camera stage resumes a stopped run of itself."""
     dirs = {s.name: str(out / s.name) for s in STAGES}
@@ -109,7 +144,7 @@ def load_record(out: Path, smoke: bool) -> dict:
     path = out / RECORD
     record = json.loads(path.read_text()) if path.is_file() else {"smoke": smoke, "stages": {}}
     if record["smoke"] != smoke:
-        raise SystemExit(f"pixels_targets_recipe.py: {out} holds a {'smoke' if record['smoke'] else 'full'} recipe; "
+        raise SystemExit(f"recipes.py: {out} holds a {'smoke' if record['smoke'] else 'full'} recipe; "
                          f"--smoke={smoke} needs another --out")
     return record
 
@@ -128,31 +163,50 @@ def run_stage(stage: Stage, out: Path, smoke: bool) -> float:
         f.flush()
         code = subprocess.call(argv, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env=env)
     if code != 0:
-        raise SystemExit(f"pixels_targets_recipe.py: stage {stage.name} exited {code}; see {log}. The same command "
+        raise SystemExit(f"recipes.py: stage {stage.name} exited {code}; see {log}. The same command "
                          "goes on from it")
     return time.time() - start
 
 
+def against_shipped(run: Path, policy: str) -> dict:
+    """How far the run's actor is from results/<policy>.pt's: the largest difference of any weight, 0.0 when the
+    recipe made the shipped policy again (the stages are seeded; the machine's float sums may differ)."""
+    import torch
+
+    from swarm_mj.training.checkpoint import load_checkpoint, resolve_checkpoint
+
+    shipped = ROOT / "results" / f"{policy}.pt"
+    mine, theirs = (load_checkpoint(resolve_checkpoint(p))["agent"]["actor"] for p in (run, shipped))
+    if mine.keys() != theirs.keys() or any(mine[k].shape != theirs[k].shape for k in mine):
+        return {"shipped": str(shipped.relative_to(ROOT)), "max_abs_weight_difference": None}
+    gap = max(float((mine[k].double() - theirs[k].double()).abs().max()) for k in mine if torch.is_floating_point(mine[k]))
+    return {"shipped": str(shipped.relative_to(ROOT)), "max_abs_weight_difference": gap}
+
+
 def main(args: Args) -> Path:
-    out = Path(args.out).resolve()
+    out, stages = Path(args.out).resolve(), chain(args.policy)
     if args.dry_run:
-        for stage in STAGES:
+        for stage in stages:
             print(" ".join(command(stage, out, args.smoke)[1:]))
-        return out
+        return out / stages[-1].name
     out.mkdir(parents=True, exist_ok=True)
     record = load_record(out, args.smoke)
-    todo = [s for s in STAGES if s.name not in record["stages"]]
+    todo = [s for s in stages if s.name not in record["stages"]]
     hours = sum(s.seconds for s in todo) / 3600
-    print(f"{len(STAGES) - len(todo)} of {len(STAGES)} stages done; {len(todo)} to run"
+    print(f"{args.policy}: {len(stages) - len(todo)} of {len(stages)} stages done; {len(todo)} to run"
           + ("" if args.smoke else f", about {hours:.1f} h on a 2-core CPU"), flush=True)
     for i, stage in enumerate(todo):
         print(f"[{i + 1}/{len(todo)}] {stage.name}: {stage.tool} {stage.rounds if not args.smoke else 1} rounds"
               + ("" if args.smoke else f" (recorded {stage.seconds / 60:.0f} min)"), flush=True)
         seconds = run_stage(stage, out, args.smoke)
         record["stages"][stage.name] = {"command": command(stage, out, args.smoke)[1:], "wall_seconds": round(seconds, 1)}
+        for policy in (p for p, last in POLICIES.items() if last == stage.name and not args.smoke):
+            record["stages"][stage.name] |= against_shipped(out / stage.name, policy)
+            print(f"  {stage.name} against results/{policy}.pt: largest weight difference "
+                  f"{record['stages'][stage.name]['max_abs_weight_difference']}", flush=True)
         atomic_write_text(out / RECORD, json.dumps(record, indent=2))
-    final = out / STAGES[-1].name
-    print(f"the policy: {final} (python evaluate.py {final})")
+    final = out / stages[-1].name
+    print(f"{args.policy}: {final} (python evaluate.py {final})")
     return final
 
 

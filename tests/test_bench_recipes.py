@@ -1,0 +1,99 @@
+"""bench/recipes.py: the stages of each shipped DAgger policy as one command."""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+import tyro
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+
+import apf_student  # noqa: E402
+from recipes import POLICIES, RECORD, ROOT, STAGES, Args, against_shipped, chain, command, main, placeholders  # noqa: E402
+
+from swarm_mj.training.distill import DistillConfig  # noqa: E402
+
+
+def reads(stage) -> set[str]:
+    return {name for flag in stage.flags for name in placeholders(flag)}
+
+
+@pytest.mark.parametrize("policy", list(POLICIES))
+def test_each_policys_chain_starts_each_stage_only_from_stages_run_before_it(policy):
+    stages = chain(policy)
+    names = [s.name for s in stages]
+    assert names[-1] == POLICIES[policy] and len(set(names)) == len(names)
+    for i, stage in enumerate(stages):
+        assert reads(stage) <= set(names[:i]), stage.name
+    # Nothing more than it needs: every stage but the last is read by a later one.
+    assert set().union(*(reads(s) for s in stages)) == set(names[:-1])
+
+
+def test_the_chains_are_the_recorded_ones():
+    assert len(chain("pixels_targets")) == 12 and len(chain("state_ring_targets_student")) == 9
+    assert [s.name for s in chain("pixels_sizes_fields")] == ["ring_sizes30", "ring_sizes_cams", "fields", "fields_cams"]
+    assert {s.name for s in STAGES} == set().union(*({s.name for s in chain(p)} for p in POLICIES))
+    # The stage that taught the camera policy its three targets is stage 3's teacher, not the shipped stage 6.
+    assert reads(chain("pixels_targets")[-1]) == {"evasive3", "evasive_cams"}
+
+
+@pytest.mark.parametrize("smoke", [False, True])
+def test_each_stage_command_is_one_its_tool_accepts(tmp_path, smoke):
+    """Every command line parses with its tool's own CLI: a flag renamed in a tool fails here, not 3 hours in."""
+    for stage in STAGES:
+        argv = command(stage, tmp_path, smoke)[2:]
+        if stage.tool == "apf_student":
+            args = tyro.cli(apf_student.Args, args=argv)
+            assert args.rounds == (1 if smoke else stage.rounds) and args.preset == "pixels" and args.reassign
+            assert args.out == str(tmp_path / stage.name)
+        else:
+            cfg = tyro.cli(DistillConfig, args=argv)
+            assert cfg.dagger.rounds == (1 if smoke else stage.rounds) and cfg.resume
+            assert cfg.out_dir() == tmp_path / stage.name
+            assert cfg.dagger.num_worlds == (2 if smoke else 8)
+    last = tyro.cli(DistillConfig, args=command(chain("pixels_targets")[-1], tmp_path, smoke)[2:])
+    assert last.keep_decisions and last.teacher == str(tmp_path / "evasive3")
+
+
+def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(tmp_path):
+    out = tmp_path / "recipes"
+    final = main(Args(out=str(out), smoke=True))
+    assert final == out / "targets_cams" and (final / "policy.pt").is_file()
+    record = json.loads((out / RECORD).read_text())
+    assert record["smoke"] is True and list(record["stages"]) == [s.name for s in chain("pixels_targets")]
+    for stage in chain("pixels_targets"):
+        assert (out / stage.name / "policy.pt").is_file(), stage.name
+    # A stage missing from the record runs again, and only it; another policy runs only the stages it adds.
+    del record["stages"]["targets_cams"]
+    (out / RECORD).write_text(json.dumps(record))
+    main(Args(out=str(out), smoke=True))
+    assert (main(Args("state_ring_targets_student", out=str(out), smoke=True)) / "policy.pt").is_file()
+    runs = {s.name: (out / "logs" / f"{s.name}.log").read_text().count("\n$ ") + 1 for s in STAGES}
+    assert runs == {s.name: 2 if s.name == "targets_cams" else 1 for s in STAGES}
+    with pytest.raises(SystemExit, match="holds a smoke recipe"):
+        main(Args(out=str(out)))
+
+
+def test_a_failed_stage_ends_the_recipe_naming_it_and_its_log(tmp_path):
+    out = tmp_path / "recipes"
+    out.mkdir()
+    # Every stage recorded done but the last, whose teacher directory is then missing.
+    done = {s.name: {} for s in chain("pixels_targets")[:-1]}
+    (out / RECORD).write_text(json.dumps({"smoke": True, "stages": done}))
+    with pytest.raises(SystemExit, match=r"stage targets_cams exited 2; see .*targets_cams\.log"):
+        main(Args(out=str(out), smoke=True))
+    assert "evasive3" in (out / "logs" / "targets_cams.log").read_text()
+    assert "targets_cams" not in json.loads((out / RECORD).read_text())["stages"]
+
+
+def test_a_run_is_told_how_far_its_actor_is_from_the_shipped_policy():
+    shipped = ROOT / "results" / "state_ring_fields_student.pt"
+    assert against_shipped(shipped, "state_ring_fields_student")["max_abs_weight_difference"] == 0.0
+    assert against_shipped(ROOT / "results" / "state_ring_sizes_student.pt",
+                           "state_ring_fields_student")["max_abs_weight_difference"] > 0.1
+    # A camera actor against a state one: no figure, not a false one.
+    assert against_shipped(ROOT / "results" / "pixels_targets.pt",
+                           "state_ring_fields_student")["max_abs_weight_difference"] is None
