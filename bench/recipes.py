@@ -16,8 +16,9 @@ actions to the camera-only actor, each going on from the last. A policy is its l
 
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
 camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
-same --out reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log. `--smoke` flies every
-stage one short round, to check a whole chain on a new install in minutes (its policy is untrained).
+same --out reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log. `--jobs 2` runs two
+stages at once where the chain allows (2.9 h of the 4 on 2 cores). `--smoke` flies every stage one short round, to
+check a whole chain on a new install in minutes (its policy is untrained).
 """
 
 from __future__ import annotations
@@ -102,7 +103,14 @@ class Args:
     smoke: bool = False
     """every stage one round of 100 env steps and 2 updates (distill.py on 2 worlds): the chain end to end in
     minutes, to check an install; the policy it leaves is untrained"""
+    jobs: int = 1
+    """stages run at once, each as soon as the stages it starts from are done (the chain's longest path is
+    2.9 of its 4.1 recorded hours); each stage keeps about one core busy"""
     dry_run: bool = False  # print the stages' commands and stop
+
+    def __post_init__(self) -> None:
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
+            raise ValueError(f"jobs={self.jobs!r} is not allowed; it must be a whole number of stages, 1 or more")
 
 
 def budget(stage: Stage, smoke: bool) -> tuple[str, ...]:
@@ -123,12 +131,17 @@ def chain(policy: str) -> list[Stage]:
         name = todo.pop()
         if name not in needed:
             needed.add(name)
-            todo += [field for flag in by_name[name].flags for field in placeholders(flag)]
+            todo += reads(by_name[name])
     return [s for s in STAGES if s.name in needed]
 
 
 def placeholders(flag: str) -> list[str]:
     return [name for _, name, _, _ in string.Formatter().parse(flag) if name]
+
+
+def reads(stage: Stage) -> set[str]:
+    """The earlier stages a stage starts from."""
+    return {name for flag in stage.flags for name in placeholders(flag)}
 
 
 def command(stage: Stage, out: Path, smoke: bool) -> list[str]:
@@ -149,23 +162,26 @@ def load_record(out: Path, smoke: bool) -> dict:
     return record
 
 
-def run_stage(stage: Stage, out: Path, smoke: bool) -> float:
-    """Runs one stage to its end, its output in <out>/logs/<name>.log; its wall seconds. A failed stage ends the
-    recipe, naming the stage and its log."""
+def start_stage(stage: Stage, out: Path, smoke: bool) -> subprocess.Popen:
+    """Starts one stage, its output appended to <out>/logs/<name>.log."""
     log = out / "logs" / f"{stage.name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
-    argv, start = command(stage, out, smoke), time.time()
+    argv = command(stage, out, smoke)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     if stage.tool == "apf_student":  # it leaves torch its default threads; the recorded runs had one
         env["OMP_NUM_THREADS"] = "1"
     with log.open("a") as f:
         f.write(f"$ {' '.join(argv[1:])}\n")
         f.flush()
-        code = subprocess.call(argv, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env=env)
-    if code != 0:
-        raise SystemExit(f"recipes.py: stage {stage.name} exited {code}; see {log}. The same command "
-                         "goes on from it")
-    return time.time() - start
+        return subprocess.Popen(argv, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env=env)
+
+
+def first_to_end(running: dict[str, tuple[subprocess.Popen, float]]) -> str:
+    while True:
+        for name, (proc, _) in running.items():
+            if proc.poll() is not None:
+                return name
+        time.sleep(1.0)
 
 
 def against_shipped(run: Path, policy: str) -> dict:
@@ -183,6 +199,16 @@ def against_shipped(run: Path, policy: str) -> dict:
     return {"shipped": str(shipped.relative_to(ROOT)), "max_abs_weight_difference": gap}
 
 
+def finish(stage: Stage, seconds: float, out: Path, record: dict, smoke: bool) -> None:
+    """Records a finished stage (atomically), with its distance from the shipped policy it makes, if any."""
+    entry = record["stages"][stage.name] = {"command": command(stage, out, smoke)[1:], "wall_seconds": round(seconds, 1)}
+    for policy in (p for p, last in POLICIES.items() if last == stage.name and not smoke):
+        entry |= against_shipped(out / stage.name, policy)
+        print(f"  {stage.name} against results/{policy}.pt: largest weight difference "
+              f"{entry['max_abs_weight_difference']}", flush=True)
+    atomic_write_text(out / RECORD, json.dumps(record, indent=2))
+
+
 def main(args: Args) -> Path:
     out, stages = Path(args.out).resolve(), chain(args.policy)
     if args.dry_run:
@@ -194,17 +220,25 @@ def main(args: Args) -> Path:
     todo = [s for s in stages if s.name not in record["stages"]]
     hours = sum(s.seconds for s in todo) / 3600
     print(f"{args.policy}: {len(stages) - len(todo)} of {len(stages)} stages done; {len(todo)} to run"
-          + ("" if args.smoke else f", about {hours:.1f} h on a 2-core CPU"), flush=True)
-    for i, stage in enumerate(todo):
-        print(f"[{i + 1}/{len(todo)}] {stage.name}: {stage.tool} {stage.rounds if not args.smoke else 1} rounds"
-              + ("" if args.smoke else f" (recorded {stage.seconds / 60:.0f} min)"), flush=True)
-        seconds = run_stage(stage, out, args.smoke)
-        record["stages"][stage.name] = {"command": command(stage, out, args.smoke)[1:], "wall_seconds": round(seconds, 1)}
-        for policy in (p for p, last in POLICIES.items() if last == stage.name and not args.smoke):
-            record["stages"][stage.name] |= against_shipped(out / stage.name, policy)
-            print(f"  {stage.name} against results/{policy}.pt: largest weight difference "
-                  f"{record['stages'][stage.name]['max_abs_weight_difference']}", flush=True)
-        atomic_write_text(out / RECORD, json.dumps(record, indent=2))
+          + ("" if args.smoke else f", about {hours:.1f} h on a 2-core CPU one at a time"), flush=True)
+    running: dict[str, tuple[subprocess.Popen, float]] = {}
+    failed: list[str] = []
+    while (todo and not failed) or running:
+        ready = [s for s in todo if reads(s) <= set(record["stages"])] if not failed else []
+        for stage in ready[:args.jobs - len(running)]:
+            todo.remove(stage)
+            running[stage.name] = start_stage(stage, out, args.smoke), time.time()
+            print(f"{stage.name}: {stage.tool} {1 if args.smoke else stage.rounds} rounds started"
+                  + ("" if args.smoke else f" (recorded {stage.seconds / 60:.0f} min)"), flush=True)
+        name = first_to_end(running)
+        proc, start = running.pop(name)
+        if proc.returncode != 0:
+            failed.append(f"stage {name} exited {proc.returncode}; see {out / 'logs' / (name + '.log')}")
+            continue
+        finish(next(s for s in stages if s.name == name), time.time() - start, out, record, args.smoke)
+        print(f"{name}: done in {record['stages'][name]['wall_seconds'] / 60:.1f} min", flush=True)
+    if failed:  # the stages running beside a failed one are let finish: nothing done is lost
+        raise SystemExit(f"recipes.py: {'; '.join(failed)}. The same command goes on from it")
     final = out / stages[-1].name
     print(f"{args.policy}: {final} (python evaluate.py {final})")
     return final

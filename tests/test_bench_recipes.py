@@ -12,13 +12,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
 import apf_student  # noqa: E402
-from recipes import POLICIES, RECORD, ROOT, STAGES, Args, against_shipped, chain, command, main, placeholders  # noqa: E402
+from recipes import POLICIES, RECORD, ROOT, STAGES, Args, against_shipped, chain, command, main, reads  # noqa: E402
 
 from swarm_mj.training.distill import DistillConfig  # noqa: E402
-
-
-def reads(stage) -> set[str]:
-    return {name for flag in stage.flags for name in placeholders(flag)}
 
 
 @pytest.mark.parametrize("policy", list(POLICIES))
@@ -60,10 +56,10 @@ def test_each_stage_command_is_one_its_tool_accepts(tmp_path, smoke):
 
 def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(tmp_path):
     out = tmp_path / "recipes"
-    final = main(Args(out=str(out), smoke=True))
+    final = main(Args(out=str(out), smoke=True, jobs=2))  # two at a time: each as soon as its inputs are done
     assert final == out / "targets_cams" and (final / "policy.pt").is_file()
     record = json.loads((out / RECORD).read_text())
-    assert record["smoke"] is True and list(record["stages"]) == [s.name for s in chain("pixels_targets")]
+    assert record["smoke"] is True and set(record["stages"]) == {s.name for s in chain("pixels_targets")}
     for stage in chain("pixels_targets"):
         assert (out / stage.name / "policy.pt").is_file(), stage.name
     # A stage missing from the record runs again, and only it; another policy runs only the stages it adds.
@@ -97,3 +93,9 @@ def test_a_run_is_told_how_far_its_actor_is_from_the_shipped_policy():
     # A camera actor against a state one: no figure, not a false one.
     assert against_shipped(ROOT / "results" / "pixels_targets.pt",
                            "state_ring_fields_student")["max_abs_weight_difference"] is None
+
+
+@pytest.mark.parametrize("jobs", [0, -1, 1.5, True])
+def test_a_bad_job_count_is_refused_by_name(jobs):
+    with pytest.raises(ValueError, match=f"jobs={jobs!r} is not allowed"):
+        Args(jobs=jobs)
