@@ -17,8 +17,9 @@ actions to the camera-only actor, each going on from the last. A policy is its l
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
 camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
 same --out reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log. `--jobs 2` runs two
-stages at once where the chain allows (2.9 h of the 4 on 2 cores). `--smoke` flies every stage one short round, to
-check a whole chain on a new install in minutes (its policy is untrained).
+stages at once where the chain allows (2.9 h of the 4 on 2 cores); `--seed-offset K` is another training seed.
+`--smoke` flies every stage one short round, to check a whole chain on a new install in minutes (its policy is
+untrained).
 """
 
 from __future__ import annotations
@@ -56,42 +57,42 @@ class Stage:
     rounds: int
     flags: tuple[str, ...]
     seconds: int  # its wall time in BENCHMARKS.md (2-core AMD EPYC VM, mostly beside another job)
+    seed: int = 0
 
 
 def sizes(*n: int) -> tuple[str, ...]:
     return tuple(str(k) for k in n)
 
 
+FIELDS = ("--obstacle-count-mix", *sizes(0, 2, 4, 6, 8))
 STAGES = (
     Stage("ring_sizes30", "apf_student", 30, (*STATE, "--swarm-size-mix", *sizes(3, 4, 5, 6, 8)), 2299),
     Stage("ring_sizes_cams", "distill", 6, ("--teacher", "{ring_sizes30}"), 998),
     # A bare .pt: the students' decisions were not kept between these stages when the policy was made.
-    Stage("fields", "apf_student", 10, (*STATE, "--swarm-size-mix", *sizes(3, 4, 5, 6, 8, 8), "--obstacle-count-mix",
-                                        *sizes(0, 2, 4, 6, 8), "--init", "{ring_sizes30}/policy.pt", "--seed", "1"), 780),
+    Stage("fields", "apf_student", 10, (*STATE, "--swarm-size-mix", *sizes(3, 4, 5, 6, 8, 8), *FIELDS,
+                                        "--init", "{ring_sizes30}/policy.pt"), 780, seed=1),
     Stage("fields_cams", "distill", 6, ("--teacher", "{fields}", "--init-actor", "{ring_sizes_cams}", *ONE), 1706),
-    Stage("fields3", "apf_student", 15, (*STATE, "--swarm-size-mix", *sizes(3, 3, 4, 5, 6, 8, 8, 8),
-                                         "--obstacle-count-mix", *sizes(0, 2, 4, 6, 8), "--init", "{fields}/policy.pt",
-                                         "--seed", "3"), 1032),
+    Stage("fields3", "apf_student", 15, (*STATE, "--swarm-size-mix", *sizes(3, 3, 4, 5, 6, 8, 8, 8), *FIELDS,
+                                         "--init", "{fields}/policy.pt"), 1032, seed=3),
     Stage("fields3_cams", "distill", 4, ("--teacher", "{fields3}", "--init-actor", "{fields_cams}", *ONE), 933),
-    Stage("cams8", "distill", 6, ("--teacher", "{fields3}", "--init-actor", "{fields3_cams}", "--seed", "4", *ONE), 1278),
+    Stage("cams8", "distill", 6, ("--teacher", "{fields3}", "--init-actor", "{fields3_cams}", *ONE), 1278, seed=4),
     Stage("evasive", "apf_student", 14, (*STATE, "--scenarios", "static", "dynamic", "evasive", "evasive",
-                                         "--init", "{fields3}/policy.pt", "--seed", "5"), 906),
+                                         "--init", "{fields3}/policy.pt"), 906, seed=5),
     Stage("evasive2", "apf_student", 10, (*STATE, "--scenarios", "dynamic", "evasive", "evasive", "evasive",
-                                          "--init", "{evasive}", "--seed", "6"), 660),
-    Stage("evasive3", "apf_student", 10, (*STATE, "--scenarios", "dynamic", "evasive", "evasive", "evasive",
-                                          *FAR, "--init", "{evasive2}", "--seed", "8"), 952),
-    Stage("evasive_cams", "distill", 6, ("--teacher", "{evasive2}", "--init-actor", "{cams8}", "--seed", "7", *ONE), 1622),
+                                          "--init", "{evasive}"), 660, seed=6),
+    Stage("evasive3", "apf_student", 10, (*STATE, "--scenarios", "dynamic", "evasive", "evasive", "evasive", *FAR,
+                                          "--init", "{evasive2}"), 952, seed=8),
+    Stage("evasive_cams", "distill", 6, ("--teacher", "{evasive2}", "--init-actor", "{cams8}", *ONE), 1622, seed=7),
     Stage("ev4_control", "apf_student", 10, (*STATE, *FAR, "--scenarios", "static", "dynamic", "evasive", "evasive",
-                                             "--init", "{evasive3}/policy.pt", "--seed", "10"), 660),
-    Stage("ev5_evasive", "apf_student", 10, (*STATE, *FAR, "--scenarios", "evasive", "--init", "{ev4_control}",
-                                             "--seed", "12"), 632),
-    Stage("ev6_evasive", "apf_student", 10, (*STATE, *FAR, "--scenarios", "evasive", "--init", "{ev5_evasive}",
-                                             "--seed", "13"), 813),
-    Stage("targets_cams", "distill", 6, ("--teacher", "{evasive3}", "--init-actor", "{evasive_cams}", "--seed", "9",
-                                         "--keep-decisions", *ONE), 1462),
+                                             "--init", "{evasive3}/policy.pt"), 660, seed=10),
+    Stage("ev5_evasive", "apf_student", 10, (*STATE, *FAR, "--scenarios", "evasive", "--init", "{ev4_control}"), 632,
+          seed=12),
+    Stage("ev6_evasive", "apf_student", 10, (*STATE, *FAR, "--scenarios", "evasive", "--init", "{ev5_evasive}"), 813,
+          seed=13),
+    # Taught by stage 3 (evasive3), the teacher of the time, not by the shipped state student (ev6_evasive).
+    Stage("targets_cams", "distill", 6, ("--teacher", "{evasive3}", "--init-actor", "{evasive_cams}", "--keep-decisions",
+                                         *ONE), 1462, seed=9),
 )
-
-
 POLICIES = {"pixels_targets": "targets_cams", "pixels_sizes_fields": "fields_cams", "state_ring_sizes_student": "ring_sizes30",
             "state_ring_fields_student": "fields3", "state_ring_targets_student": "ev6_evasive"}  # results/<key>.pt
 
@@ -100,6 +101,9 @@ POLICIES = {"pixels_targets": "targets_cams", "pixels_sizes_fields": "fields_cam
 class Args:
     policy: tyro.conf.Positional[Literal[tuple(POLICIES)]] = "pixels_targets"  # the results/<policy>.pt to make
     out: str = "runs/recipes"  # the recipes' folder: a run directory per stage, logs/, recipe.json
+    seed_offset: int = 0
+    """added to every stage's seed: another training seed of the same recipe (0: the recorded one, whose last
+    stages are compared with the shipped policies)"""
     smoke: bool = False
     """every stage one round of 100 env steps and 2 updates (distill.py on 2 worlds): the chain end to end in
     minutes, to check an install; the policy it leaves is untrained"""
@@ -109,18 +113,10 @@ class Args:
     dry_run: bool = False  # print the stages' commands and stop
 
     def __post_init__(self) -> None:
-        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
-            raise ValueError(f"jobs={self.jobs!r} is not allowed; it must be a whole number of stages, 1 or more")
-
-
-def budget(stage: Stage, smoke: bool) -> tuple[str, ...]:
-    """The stage's rounds, env steps and updates: the recorded ones, or --smoke's."""
-    rounds, steps, updates = (1, 100, 2) if smoke else (stage.rounds, 20_000, 12_000 if stage.tool == "apf_student"
-                                                                                  else 4_000)
-    if stage.tool == "apf_student":
-        return "--rounds", str(rounds), "--steps-per-round", str(steps), "--updates-per-round", str(updates)
-    return ("--dagger.num-worlds", "2" if smoke else "8", "--dagger.rounds", str(rounds), "--dagger.steps-per-round",
-            str(steps), "--dagger.updates-per-round", str(updates))
+        for name, low in (("jobs", 1), ("seed_offset", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name}={value!r} is not allowed; it must be a whole number, {low} or more")
 
 
 def chain(policy: str) -> list[Stage]:
@@ -144,36 +140,61 @@ def reads(stage: Stage) -> set[str]:
     return {name for flag in stage.flags for name in placeholders(flag)}
 
 
-def command(stage: Stage, out: Path, smoke: bool) -> list[str]:
-    """The stage's command line, run from the repository root; a camera stage resumes a stopped run of itself."""
-    dirs = {s.name: str(out / s.name) for s in STAGES}
-    flags = [flag.format(**dirs) for flag in stage.flags]
-    resume = ("--resume",) if stage.tool == "distill" else ()
-    return [sys.executable, TOOLS[stage.tool], *flags, *budget(stage, smoke), *resume, "--out", dirs[stage.name]]
+@dataclass(frozen=True)
+class Folder:
+    """A recipes folder and how its stages run: the seeds' offset, and the recorded budgets or --smoke's."""
 
+    out: Path
+    smoke: bool = False
+    seed_offset: int = 0
 
-def load_record(out: Path, smoke: bool) -> dict:
-    """<out>/recipe.json: the finished stages. A smoke recipe's folder is refused for a full one and back."""
-    path = out / RECORD
-    record = json.loads(path.read_text()) if path.is_file() else {"smoke": smoke, "stages": {}}
-    if record["smoke"] != smoke:
-        raise SystemExit(f"recipes.py: {out} holds a {'smoke' if record['smoke'] else 'full'} recipe; "
-                         f"--smoke={smoke} needs another --out")
-    return record
+    def budget(self, stage: Stage) -> tuple[str, ...]:
+        rounds, steps = (1, 100) if self.smoke else (stage.rounds, 20_000)
+        updates = 2 if self.smoke else 12_000 if stage.tool == "apf_student" else 4_000
+        if stage.tool == "apf_student":
+            return "--rounds", str(rounds), "--steps-per-round", str(steps), "--updates-per-round", str(updates)
+        return ("--dagger.num-worlds", "2" if self.smoke else "8", "--dagger.rounds", str(rounds),
+                "--dagger.steps-per-round", str(steps), "--dagger.updates-per-round", str(updates))
 
+    def command(self, stage: Stage) -> list[str]:
+        """The stage's command line, run from the repository root; a camera stage resumes a stopped run of itself."""
+        dirs = {s.name: str(self.out / s.name) for s in STAGES}
+        flags = [flag.format(**dirs) for flag in stage.flags]
+        resume = ("--resume",) if stage.tool == "distill" else ()
+        return [sys.executable, TOOLS[stage.tool], *flags, "--seed", str(stage.seed + self.seed_offset),
+                *self.budget(stage), *resume, "--out", dirs[stage.name]]
 
-def start_stage(stage: Stage, out: Path, smoke: bool) -> subprocess.Popen:
-    """Starts one stage, its output appended to <out>/logs/<name>.log."""
-    log = out / "logs" / f"{stage.name}.log"
-    log.parent.mkdir(parents=True, exist_ok=True)
-    argv = command(stage, out, smoke)
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    if stage.tool == "apf_student":  # it leaves torch its default threads; the recorded runs had one
-        env["OMP_NUM_THREADS"] = "1"
-    with log.open("a") as f:
-        f.write(f"$ {' '.join(argv[1:])}\n")
-        f.flush()
-        return subprocess.Popen(argv, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env=env)
+    def load_record(self) -> dict:
+        """<out>/recipe.json: the finished stages. A folder of a smoke recipe, or of another seed offset, is refused."""
+        path, kind = self.out / RECORD, {"smoke": self.smoke, "seed_offset": self.seed_offset}
+        record = json.loads(path.read_text()) if path.is_file() else {**kind, "stages": {}}
+        held = {"smoke": record["smoke"], "seed_offset": record.get("seed_offset", 0)}
+        if held != kind:
+            raise SystemExit(f"recipes.py: {self.out} holds a recipe with {held}; {kind} needs another --out")
+        return record
+
+    def start(self, stage: Stage) -> subprocess.Popen:
+        """Starts one stage, its output appended to <out>/logs/<name>.log."""
+        log = self.out / "logs" / f"{stage.name}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        argv = self.command(stage)
+        env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        if stage.tool == "apf_student":  # it leaves torch its default threads; the recorded runs had one
+            env["OMP_NUM_THREADS"] = "1"
+        with log.open("a") as f:
+            f.write(f"$ {' '.join(argv[1:])}\n")
+            f.flush()
+            return subprocess.Popen(argv, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env=env)
+
+    def finish(self, stage: Stage, seconds: float, record: dict) -> None:
+        """Records a finished stage (atomically), with its distance from the shipped policy it makes, if any."""
+        entry = record["stages"][stage.name] = {"command": self.command(stage)[1:], "wall_seconds": round(seconds, 1)}
+        recorded = not self.smoke and self.seed_offset == 0
+        for policy in (p for p, last in POLICIES.items() if last == stage.name and recorded):
+            entry |= against_shipped(self.out / stage.name, policy)
+            print(f"  {stage.name} against results/{policy}.pt: largest weight difference "
+                  f"{entry['max_abs_weight_difference']}", flush=True)
+        atomic_write_text(self.out / RECORD, json.dumps(record, indent=2))
 
 
 def first_to_end(running: dict[str, tuple[subprocess.Popen, float]]) -> str:
@@ -199,24 +220,14 @@ def against_shipped(run: Path, policy: str) -> dict:
     return {"shipped": str(shipped.relative_to(ROOT)), "max_abs_weight_difference": gap}
 
 
-def finish(stage: Stage, seconds: float, out: Path, record: dict, smoke: bool) -> None:
-    """Records a finished stage (atomically), with its distance from the shipped policy it makes, if any."""
-    entry = record["stages"][stage.name] = {"command": command(stage, out, smoke)[1:], "wall_seconds": round(seconds, 1)}
-    for policy in (p for p, last in POLICIES.items() if last == stage.name and not smoke):
-        entry |= against_shipped(out / stage.name, policy)
-        print(f"  {stage.name} against results/{policy}.pt: largest weight difference "
-              f"{entry['max_abs_weight_difference']}", flush=True)
-    atomic_write_text(out / RECORD, json.dumps(record, indent=2))
-
-
 def main(args: Args) -> Path:
-    out, stages = Path(args.out).resolve(), chain(args.policy)
+    folder, stages = Folder(Path(args.out).resolve(), args.smoke, args.seed_offset), chain(args.policy)
     if args.dry_run:
         for stage in stages:
-            print(" ".join(command(stage, out, args.smoke)[1:]))
-        return out / stages[-1].name
-    out.mkdir(parents=True, exist_ok=True)
-    record = load_record(out, args.smoke)
+            print(" ".join(folder.command(stage)[1:]))
+        return folder.out / stages[-1].name
+    folder.out.mkdir(parents=True, exist_ok=True)
+    record = folder.load_record()
     todo = [s for s in stages if s.name not in record["stages"]]
     hours = sum(s.seconds for s in todo) / 3600
     print(f"{args.policy}: {len(stages) - len(todo)} of {len(stages)} stages done; {len(todo)} to run"
@@ -227,19 +238,19 @@ def main(args: Args) -> Path:
         ready = [s for s in todo if reads(s) <= set(record["stages"])] if not failed else []
         for stage in ready[:args.jobs - len(running)]:
             todo.remove(stage)
-            running[stage.name] = start_stage(stage, out, args.smoke), time.time()
+            running[stage.name] = folder.start(stage), time.time()
             print(f"{stage.name}: {stage.tool} {1 if args.smoke else stage.rounds} rounds started"
                   + ("" if args.smoke else f" (recorded {stage.seconds / 60:.0f} min)"), flush=True)
         name = first_to_end(running)
         proc, start = running.pop(name)
         if proc.returncode != 0:
-            failed.append(f"stage {name} exited {proc.returncode}; see {out / 'logs' / (name + '.log')}")
+            failed.append(f"stage {name} exited {proc.returncode}; see {folder.out / 'logs' / (name + '.log')}")
             continue
-        finish(next(s for s in stages if s.name == name), time.time() - start, out, record, args.smoke)
+        folder.finish(next(s for s in stages if s.name == name), time.time() - start, record)
         print(f"{name}: done in {record['stages'][name]['wall_seconds'] / 60:.1f} min", flush=True)
     if failed:  # the stages running beside a failed one are let finish: nothing done is lost
         raise SystemExit(f"recipes.py: {'; '.join(failed)}. The same command goes on from it")
-    final = out / stages[-1].name
+    final = folder.out / stages[-1].name
     print(f"{args.policy}: {final} (python evaluate.py {final})")
     return final
 

@@ -12,7 +12,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
 import apf_student  # noqa: E402
-from recipes import POLICIES, RECORD, ROOT, STAGES, Args, against_shipped, chain, command, main, reads  # noqa: E402
+from recipes import POLICIES, RECORD, ROOT, STAGES, Args, Folder, against_shipped, chain, main, reads  # noqa: E402
 
 from swarm_mj.training.distill import DistillConfig  # noqa: E402
 
@@ -40,7 +40,7 @@ def test_the_chains_are_the_recorded_ones():
 def test_each_stage_command_is_one_its_tool_accepts(tmp_path, smoke):
     """Every command line parses with its tool's own CLI: a flag renamed in a tool fails here, not 3 hours in."""
     for stage in STAGES:
-        argv = command(stage, tmp_path, smoke)[2:]
+        argv = Folder(tmp_path, smoke).command(stage)[2:]
         if stage.tool == "apf_student":
             args = tyro.cli(apf_student.Args, args=argv)
             assert args.rounds == (1 if smoke else stage.rounds) and args.preset == "pixels" and args.reassign
@@ -50,8 +50,13 @@ def test_each_stage_command_is_one_its_tool_accepts(tmp_path, smoke):
             assert cfg.dagger.rounds == (1 if smoke else stage.rounds) and cfg.resume
             assert cfg.out_dir() == tmp_path / stage.name
             assert cfg.dagger.num_worlds == (2 if smoke else 8)
-    last = tyro.cli(DistillConfig, args=command(chain("pixels_targets")[-1], tmp_path, smoke)[2:])
+    assert last_seed(tmp_path, smoke) == 9
+    last = tyro.cli(DistillConfig, args=Folder(tmp_path, smoke).command(chain("pixels_targets")[-1])[2:])
     assert last.keep_decisions and last.teacher == str(tmp_path / "evasive3")
+
+
+def last_seed(out, smoke) -> int:
+    return tyro.cli(DistillConfig, args=Folder(out, smoke).command(chain("pixels_targets")[-1])[2:]).seed
 
 
 def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(tmp_path):
@@ -69,7 +74,7 @@ def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(
     assert (main(Args("state_ring_targets_student", out=str(out), smoke=True)) / "policy.pt").is_file()
     runs = {s.name: (out / "logs" / f"{s.name}.log").read_text().count("\n$ ") + 1 for s in STAGES}
     assert runs == {s.name: 2 if s.name == "targets_cams" else 1 for s in STAGES}
-    with pytest.raises(SystemExit, match="holds a smoke recipe"):
+    with pytest.raises(SystemExit, match="'smoke': True"):
         main(Args(out=str(out)))
 
 
@@ -95,7 +100,19 @@ def test_a_run_is_told_how_far_its_actor_is_from_the_shipped_policy():
                            "state_ring_fields_student")["max_abs_weight_difference"] is None
 
 
-@pytest.mark.parametrize("jobs", [0, -1, 1.5, True])
-def test_a_bad_job_count_is_refused_by_name(jobs):
-    with pytest.raises(ValueError, match=f"jobs={jobs!r} is not allowed"):
-        Args(jobs=jobs)
+@pytest.mark.parametrize("field, value", [("jobs", 0), ("jobs", -1), ("jobs", 1.5), ("jobs", True), ("seed_offset", -1),
+                                          ("seed_offset", "1")])
+def test_a_bad_count_is_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=f"{field}={value!r} is not allowed"):
+        Args(**{field: value})
+
+
+def test_a_seed_offset_moves_every_stages_seed_and_keeps_its_own_folder(tmp_path):
+    for stage in STAGES:
+        recorded, other = (tyro.cli(apf_student.Args if stage.tool == "apf_student" else DistillConfig,
+                                    args=Folder(tmp_path, seed_offset=k).command(stage)[2:]).seed for k in (0, 100))
+        assert other == recorded + 100 == stage.seed + 100
+    (tmp_path / RECORD).write_text(json.dumps({"smoke": False, "stages": {}}))  # a record from before the offset
+    assert Folder(tmp_path).load_record()["stages"] == {}
+    with pytest.raises(SystemExit, match="'seed_offset': 0"):
+        Folder(tmp_path, seed_offset=1).load_record()
