@@ -116,3 +116,22 @@ def test_a_seed_offset_moves_every_stages_seed_and_keeps_its_own_folder(tmp_path
     assert Folder(tmp_path).load_record()["stages"] == {}
     with pytest.raises(SystemExit, match="'seed_offset': 0"):
         Folder(tmp_path, seed_offset=1).load_record()
+
+
+def test_recipe_rounds_finds_the_rounds_that_differ_from_the_recorded_ones(tmp_path):
+    import recipe_rounds
+
+    recorded = recipe_rounds.recorded_rounds()
+    assert set(recorded) == {s.name for s in STAGES} and all(len(recorded[s.name]) == s.rounds for s in STAGES)
+    rows = [dict(r) for r in recorded["evasive"][:2]]
+    rows[1]["success"] += 0.01
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "evasive.log").write_text("$ a command\n" + "\n".join(json.dumps(r) for r in rows) + "\n")
+    (tmp_path / RECORD).write_text(json.dumps({"smoke": False, "stages": {}}))
+    result = recipe_rounds.main(recipe_rounds.Args(str(tmp_path)))
+    (found,) = result["stages"]["evasive"]["differences"]
+    assert (found["round"], found["field"]) == (1, "success")
+    assert result["stages"]["evasive"]["rounds_compared"] == 2 and list(result["stages"]) == ["evasive"]
+    (tmp_path / RECORD).write_text(json.dumps({"smoke": True, "stages": {}}))
+    with pytest.raises(SystemExit, match="--smoke or a seed offset"):
+        recipe_rounds.main(recipe_rounds.Args(str(tmp_path)))

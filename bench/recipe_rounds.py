@@ -1,0 +1,95 @@
+"""Did a recipe fly the recorded rounds? Each stage of a `bench/recipes.py` folder, round by round, against the round
+tables of the runs that made the shipped policies (bench/results/apf_student_*_epyc.json): every field but the wall
+time, compared exactly. Prints JSON: per stage the rounds compared and the first differences (none: the same run).
+
+    python bench/recipe_rounds.py runs/recipes
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import emit  # noqa: E402
+from recipes import RECORD, STAGES  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def entry(table: dict, name: str) -> dict:
+    """The entry of `table` whose key is `name`, or starts with `name` and a note in brackets."""
+    return next(v for k, v in table.items() if k.split(" (")[0] == name)
+
+
+def recorded_rounds() -> dict[str, list[dict]]:
+    """Each stage's recorded round table, from the JSON of the runs it repeats."""
+    sizes, fields, targets = (json.loads((RESULTS / f"apf_student_{n}_epyc.json").read_text())
+                              for n in ("sizes", "fields", "evasive"))
+    state, cams = targets["teacher_stages"], targets["cameras"]
+    return {"ring_sizes30": sizes["thirty_rounds"]["training"]["rounds"], "ring_sizes_cams": sizes["cameras"]["rounds"],
+            "fields": fields["teacher_training"], "fields_cams": fields["cameras_training"],
+            "fields3": fields["teacher_15_rounds"]["training"],
+            "fields3_cams": fields["cameras_of_the_15_round_teacher"]["training"],
+            **{name: entry(state, name)["rounds"] for name in ("evasive", "evasive2", "evasive3", "ev4_control",
+                                                               "ev5_evasive", "ev6_evasive")},
+            **{name: entry(cams, name)["rounds"] for name in ("cams8", "evasive_cams", "targets_cams")}}
+
+
+def flown_rounds(out: Path, name: str) -> list[dict]:
+    """A stage's rounds so far: a camera stage's distill.csv, a state stage's rows in its log."""
+    table = out / name / "distill.csv"
+    if table.is_file():
+        with table.open() as f:
+            return list(csv.DictReader(f))
+    log = out / "logs" / f"{name}.log"
+    lines = log.read_text().splitlines() if log.is_file() else []
+    return [json.loads(line) for line in lines if line.startswith('{"round"')]
+
+
+def same(a, b) -> bool:
+    try:  # the camera tables were read back from CSV: numbers as text
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
+
+
+def compare(flown: list[dict], recorded: list[dict]) -> dict:
+    pairs = list(zip(flown, recorded))
+    differences = [{"round": mine["round"], "field": k, "recorded": theirs.get(k), "flown": v}
+                   for mine, theirs in pairs for k, v in mine.items() if k != "wall_seconds" and not same(v, theirs.get(k))]
+    return {"rounds_compared": len(pairs), "rounds_recorded": len(recorded),
+            "values_compared": sum(len(mine) - ("wall_seconds" in mine) for mine, _ in pairs),
+            "differences": differences[:10]}
+
+
+@dataclass
+class Args:
+    out: tyro.conf.Positional[str]  # a bench/recipes.py folder
+
+
+def main(args: Args) -> dict:
+    out = Path(args.out)
+    record = out / RECORD
+    if not record.is_file():
+        raise SystemExit(f"recipe_rounds.py: {out} holds no {RECORD}: not a bench/recipes.py folder")
+    kind = json.loads(record.read_text())
+    if kind["smoke"] or kind.get("seed_offset", 0):
+        raise SystemExit(f"recipe_rounds.py: {out} was run with --smoke or a seed offset; only the recorded recipe "
+                         "flies the recorded rounds")
+    recorded = recorded_rounds()
+    stages = {s.name: compare(flown_rounds(out, s.name), recorded[s.name]) for s in STAGES
+              if flown_rounds(out, s.name)}
+    return {"bench": "recipe_rounds", "out": str(out), "finished": list(kind["stages"]), "stages": stages,
+            "shipped": {name: {k: v for k, v in e.items() if k in ("shipped", "max_abs_weight_difference")}
+                        for name, e in kind["stages"].items() if "shipped" in e}}
+
+
+if __name__ == "__main__":
+    emit(main(tyro.cli(Args)))
