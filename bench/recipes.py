@@ -233,6 +233,21 @@ def main(args: Args) -> Path:
     print(f"{args.policy}: {len(stages) - len(todo)} of {len(stages)} stages done; {len(todo)} to run"
           + ("" if args.smoke else f", about {hours:.1f} h on a 2-core CPU one at a time"), flush=True)
     running: dict[str, tuple[subprocess.Popen, float]] = {}
+    try:
+        run_all(folder, stages, todo, record, running, args)
+    except KeyboardInterrupt:  # Ctrl-C reaches the stages too: each stops at its own pace
+        for proc, _ in running.values():
+            proc.wait()
+        raise SystemExit(f"recipes.py: interrupted; the stages done are in {folder.out / RECORD}, and the same command "
+                         "goes on from them") from None
+    final = folder.out / stages[-1].name
+    print(f"{args.policy}: {final} (python evaluate.py {final})")
+    return final
+
+
+def run_all(folder: Folder, stages: list[Stage], todo: list[Stage], record: dict,
+            running: dict[str, tuple[subprocess.Popen, float]], args: Args) -> None:
+    """Runs the stages to do, up to args.jobs at once, each once the stages it starts from are recorded done."""
     failed: list[str] = []
     while (todo and not failed) or running:
         ready = [s for s in todo if reads(s) <= set(record["stages"])] if not failed else []
@@ -250,9 +265,6 @@ def main(args: Args) -> Path:
         print(f"{name}: done in {record['stages'][name]['wall_seconds'] / 60:.1f} min", flush=True)
     if failed:  # the stages running beside a failed one are let finish: nothing done is lost
         raise SystemExit(f"recipes.py: {'; '.join(failed)}. The same command goes on from it")
-    final = folder.out / stages[-1].name
-    print(f"{args.policy}: {final} (python evaluate.py {final})")
-    return final
 
 
 if __name__ == "__main__":

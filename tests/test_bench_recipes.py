@@ -135,3 +135,22 @@ def test_recipe_rounds_finds_the_rounds_that_differ_from_the_recorded_ones(tmp_p
     (tmp_path / RECORD).write_text(json.dumps({"smoke": True, "stages": {}}))
     with pytest.raises(SystemExit, match="--smoke or a seed offset"):
         recipe_rounds.main(recipe_rounds.Args(str(tmp_path)))
+
+
+def test_ctrl_c_stops_the_recipe_with_its_finished_stages_recorded(tmp_path):
+    """Ctrl-C reaches the driver and the stage it runs; the driver waits for the stage, then says how to go on."""
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "recipes"
+    proc = subprocess.Popen([sys.executable, str(ROOT / "bench" / "recipes.py"), "--smoke", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    deadline = time.time() + 180
+    while not (out / RECORD).is_file() and time.time() < deadline:  # the first stage done, the second started
+        time.sleep(0.2)
+    time.sleep(2)
+    os.killpg(proc.pid, signal.SIGINT)
+    text, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 1 and "interrupted; the stages done are in" in text
+    assert list(json.loads((out / RECORD).read_text())["stages"]) == ["ring_sizes30"]
