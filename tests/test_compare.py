@@ -223,3 +223,11 @@ def test_the_learning_curves_show_the_round_up_rate_beside_the_return(tmp_path):
     assert np.nanmax(rate) == 1.0 and np.nanmin(rate) == 0.0  # the moving mean of the 0/1 column
     assert compare_report.plot_curves(tmp_path / "curves.png", {"SAC": [tmp_path]}, 100_000, "t")
     assert (tmp_path / "curves.png").stat().st_size > 0
+
+
+def test_results_md_carries_the_developers_reading_that_a_regeneration_would_write():
+    """bench/compare.py rewrites RESULTS.md with results/reading.md as its developers' reading: the two must agree,
+    or the next regeneration puts an older reading back beside the new numbers."""
+    root = Path(__file__).resolve().parents[1]
+    shipped = (root / "RESULTS.md").read_text().split("## Reading (by the developers)\n")[1]
+    assert shipped.strip() == (root / "results" / "reading.md").read_text().strip()
