@@ -16,7 +16,7 @@ actions to the camera-only actor, each going on from the last. A policy is its l
 
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
 camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
-same --out reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log. `--jobs 2` runs two
+same --out (or named beside it) reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log. `--jobs 2` runs two
 stages at once where the chain allows (2.9 h of the 4 on 2 cores); `--seed-offset K` is another training seed.
 `--smoke` flies every stage one short round, to check a whole chain on a new install in minutes (its policy is
 untrained).
@@ -99,7 +99,8 @@ POLICIES = {"pixels_targets": "targets_cams", "pixels_sizes_fields": "fields_cam
 
 @dataclass
 class Args:
-    policy: tyro.conf.Positional[Literal[tuple(POLICIES)]] = "pixels_targets"  # the results/<policy>.pt to make
+    policies: tyro.conf.Positional[tuple[Literal[tuple(POLICIES)], ...]] = ("pixels_targets",)
+    """the results/<policy>.pt to make, one or several: their stages run once each"""
     out: str = "runs/recipes"  # the recipes' folder: a run directory per stage, logs/, recipe.json
     seed_offset: int = 0
     """added to every stage's seed: another training seed of the same recipe (0: the recorded one, whose last
@@ -119,10 +120,10 @@ class Args:
                 raise ValueError(f"{name}={value!r} is not allowed; it must be a whole number, {low} or more")
 
 
-def chain(policy: str) -> list[Stage]:
-    """The stages a policy needs, in the order they run: its last stage and every stage it starts from."""
+def chain(*policies: str) -> list[Stage]:
+    """The stages the policies need, in the order they run: their last stages and every stage those start from."""
     by_name = {s.name: s for s in STAGES}
-    needed, todo = set(), [POLICIES[policy]]
+    needed, todo = set(), [POLICIES[p] for p in policies]
     while todo:
         name = todo.pop()
         if name not in needed:
@@ -221,16 +222,17 @@ def against_shipped(run: Path, policy: str) -> dict:
 
 
 def main(args: Args) -> Path:
-    folder, stages = Folder(Path(args.out).resolve(), args.smoke, args.seed_offset), chain(args.policy)
+    folder, stages = Folder(Path(args.out).resolve(), args.smoke, args.seed_offset), chain(*args.policies)
+    finals = [folder.out / POLICIES[p] for p in args.policies]
     if args.dry_run:
         for stage in stages:
             print(" ".join(folder.command(stage)[1:]))
-        return folder.out / stages[-1].name
+        return finals[-1]
     folder.out.mkdir(parents=True, exist_ok=True)
     record = folder.load_record()
     todo = [s for s in stages if s.name not in record["stages"]]
     hours = sum(s.seconds for s in todo) / 3600
-    print(f"{args.policy}: {len(stages) - len(todo)} of {len(stages)} stages done; {len(todo)} to run"
+    print(f"{' '.join(args.policies)}: {len(stages) - len(todo)} of {len(stages)} stages done; {len(todo)} to run"
           + ("" if args.smoke else f", about {hours:.1f} h on a 2-core CPU one at a time"), flush=True)
     running: dict[str, tuple[subprocess.Popen, float]] = {}
     try:
@@ -240,9 +242,9 @@ def main(args: Args) -> Path:
             proc.wait()
         raise SystemExit(f"recipes.py: interrupted; the stages done are in {folder.out / RECORD}, and the same command "
                          "goes on from them") from None
-    final = folder.out / stages[-1].name
-    print(f"{args.policy}: {final} (python evaluate.py {final})")
-    return final
+    for policy, final in zip(args.policies, finals):
+        print(f"{policy}: {final} (python evaluate.py {final})")
+    return finals[-1]
 
 
 def run_all(folder: Folder, stages: list[Stage], todo: list[Stage], record: dict,

@@ -28,6 +28,13 @@ def test_each_policys_chain_starts_each_stage_only_from_stages_run_before_it(pol
     assert set().union(*(reads(s) for s in stages)) == set(names[:-1])
 
 
+def test_several_policies_run_the_stages_they_share_once():
+    both = chain("pixels_targets", "state_ring_targets_student")
+    assert [s.name for s in both] == [s.name for s in STAGES]  # between them, every stage
+    assert tyro.cli(Args, args=["pixels_targets", "state_ring_targets_student"]).policies == (
+        "pixels_targets", "state_ring_targets_student")
+
+
 def test_the_chains_are_the_recorded_ones():
     assert len(chain("pixels_targets")) == 12 and len(chain("state_ring_targets_student")) == 9
     assert [s.name for s in chain("pixels_sizes_fields")] == ["ring_sizes30", "ring_sizes_cams", "fields", "fields_cams"]
@@ -71,7 +78,7 @@ def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(
     del record["stages"]["targets_cams"]
     (out / RECORD).write_text(json.dumps(record))
     main(Args(out=str(out), smoke=True))
-    assert (main(Args("state_ring_targets_student", out=str(out), smoke=True)) / "policy.pt").is_file()
+    assert (main(Args(("state_ring_targets_student",), out=str(out), smoke=True)) / "policy.pt").is_file()
     runs = {s.name: (out / "logs" / f"{s.name}.log").read_text().count("\n$ ") + 1 for s in STAGES}
     assert runs == {s.name: 2 if s.name == "targets_cams" else 1 for s in STAGES}
     with pytest.raises(SystemExit, match="'smoke': True"):
