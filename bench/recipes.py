@@ -16,10 +16,10 @@ actions to the camera-only actor, each going on from the last. A policy is its l
 
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
 camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
-same --out (or named beside it) reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log. `--jobs 2` runs two
-stages at once where the chain allows (2.9 h of the 4 on 2 cores); `--seed-offset K` is another training seed.
-`--smoke` flies every stage one short round, to check a whole chain on a new install in minutes (its policy is
-untrained).
+same --out (or named beside it) reuses the stages they share. Each stage's output goes to <out>/logs/<stage>.log.
+`--jobs 2` runs two stages at once where the chain allows (2.9 h of the 4 on 2 cores); `--seed-offset K` is another
+training seed. `--smoke` flies every stage one short round, to check a whole chain on a new install in minutes (its
+policy is untrained).
 """
 
 from __future__ import annotations
