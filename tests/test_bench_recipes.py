@@ -151,8 +151,10 @@ def test_ctrl_c_stops_the_recipe_with_its_finished_stages_recorded(tmp_path):
     import time
 
     out = tmp_path / "recipes"
+    # As from a terminal: a runner started in the background would hand SIGINT on ignored, to every stage too.
     proc = subprocess.Popen([sys.executable, str(ROOT / "bench" / "recipes.py"), "--smoke", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 180
     while not (out / RECORD).is_file() and time.time() < deadline:  # the first stage done, the second started
         time.sleep(0.2)
