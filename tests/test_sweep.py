@@ -76,7 +76,7 @@ def test_a_stopped_sweep_checkpoints_every_running_run_before_it_exits(tmp_path)
         time.sleep(2)  # flying on towards the next one, at 2,000 env steps
         signalled = time.time()
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=300)  # Ray's stop has taken over 120 s beside a training on the same cores
     finally:
         kill_tree(proc)
     assert proc.returncode != 0 and "stopped; the same command resumes" in err, err[-3000:]
