@@ -84,8 +84,8 @@ def main(args: Args) -> dict:
         raise SystemExit(f"recipe_rounds.py: {out} was run with --smoke or a seed offset; only the recorded recipe "
                          "flies the recorded rounds")
     recorded = recorded_rounds()
-    stages = {s.name: compare(flown_rounds(out, s.name), recorded[s.name]) for s in STAGES
-              if flown_rounds(out, s.name)}
+    flown = {s.name: flown_rounds(out, s.name) for s in STAGES}
+    stages = {name: compare(rows, recorded[name]) for name, rows in flown.items() if rows}
     return {"bench": "recipe_rounds", "out": str(out), "finished": list(kind["stages"]), "stages": stages,
             "shipped": {name: {k: v for k, v in e.items() if k in ("shipped", "max_abs_weight_difference")}
                         for name, e in kind["stages"].items() if "shipped" in e}}

@@ -39,6 +39,7 @@ import tyro
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from swarm_mj.config import check_non_negative_int, check_positive  # noqa: E402
 from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 
 RING = "ring_radius=1.85,v_cap=1.95,drone_range=2.1,chord_range=0.92"  # the scripted ring for 3-8 drones
@@ -114,10 +115,8 @@ class Args:
     dry_run: bool = False  # print the stages' commands and stop
 
     def __post_init__(self) -> None:
-        for name, low in (("jobs", 1), ("seed_offset", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{name}={value!r} is not allowed; it must be a whole number, {low} or more")
+        check_positive("jobs", self.jobs, integer=True)
+        check_non_negative_int("seed_offset", self.seed_offset)
 
 
 def chain(*policies: str) -> list[Stage]:
@@ -198,9 +197,12 @@ class Folder:
         atomic_write_text(self.out / RECORD, json.dumps(record, indent=2))
 
 
-def first_to_end(running: dict[str, tuple[subprocess.Popen, float]]) -> str:
+Running = dict[str, tuple[Stage, subprocess.Popen, float]]  # by name: the stage, its process, when it started
+
+
+def first_to_end(running: Running) -> str:
     while True:
-        for name, (proc, _) in running.items():
+        for name, (_, proc, _) in running.items():
             if proc.poll() is not None:
                 return name
         time.sleep(1.0)
@@ -234,11 +236,11 @@ def main(args: Args) -> Path:
     hours = sum(s.seconds for s in todo) / 3600
     print(f"{' '.join(args.policies)}: {len(stages) - len(todo)} of {len(stages)} stages done; {len(todo)} to run"
           + ("" if args.smoke else f", about {hours:.1f} h on a 2-core CPU one at a time"), flush=True)
-    running: dict[str, tuple[subprocess.Popen, float]] = {}
+    running: Running = {}
     try:
-        run_all(folder, stages, todo, record, running, args)
+        run_all(folder, todo, record, running, args)
     except KeyboardInterrupt:  # Ctrl-C reaches the stages too: each stops at its own pace
-        for proc, _ in running.values():
+        for _, proc, _ in running.values():
             proc.wait()
         raise SystemExit(f"recipes.py: interrupted; the stages done are in {folder.out / RECORD}, and the same command "
                          "goes on from them") from None
@@ -247,23 +249,22 @@ def main(args: Args) -> Path:
     return finals[-1]
 
 
-def run_all(folder: Folder, stages: list[Stage], todo: list[Stage], record: dict,
-            running: dict[str, tuple[subprocess.Popen, float]], args: Args) -> None:
+def run_all(folder: Folder, todo: list[Stage], record: dict, running: Running, args: Args) -> None:
     """Runs the stages to do, up to args.jobs at once, each once the stages it starts from are recorded done."""
     failed: list[str] = []
     while (todo and not failed) or running:
         ready = [s for s in todo if reads(s) <= set(record["stages"])] if not failed else []
         for stage in ready[:args.jobs - len(running)]:
             todo.remove(stage)
-            running[stage.name] = folder.start(stage), time.time()
+            running[stage.name] = stage, folder.start(stage), time.time()
             print(f"{stage.name}: {stage.tool} {1 if args.smoke else stage.rounds} rounds started"
                   + ("" if args.smoke else f" (recorded {stage.seconds / 60:.0f} min)"), flush=True)
         name = first_to_end(running)
-        proc, start = running.pop(name)
+        stage, proc, start = running.pop(name)
         if proc.returncode != 0:
             failed.append(f"stage {name} exited {proc.returncode}; see {folder.out / 'logs' / (name + '.log')}")
             continue
-        folder.finish(next(s for s in stages if s.name == name), time.time() - start, record)
+        folder.finish(stage, time.time() - start, record)
         print(f"{name}: done in {record['stages'][name]['wall_seconds'] / 60:.1f} min", flush=True)
     if failed:  # the stages running beside a failed one are let finish: nothing done is lost
         raise SystemExit(f"recipes.py: {'; '.join(failed)}. The same command goes on from it")

@@ -57,13 +57,8 @@ def test_each_stage_command_is_one_its_tool_accepts(tmp_path, smoke):
             assert cfg.dagger.rounds == (1 if smoke else stage.rounds) and cfg.resume
             assert cfg.out_dir() == tmp_path / stage.name
             assert cfg.dagger.num_worlds == (2 if smoke else 8)
-    assert last_seed(tmp_path, smoke) == 9
     last = tyro.cli(DistillConfig, args=Folder(tmp_path, smoke).command(chain("pixels_targets")[-1])[2:])
-    assert last.keep_decisions and last.teacher == str(tmp_path / "evasive3")
-
-
-def last_seed(out, smoke) -> int:
-    return tyro.cli(DistillConfig, args=Folder(out, smoke).command(chain("pixels_targets")[-1])[2:]).seed
+    assert last.keep_decisions and last.teacher == str(tmp_path / "evasive3") and last.seed == 9
 
 
 def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(tmp_path):
