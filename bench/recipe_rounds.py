@@ -1,8 +1,11 @@
 """Did a recipe fly the recorded rounds? Each stage of a `bench/recipes.py` folder, round by round, against the round
 tables of the runs that made the shipped policies (bench/results/apf_student_*_epyc.json): every field but the wall
 time, compared exactly. Prints JSON: per stage the rounds compared and the first differences (none: the same run).
+A folder run with `--seed-offset K` is another training seed: its rounds cannot be the recorded ones, so each stage's
+flown success and crashes are set beside the recorded seed's, round by round and over the stage's last rounds.
 
     python bench/recipe_rounds.py runs/recipes
+    python bench/recipe_rounds.py runs/recipes_seed1
 """
 
 from __future__ import annotations
@@ -69,6 +72,25 @@ def compare(flown: list[dict], recorded: list[dict]) -> dict:
             "differences": differences[:10]}
 
 
+LAST = 3  # the rounds a stage's outcome is read over: a round's success swings by several points
+
+
+def beside(flown: list[dict], recorded: list[dict]) -> dict:
+    """Another seed's rounds beside the recorded seed's: success and crashes per round, and over the last rounds."""
+    def column(rows: list[dict], key: str) -> list[float]:
+        return [round(float(r[key]), 4) for r in rows]
+
+    def last(rows: list[dict], key: str) -> float | None:
+        return round(sum(float(r[key]) for r in rows[-LAST:]) / LAST, 4) if len(rows) >= LAST else None
+
+    done = len(flown) >= len(recorded)
+    return {"rounds_flown": len(flown), "rounds_recorded": len(recorded),
+            **{f"{key}_{who}": column(rows, key) for key in ("success", "crashes")
+               for who, rows in (("flown", flown), ("recorded", recorded))},
+            **{f"last_{LAST}_{key}_{who}": last(rows, key) if done else None for key in ("success", "crashes")
+               for who, rows in (("flown", flown), ("recorded", recorded))}}
+
+
 @dataclass
 class Args:
     out: tyro.conf.Positional[str]  # a bench/recipes.py folder
@@ -80,13 +102,16 @@ def main(args: Args) -> dict:
     if not record.is_file():
         raise SystemExit(f"recipe_rounds.py: {out} holds no {RECORD}: not a bench/recipes.py folder")
     kind = json.loads(record.read_text())
-    if kind["smoke"] or kind.get("seed_offset", 0):
-        raise SystemExit(f"recipe_rounds.py: {out} was run with --smoke or a seed offset; only the recorded recipe "
-                         "flies the recorded rounds")
+    if kind["smoke"]:
+        raise SystemExit(f"recipe_rounds.py: {out} was run with --smoke; its rounds are one short flight each, "
+                         "with nothing recorded to compare them to")
+    offset = kind.get("seed_offset", 0)
     recorded = recorded_rounds()
     flown = {s.name: flown_rounds(out, s.name) for s in STAGES}
-    stages = {name: compare(rows, recorded[name]) for name, rows in flown.items() if rows}
-    return {"bench": "recipe_rounds", "out": str(out), "finished": list(kind["stages"]), "stages": stages,
+    set_beside = beside if offset else compare
+    stages = {name: set_beside(rows, recorded[name]) for name, rows in flown.items() if rows}
+    return {"bench": "recipe_rounds", "out": str(out), "seed_offset": offset, "finished": list(kind["stages"]),
+            "stages": stages,
             "shipped": {name: {k: v for k, v in e.items() if k in ("shipped", "max_abs_weight_difference")}
                         for name, e in kind["stages"].items() if "shipped" in e}}
 

@@ -135,8 +135,28 @@ def test_recipe_rounds_finds_the_rounds_that_differ_from_the_recorded_ones(tmp_p
     assert (found["round"], found["field"]) == (1, "success")
     assert result["stages"]["evasive"]["rounds_compared"] == 2 and list(result["stages"]) == ["evasive"]
     (tmp_path / RECORD).write_text(json.dumps({"smoke": True, "stages": {}}))
-    with pytest.raises(SystemExit, match="--smoke or a seed offset"):
+    with pytest.raises(SystemExit, match="was run with --smoke"):
         recipe_rounds.main(recipe_rounds.Args(str(tmp_path)))
+
+
+def test_recipe_rounds_sets_another_seeds_rounds_beside_the_recorded_ones(tmp_path):
+    import recipe_rounds
+
+    recorded = recipe_rounds.recorded_rounds()["fields3"]
+    rows = [{**r, "success": 0.5, "crashes": 0.25} for r in recorded]
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "fields3.log").write_text("\n".join(json.dumps(r) for r in rows[:2]) + "\n")
+    (tmp_path / RECORD).write_text(json.dumps({"smoke": False, "seed_offset": 1, "stages": {}}))
+    partial = recipe_rounds.main(recipe_rounds.Args(str(tmp_path)))["stages"]["fields3"]
+    assert partial["rounds_flown"] == 2 and partial["success_flown"] == [0.5, 0.5]
+    assert partial["success_recorded"] == [round(r["success"], 4) for r in recorded]
+    assert partial["last_3_success_flown"] is None  # not read before the stage has flown all its rounds
+    (tmp_path / "logs" / "fields3.log").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    done = recipe_rounds.main(recipe_rounds.Args(str(tmp_path)))
+    stage = done["stages"]["fields3"]
+    assert done["seed_offset"] == 1 and "differences" not in stage
+    assert (stage["last_3_success_flown"], stage["last_3_crashes_flown"]) == (0.5, 0.25)
+    assert stage["last_3_success_recorded"] == round(sum(r["success"] for r in recorded[-3:]) / 3, 4)
 
 
 def test_ctrl_c_stops_the_recipe_with_its_finished_stages_recorded(tmp_path):
