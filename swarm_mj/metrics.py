@@ -192,14 +192,17 @@ def ring_window(step: int, hold_steps: int) -> slice:
     return slice(max(0, step - hold_steps + 1), step + 1)
 
 
-def ring_metrics(record: dict, step: int, hold_steps: int) -> tuple[float, float]:
-    """(mean largest bearing gap, mean of the per-step minimum inter-UAV distance) over the formed ring."""
+def ring_metrics(record: dict, step: int, hold_steps: int) -> tuple[float, float, float]:
+    """(mean largest bearing gap, mean of the per-step minimum inter-UAV distance, mean distance of the drones
+    from the target) over the formed ring. An even ring of N at that radius R is 2 R sin(180° / N) apart, so the
+    radius tells a spacing lost to a tight ring from one lost to drones bunched along it."""
     window = ring_window(step, hold_steps)
     pos, target = record["positions"][window], record["target"][window]
     gap = float(np.mean([max_bearing_gap_deg(p[:, :2], t[:2]) for p, t in zip(pos, target)]))
     flying = np.ones(pos.shape[:2], dtype=bool)  # a successful episode has no crash
     spacing = float(np.mean([min_inter_uav_distance(p[None], flying[:1]) for p in pos]))
-    return gap, spacing
+    radius = float(np.linalg.norm(pos[:, :, :2] - target[:, None, :2], axis=-1).mean())
+    return gap, spacing, radius
 
 
 def episode_metrics(record: dict) -> dict:
@@ -208,9 +211,9 @@ def episode_metrics(record: dict) -> dict:
     step = rounded_up_step(record["rounded_up"])
     kin = record.get("kinematics")
     hold = int(kin["hold_steps"]) if kin else 10
-    gap = spacing = ratio = math.nan
+    gap = spacing = radius = ratio = math.nan
     if step is not None:
-        gap, spacing = ring_metrics(record, step, hold)
+        gap, spacing, radius = ring_metrics(record, step, hold)
     bound = None
     if kin and kin.get("static") and "start_positions" in record:
         bound = kinematic_ring_bound(record["start_positions"], record["start_target"], v_max=kin["v_max"],
@@ -225,6 +228,7 @@ def episode_metrics(record: dict) -> dict:
         "mean_specific_thrust": mean_specific_thrust(record["specific_thrust"], active),
         "max_bearing_gap_deg": gap,
         "ring_inter_uav_distance": spacing,
+        "ring_radius": radius,
         "ring_bound_steps": bound,
         "efficiency_ratio": ratio,
         "collisions": collision_counts(record["crash_kind"]),
@@ -233,7 +237,7 @@ def episode_metrics(record: dict) -> dict:
 
 
 MEAN_STD_KEYS = ("efficiency_steps", "min_obstacle_clearance", "min_inter_uav_distance",
-                 "mean_specific_thrust", "max_bearing_gap_deg", "ring_inter_uav_distance", "ring_bound_steps",
+                 "mean_specific_thrust", "max_bearing_gap_deg", "ring_inter_uav_distance", "ring_radius", "ring_bound_steps",
                  "efficiency_ratio")
 
 

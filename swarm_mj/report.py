@@ -23,7 +23,7 @@ COLUMNS = [
     ("Consumption", "mean_specific_thrust", 2),
 ]
 EXTRA_COLUMNS = [("Max bearing gap (deg)", "max_bearing_gap_deg", 1), ("Ring spacing (m)", "ring_inter_uav_distance", 2),
-                 ("Ring bound (steps)", "ring_bound_steps", 0), ("Steps / bound", "efficiency_ratio", 2)]
+                 ("Ring radius (m)", "ring_radius", 2), ("Ring bound (steps)", "ring_bound_steps", 0), ("Steps / bound", "efficiency_ratio", 2)]
 
 
 def _clean(value):
@@ -98,7 +98,8 @@ def markdown_report(report: dict) -> str:
         "Consumption: mean specific thrust (m/s², hover = 9.81). Max bearing gap: largest angle between "
         "neighbouring drones seen from the target, averaged over the hold that ended in the round-up, the "
         "ring as formed (72° = perfect ring of 5); Ring spacing: the minimum inter-UAV distance over the "
-        "same steps (2.35 m on a perfect 2 m ring of 5). Ring bound: the fewest steps in which every drone, "
+        "same steps (2.35 m on a perfect 2 m ring of 5); Ring radius: the drones' mean distance from the target over "
+        "them (an even ring of N at radius R is 2 R sin(180°/N) apart). Ring bound: the fewest steps in which every drone, "
         "from rest at a_max then at v_max, could reach its own slot of a ring of N at 1.9 m (static target, "
         "every episode) plus the 10-step hold; Steps / bound is each round-up's efficiency against it. "
         "No crash: the share of episodes in which no drone crashed. "

@@ -173,6 +173,7 @@ def test_ring_metrics_read_the_hold_that_ended_in_the_round_up():
     m = M.episode_metrics(rec)
     assert m["max_bearing_gap_deg"] == pytest.approx(72.0)
     assert m["ring_inter_uav_distance"] == pytest.approx(2 * 2.0 * math.sin(math.pi / 5))  # 2.35 m
+    assert m["ring_radius"] == pytest.approx(2.0)  # the ring's, not the bunched steps' before it
     assert m["ring_bound_steps"] > 10 and m["efficiency_ratio"] == pytest.approx(T / m["ring_bound_steps"])
     moving = M.episode_metrics(rec | {"kinematics": rec["kinematics"] | {"static": False}})
     assert moving["ring_bound_steps"] is None and math.isnan(moving["efficiency_ratio"])
