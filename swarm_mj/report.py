@@ -23,7 +23,8 @@ COLUMNS = [
     ("Consumption", "mean_specific_thrust", 2),
 ]
 EXTRA_COLUMNS = [("Max bearing gap (deg)", "max_bearing_gap_deg", 1), ("Ring spacing (m)", "ring_inter_uav_distance", 2),
-                 ("Ring radius (m)", "ring_radius", 2), ("Ring bound (steps)", "ring_bound_steps", 0), ("Steps / bound", "efficiency_ratio", 2)]
+                 ("Ring radius (m)", "ring_radius", 2), ("Ring bound (steps)", "ring_bound_steps", 0),
+                 ("Steps / bound", "efficiency_ratio", 2)]
 
 
 def _clean(value):
