@@ -5,7 +5,7 @@ A folder run with `--seed-offset K` is another training seed: its rounds cannot 
 flown success and crashes are set beside the recorded seed's, round by round and over the stage's last rounds.
 
     python bench/recipe_rounds.py runs/recipes
-    python bench/recipe_rounds.py runs/recipes_seed1
+    python bench/recipe_rounds.py runs/recipes_s100
 """
 
 from __future__ import annotations
