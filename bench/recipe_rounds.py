@@ -80,10 +80,10 @@ def beside(flown: list[dict], recorded: list[dict]) -> dict:
     def column(rows: list[dict], key: str) -> list[float]:
         return [round(float(r[key]), 4) for r in rows]
 
-    def last(rows: list[dict], key: str) -> float | None:
-        return round(sum(float(r[key]) for r in rows[-LAST:]) / LAST, 4) if len(rows) >= LAST else None
+    def last(rows: list[dict], key: str) -> float:
+        return round(sum(float(r[key]) for r in rows[-LAST:]) / LAST, 4)
 
-    done = len(flown) >= len(recorded)
+    done = len(flown) >= len(recorded)  # every stage has more than LAST rounds
     return {"rounds_flown": len(flown), "rounds_recorded": len(recorded),
             **{f"{key}_{who}": column(rows, key) for key in ("success", "crashes")
                for who, rows in (("flown", flown), ("recorded", recorded))},
