@@ -79,6 +79,9 @@ class CompareConfig:
     ray_address: str | None = None  # a Ray cluster to run the training runs on ("auto": the one `ray start` made)
     learning_starts: int | None = None  # None: TrainConfig's 10,000 transitions
     checkpoint_every: int = 10_000
+    save_pool: bool = False
+    """checkpoint each run's experience pool too (train.py --save-pool; about 30 MB a state run at 150,000 env
+    steps): a comparison stopped and resumed then trains the same networks as one never stopped"""
     skip_train: bool = False
     # Overrides of the paper's hyperparameters, applied to every method alike (None: the paper's).
     gamma: float | None = None
@@ -215,7 +218,8 @@ def train_config(cfg: CompareConfig, m: Method, seed: int) -> TrainConfig:
     # Each flag goes to the sections that declare it: --gamma, --lr and --batch-size to SAC/DDPG and PPO alike.
     flat = dict(algo=m.algo, pool=m.pool, scenario=m.scenario, obs=m.obs, dynamics=cfg.dynamics,
                 total_steps=cfg.total_steps, seed=seed, max_steps=cfg.max_steps, num_envs=cfg.num_envs,
-                checkpoint_every=cfg.checkpoint_every, out=str(m.run_dir(Path(cfg.out), seed)), **extra)
+                checkpoint_every=cfg.checkpoint_every, save_pool=cfg.save_pool, out=str(m.run_dir(Path(cfg.out), seed)),
+                **extra)
     nested = nest_flat_config(flat, defaults={})
     if cfg.recipe:  # the recipe under the flags: --gamma, --lr and --batch-size still override it
         recipe = recipe_sections(m.algo)

@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from swarm_mj.training.checkpoint import (ActionHold, atomic_write, atomic_write_text, check_compatible, load_checkpoint,
                                           rng_state, save_checkpoint, set_rng_state)
+from swarm_mj.training import loop_state
 from swarm_mj.training.learners import build_learner
 # Re-exported: bench/time_to_success.py imports read_metrics from here.
 from swarm_mj.training.loop_parts import (INFO_KEYS, METRIC_FIELDS, Counters, EpisodeStats, Schedule, load_arrays,  # noqa: F401
@@ -94,20 +95,24 @@ def resumed_config(cfg: TrainConfig) -> TrainConfig:
     return TrainConfig.from_dict(saved)
 
 
-def restore(out: Path, cfg: TrainConfig, envs, learner, np_rng, device: torch.device) -> Counters:
-    """Networks, optimisers, update schedule, counters and RNG; the pool too if it was saved. A PPO
-    rollout is never saved: the resumed run collects a fresh one."""
+def restore(out: Path, cfg: TrainConfig, envs, learner, np_rng, device: torch.device) -> tuple[Counters, bool]:
+    """Networks, optimisers, update schedule, counters and RNG; the pool too if it was saved (and
+    whether it was)."""
     ckpt = load_checkpoint(out / "checkpoints" / "latest.pt", map_location=device)
     check_compatible(ckpt, envs.single_observation_space, envs.single_action_space, cfg.algo)
     learner.load_state_dict(ckpt["agent"])
     set_rng_state(ckpt["rng"], np_rng)
     pool_file = out / "checkpoints" / "pool.npz"
-    if cfg.save_pool and pool_file.is_file():
+    pool_restored = bool(cfg.save_pool and pool_file.is_file())
+    if pool_restored:
         learner.load_pool_state(load_arrays(pool_file))
-    return Counters.from_dict(ckpt["counters"])
+    return Counters.from_dict(ckpt["counters"]), pool_restored
 
 
-def save_all(out: Path, cfg: TrainConfig, envs, learner, counters: Counters, np_rng, rows: list[dict]) -> None:
+def save_all(out: Path, cfg: TrainConfig, envs, learner, counters: Counters, np_rng, rows: list[dict],
+             in_flight: dict | None = None) -> None:
+    """The checkpoint, the pool (--save-pool), the run's state between two steps (`in_flight`:
+    swarm_mj.training.loop_state), the metrics and the learning curve."""
     latest = out / "checkpoints" / "latest.pt"
     checkpoint(latest, cfg, envs, learner, counters, np_rng)
     if cfg.keep_checkpoints:
@@ -115,6 +120,7 @@ def save_all(out: Path, cfg: TrainConfig, envs, learner, counters: Counters, np_
     pool = learner.pool_state() if cfg.save_pool else None
     if pool is not None:
         save_arrays(out / "checkpoints" / "pool.npz", pool)
+    loop_state.save(out / "checkpoints" / loop_state.FILE, in_flight)
     write_metrics(out / "metrics.csv", rows)
     title = f"{cfg.algo.upper()}{' independent' if cfg.pool == 'independent' else ''} {cfg.obs} {cfg.env.scenario}"
     plot_learning_curve(out / "learning_curve.png", rows, title)
@@ -221,6 +227,20 @@ def prepare_run(cfg: TrainConfig) -> tuple[Path, np.random.Generator, torch.devi
     return out, seed_everything(cfg.seed), cfg.torch_device()
 
 
+def start_episodes(cfg: TrainConfig, out: Path, envs, learner, np_rng, env_steps: int, pool_restored: bool):
+    """(first observation, running episode sums): a resumed run goes on with the episodes in flight when
+    it stopped (swarm_mj.training.loop_state), a new one starts fresh episodes."""
+    if not loop_state.saves_episodes(envs):
+        print(f"note: {type(envs).__name__} cannot save its episodes in flight; a resumed run starts fresh ones")
+    saved = loop_state.load(out / "checkpoints" / loop_state.FILE, env_steps, envs) if cfg.resume else None
+    if saved is not None:
+        envs.reset(seed=0)  # the wrappers' first reset; every world is then overwritten
+        return loop_state.restore(saved, envs, learner, pool_restored)
+    learner.reseed(int(np_rng.integers(2**31)))
+    obs, _ = envs.reset(seed=[int(s) for s in np_rng.integers(0, 2**31, cfg.worlds)])
+    return obs, EpisodeStats(np.zeros(cfg.worlds), np.zeros(cfg.worlds, int))
+
+
 def run_loop(cfg: TrainConfig) -> Path:
     """The loop itself; with cfg.resume set it continues the run in that directory."""
     if cfg.workers:
@@ -230,46 +250,45 @@ def run_loop(cfg: TrainConfig) -> Path:
     out, np_rng, device = prepare_run(cfg)
     envs = make_envs(cfg)
     learner = build_learner(cfg, envs.single_observation_space, envs.single_action_space, device)
-    counters = restore(out, cfg, envs, learner, np_rng, device) if cfg.resume else Counters()
+    counters, pool_restored = restore(out, cfg, envs, learner, np_rng, device) if cfg.resume else (Counters(), False)
     rows = read_metrics(out / "metrics.csv", counters.episodes)
     writer = SummaryWriter(str(out / "tb"))
     k_envs = cfg.worlds
-    learner.reseed(int(np_rng.integers(2**31)))
-
-    obs, _ = envs.reset(seed=[int(s) for s in np_rng.integers(0, 2**31, k_envs)])
-    stats = EpisodeStats(np.zeros(k_envs), np.zeros(k_envs, int))
+    obs, stats = start_episodes(cfg, out, envs, learner, np_rng, counters.env_steps, pool_restored)
     bar = tqdm(total=cfg.total_steps, initial=counters.env_steps, unit="step", dynamic_ncols=True)
     schedule = Schedule(counters.env_steps, log=cfg.log_every, eval=cfg.eval_every, checkpoint=cfg.checkpoint_every)
     metrics: dict[str, float] = {}
     start, wall0 = time.time(), counters.wall_seconds
     try:
         while counters.env_steps < cfg.total_steps:
-            actions = learner.explore(obs)
-            next_obs, reward, terminated, truncated, infos = envs.step(actions)
-            counters.env_steps += k_envs
-            counters.wall_seconds = wall0 + time.time() - start
-            metrics = learner.observe(obs, actions, next_obs, terminated, truncated, infos) or metrics
-            finished = record_episodes(stats, reward, terminated, truncated, infos, counters)
-            obs = next_obs
+            with held_interrupts():  # a stop lands between two steps, never inside a write to the pool or an env
+                actions = learner.explore(obs)
+                next_obs, reward, terminated, truncated, infos = envs.step(actions)
+                counters.env_steps += k_envs
+                counters.wall_seconds = wall0 + time.time() - start
+                metrics = learner.observe(obs, actions, next_obs, terminated, truncated, infos) or metrics
+                finished = record_episodes(stats, reward, terminated, truncated, infos, counters)
+                obs = next_obs
 
-            if finished:
-                log_episodes(writer, bar, rows, finished, counters)
-                write_metrics(out / "metrics.csv", rows)
-            if metrics and schedule.due("log", counters.env_steps):
-                log_learner(writer, bar, metrics, counters.env_steps)
-            if schedule.due("eval", counters.env_steps):
-                for name, value in evaluate(cfg, learner, cfg.eval_episodes, cfg.seed + 10_000).items():
-                    writer.add_scalar(name, value, counters.env_steps)
-            if schedule.due("checkpoint", counters.env_steps):
-                with held_interrupts():
-                    save_all(out, cfg, envs, learner, counters, np_rng, rows)
-            bar.update(k_envs)
+                if finished:
+                    log_episodes(writer, bar, rows, finished, counters)
+                    write_metrics(out / "metrics.csv", rows)
+                if metrics and schedule.due("log", counters.env_steps):
+                    log_learner(writer, bar, metrics, counters.env_steps)
+                if schedule.due("eval", counters.env_steps):
+                    for name, value in evaluate(cfg, learner, cfg.eval_episodes, cfg.seed + 10_000).items():
+                        writer.add_scalar(name, value, counters.env_steps)
+                if schedule.due("checkpoint", counters.env_steps):
+                    save_all(out, cfg, envs, learner, counters, np_rng, rows,
+                             loop_state.capture(envs, learner, obs, stats, counters.env_steps))
+                bar.update(k_envs)
     except KeyboardInterrupt:
         bar.write("interrupted: saving a checkpoint")
     finally:
         bar.close()
     with held_interrupts(deliver=False):
-        save_all(out, cfg, envs, learner, counters, np_rng, rows)
+        save_all(out, cfg, envs, learner, counters, np_rng, rows,
+                 loop_state.capture(envs, learner, obs, stats, counters.env_steps))
     if counters.env_steps >= cfg.total_steps:
         checkpoint(out / "policy.pt", cfg, envs, learner, counters, np_rng)
     writer.close()

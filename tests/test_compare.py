@@ -66,6 +66,8 @@ def test_the_recipe_trains_each_method_with_the_state_presets_knobs_that_apply_t
     assert not paper.agent.mirror and paper.env.approach_range != recipe.env.approach_range
     overridden = compare.train_config(compare.CompareConfig(recipe=True, gamma=0.95), compare.Method("sac", "static"), 0)
     assert overridden.agent.gamma == 0.95 and overridden.agent.mirror  # a flag still wins over the recipe
+    assert not paper.save_pool  # a resumed run repeats an uninterrupted one only with its pool (test_exact_resume.py)
+    assert compare.train_config(compare.CompareConfig(save_pool=True), compare.Method("ppo", "static"), 0).save_pool
 
 
 def test_a_policy_file_is_evaluated_beside_the_runs_as_its_own_row(tmp_path):

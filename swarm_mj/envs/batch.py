@@ -24,6 +24,7 @@ KNOWN_TRAJECTORIES = ("line", "circle", "figure8")
 # m: absent drones and obstacles (EnvConfig.swarm_size_mix, obstacle_count_mix) stand this far out on
 # both axes, beyond every camera, and so read in `state` exactly as a missing one does (the far corner)
 PARKING = 1e3
+BATCH_ARRAYS = ("crashed", "crash_kind", "present", "slot_offset", "steps")  # get_state()'s per-world arrays
 
 
 def swarm_spaces(cfg: EnvConfig) -> tuple[spaces.Dict, spaces.Box]:
@@ -122,6 +123,34 @@ class RoundUpBatch:
         if self.config.trajectory == "random":
             return KNOWN_TRAJECTORIES[rng.integers(len(KNOWN_TRAJECTORIES))]
         return self.config.trajectory
+
+    # -- state ------------------------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """Copies of everything the next step reads: the simulator's state, each world's episode (its
+        step, crashes, drones flying, mission slots, target path, capture hold) and the last frames. A
+        batch of the same config and number of worlds given it by set_state() flies on exactly as this
+        one would."""
+        arrays = {name: getattr(self, name).copy() for name in BATCH_ARRAYS}
+        return {"sim": self.sim.get_state(), **arrays, "held": self.tracker.held.copy(),
+                "any_crash": self.tracker.any_crash.copy(), "scenario": list(self.scenario),
+                "trajectory": [None if t is None else t.args() for t in self.trajectory],
+                "frames": None if self.frames is None else tuple(f.copy() for f in self.frames)}
+
+    def set_state(self, state: dict) -> None:
+        if len(state["scenario"]) != self.num_worlds:
+            raise ValueError(f"a saved state of {len(state['scenario'])} worlds is not allowed here; this env has "
+                             f"{self.num_worlds}")
+        self.sim.set_state(state["sim"])
+        for name in BATCH_ARRAYS:
+            getattr(self, name)[:] = state[name]
+        self.tracker.held[:], self.tracker.any_crash[:] = state["held"], state["any_crash"]
+        self.scenario = list(state["scenario"])
+        self.trajectory = [None if args is None else target_motion.KnownTrajectory(*args, self.config)
+                           for args in state["trajectory"]]
+        self.trajectory_kind = [None if args is None else args[0] for args in state["trajectory"]]
+        if self.frames is not None:
+            for mine, saved in zip(self.frames, state["frames"]):
+                mine[:] = saved
 
     # -- step -------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray):

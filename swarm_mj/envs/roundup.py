@@ -113,6 +113,21 @@ class RoundUpEnv(gym.Env):
         obs, reward, terminated, truncated, info = self.batch.step(action[None])
         return first_world(obs), float(reward[0]), bool(terminated[0]), bool(truncated[0]), first_world(info)
 
+    # -- state --------------------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """Everything the next step and the next reset read (RoundUpBatch.get_state and this env's
+        generator), so that an env of the same keywords given it by set_state() flies on exactly as
+        this one would: how a training run stopped mid-episode goes on (swarm_mj.training.loop_state)."""
+        if self._np_random is None:
+            raise RuntimeError("get_state() before the first reset() is not allowed: there is no episode yet")
+        return {"batch": self.batch.get_state(), "np_random": self.np_random.bit_generator.state}
+
+    def set_state(self, state: dict) -> None:
+        self.batch.set_state(state["batch"])
+        rng = self._np_random or np.random.Generator(np.random.PCG64())  # gymnasium's seeding uses PCG64
+        rng.bit_generator.state = state["np_random"]
+        self._np_random = rng
+
     # -- rendering ----------------------------------------------------------------------------------
     def render(self):
         if self.render_mode != "rgb_array":

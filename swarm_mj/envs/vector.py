@@ -143,6 +143,25 @@ class RoundUpVectorEnv(gym.vector.VectorEnv):
         _write_rows(info, new_info, worlds)
         return obs, info
 
+    def get_state(self) -> dict:
+        """Every world's state (RoundUpBatch.get_state), generator and last observation, and which worlds
+        a NEXT_STEP autoreset restarts next: a vector env of the same keywords given it by set_state()
+        flies on exactly as this one would."""
+        if self._obs is None:
+            raise RuntimeError("get_state() before the first reset() is not allowed: there is no episode yet")
+        return {"batch": self.batch.get_state(), "rngs": [r.bit_generator.state for r in self._rngs],
+                "ended": self._ended.copy(), "obs": {k: v.copy() for k, v in self._obs.items()}}
+
+    def set_state(self, state: dict) -> None:
+        if len(state["rngs"]) != self.num_envs:
+            raise ValueError(f"a saved state of {len(state['rngs'])} worlds is not allowed here; this env has "
+                             f"{self.num_envs}")
+        self.batch.set_state(state["batch"])
+        for rng, saved in zip(self._rngs, state["rngs"]):
+            rng.bit_generator.state = saved
+        self._ended = np.array(state["ended"], bool)
+        self._obs = {k: np.array(v) for k, v in state["obs"].items()}
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None

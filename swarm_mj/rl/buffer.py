@@ -72,6 +72,17 @@ class _Pool:
         for s in np.asarray(streams).tolist():
             self.current.pop(s, None)
 
+    def stream_state(self) -> dict:
+        """Where each stream's episode stands in the pool, the write count and the sampling generator:
+        with the arrays (state_dict), what a resumed run needs to add and sample exactly as this pool would."""
+        return {"current": dict(self.current), "writes": self.writes, "rng": self.rng.bit_generator.state}
+
+    def load_stream_state(self, state: dict) -> None:
+        """After load_state_dict() of the same pool's arrays."""
+        self.current = {int(s): (int(row), int(stamp)) for s, (row, stamp) in state["current"].items()}
+        self.writes = int(state["writes"])
+        self.rng.bit_generator.state = state["rng"]
+
     def obs_bytes(self) -> int:
         return sum(int(np.prod(s)) * self.obs_dtypes[k].itemsize for k, s in self.obs_shapes.items())
 

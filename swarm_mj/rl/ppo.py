@@ -221,7 +221,7 @@ class PPOLearner:
     gymnasium vector env in SAME_STEP autoreset mode, as swarm_mj.train builds it (arrays (E, N, ...);
     an ended env's last obs and info arrive in info["final_obs"] / info["final_info"]). Streams are
     drones of envs, env-major (stream = e * N + i); a crashed drone is inactive until its env's
-    episode ends. A partly filled rollout is not checkpointed: a resumed run starts a fresh one.
+    episode ends. `in_flight()` is the partly filled rollout and who acts next, for a resumed run.
     """
 
     def __init__(self, agent: PPOAgent, num_envs: int = 1) -> None:
@@ -294,3 +294,11 @@ class PPOLearner:
 
     def load_state_dict(self, state: dict) -> None:
         self.agent.load_state_dict(state)
+
+    def in_flight(self) -> dict:
+        """Copies of the rollout's filled rows and of who acts next (between two steps nothing is pending)."""
+        return {"rollout": self.rollout.filled(), "active": self.active.copy()}
+
+    def load_in_flight(self, state: dict) -> None:
+        self.rollout.refill(state["rollout"])
+        self.active = np.array(state["active"], bool)

@@ -93,6 +93,26 @@ class Rollout:
         self.pos += 1
         return t
 
+    ROWS = ("pre_tanh", "logp", "value", "reward", "bootstrap", "terminated", "truncated", "valid")
+
+    def filled(self) -> dict:
+        """Copies of the rows written so far (every row is rewritten before the next update reads it)."""
+        n = self.pos
+        return {"obs": {k: v[:n].copy() for k, v in self.obs.items()}, **{k: getattr(self, k)[:n].copy() for k in self.ROWS}}
+
+    def refill(self, rows: dict) -> None:
+        """Write back what filled() returned, into a rollout of the same shapes."""
+        n = len(rows["valid"])
+        if n > self.steps or rows["valid"].shape[1:] != (self.streams,):
+            raise ValueError(f"a saved rollout of shape {rows['valid'].shape} is not allowed here; this rollout holds "
+                             f"({self.steps}, {self.streams})")
+        self.clear()
+        for k, v in rows["obs"].items():
+            self.obs[k][:n] = v
+        for k in self.ROWS:
+            getattr(self, k)[:n] = rows[k]
+        self.pos = n
+
     def num_transitions(self) -> int:
         return int(self.valid[: self.pos].sum())
 

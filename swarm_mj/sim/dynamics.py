@@ -41,6 +41,13 @@ class PointMass:
         self.yaw[w] = heading
         self._write(w, np.asarray(drone_xy, dtype=float))
 
+    def get_state(self) -> dict[str, np.ndarray]:
+        """What the next step reads beside MuJoCo's state: copies of every world's velocities and headings."""
+        return {"vel": self.vel.copy(), "yaw": self.yaw.copy()}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self.vel, self.yaw = np.array(state["vel"], dtype=float), np.array(state["yaw"], dtype=float)
+
     def _write(self, w: int, xy: np.ndarray) -> None:
         n = len(xy)
         pos = np.column_stack([xy, np.full(n, self.cfg.altitude)])
@@ -168,6 +175,19 @@ class Quadrotor:
         self.was_active[w] = True
         self._pins = None  # world w holds nobody any more
         mujoco.mj_forward(phys.model, phys.data)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """What the next step reads beside MuJoCo's state (copies): the controller's velocity reference and
+        outer-loop terms, and where each crashed drone is held."""
+        return {"v_ref": self.ctrl.v_ref.copy(), "terms": self.ctrl.terms.copy(), "hold_qpos": self.hold_qpos.copy(),
+                "was_active": self.was_active.copy()}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self.ctrl.v_ref[:] = state["v_ref"]
+        self.ctrl.terms[:] = state["terms"]  # in place: the inner loop reads views of its rows
+        self.hold_qpos[:] = state["hold_qpos"]
+        self.was_active[:] = state["was_active"]
+        self._pins = None  # rebuilt from hold_qpos on the next step
 
     def _freeze(self, active: np.ndarray) -> list[tuple]:
         """Crashed drones: snapshot where they stopped (once, at the crash), and make them weightless.

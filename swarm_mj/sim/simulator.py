@@ -15,6 +15,9 @@ from swarm_mj.sim.arena import build_model
 from swarm_mj.sim.dynamics import PointMass, Quadrotor
 from swarm_mj.sim.worlds import Worlds
 
+EXACT = mujoco.mjtState.mjSTATE_INTEGRATION  # all of a world's state that mj_step reads
+SIM_ARRAYS = ("specific_thrust", "contacts", "obstacle_xy", "target_xy", "target_velocity")
+
 
 class BatchSimulator:
     """B worlds, each with N drones, M cylinder obstacles and one mocap target marker.
@@ -55,6 +58,31 @@ class BatchSimulator:
     def step(self, accel, active) -> None:
         """Advance every world one control step with commanded horizontal acceleration accel (B,N,2) m/s^2."""
         self.specific_thrust, self.contacts = self.dynamics.step(accel, active)
+        self._read_state()
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Copies of everything the next step reads: each world's MuJoCo state for exact re-simulation
+        (mjSTATE_INTEGRATION: time, qpos, qvel, controls, applied forces, mocap poses, the solver's warm
+        start), the dynamics' own state, and the last step's thrust, contacts and target."""
+        physics = np.empty((self.num_worlds, mujoco.mj_stateSize(self.model, EXACT)))
+        for w, data in enumerate(self.worlds.datas):
+            mujoco.mj_getState(self.model, data, physics[w], EXACT)
+        return {"physics": physics, "dynamics": self.dynamics.get_state(),
+                **{name: getattr(self, name).copy() for name in SIM_ARRAYS}}
+
+    def set_state(self, state: dict) -> None:
+        """Put back what get_state() returned, from a simulator of the same config and number of worlds."""
+        physics = np.asarray(state["physics"], dtype=np.float64)
+        expected = (self.num_worlds, mujoco.mj_stateSize(self.model, EXACT))
+        if physics.shape != expected:
+            raise ValueError(f"a saved physics state of shape {physics.shape} is not allowed here; expected {expected} "
+                             "(worlds, state size): it was saved from another config or number of worlds")
+        for w, data in enumerate(self.worlds.datas):
+            mujoco.mj_setState(self.model, data, physics[w], EXACT)
+        self.dynamics.set_state(state["dynamics"])
+        for name in SIM_ARRAYS:
+            getattr(self, name)[:] = state[name]
+        self.worlds.pose()  # bodies and cameras where the restored qpos puts them
         self._read_state()
 
     def set_target(self, w: int, xy, velocity_xy=(0.0, 0.0)) -> None:

@@ -52,6 +52,11 @@ class KnownTrajectory:
         self._rot = np.array([[c, s], [-s, c]])
         self._start = np.asarray(start_xy, dtype=np.float64)
         self._kind, self._cfg = kind, cfg
+        self.axis_angle = float(axis_angle)
+
+    def args(self) -> tuple[str, np.ndarray, float]:
+        """(kind, start_xy, axis_angle): what builds this trajectory again, with the same cfg."""
+        return self._kind, self._start.copy(), self.axis_angle
 
     def state(self, step: int) -> tuple[np.ndarray, np.ndarray]:
         t = step * self._cfg.dt

@@ -54,11 +54,15 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def rng_state(np_rng: np.random.Generator) -> dict:
     version, mt, gauss = random.getstate()
     return {"torch": torch.get_rng_state(), "numpy": np_rng.bit_generator.state,
-            "python": {"version": version, "state": list(mt), "gauss": gauss}}
+            "python": {"version": version, "state": list(mt), "gauss": gauss},
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []}
 
 
 def set_rng_state(state: dict, np_rng: np.random.Generator) -> None:
     torch.set_rng_state(state["torch"])
+    cuda = state.get("cuda", [])  # a run saved on as many GPUs as this machine has
+    if cuda and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(cuda)
     np_rng.bit_generator.state = state["numpy"]
     py = state["python"]
     random.setstate((py["version"], tuple(py["state"]), py["gauss"]))

@@ -96,6 +96,18 @@ class DecisionWriter:
         self.held: np.ndarray | None = None  # (K, N, A) the actions being held
         self.start_obs: dict[str, np.ndarray] | None = None  # (K, N, ...) observations they were chosen on
 
+    def get_state(self) -> dict:
+        """Copies of the decisions in progress: what a run stopped between two env steps needs to go on."""
+        copy = {name: getattr(self, name).copy() for name in ("alive", "since", "reward_sum")}
+        held = None if self.held is None else self.held.copy()
+        start = None if self.start_obs is None else {k: v.copy() for k, v in self.start_obs.items()}
+        return copy | {"held": held, "start_obs": start}
+
+    def set_state(self, state: dict) -> None:
+        self.alive, self.since, self.reward_sum = (np.array(state[k]) for k in ("alive", "since", "reward_sum"))
+        self.held = None if state["held"] is None else np.array(state["held"], np.float32)
+        self.start_obs = None if state["start_obs"] is None else {k: np.array(v) for k, v in state["start_obs"].items()}
+
     def deciding(self) -> np.ndarray:
         """(K,) envs whose policy picks a fresh action this step."""
         return self.since == 0

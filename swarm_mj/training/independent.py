@@ -114,3 +114,10 @@ class IndependentLearners(RowRouter):
         for i, m in enumerate(self.members):
             prefix = f"drone{i}/"
             m.load_pool_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)})
+
+    def in_flight(self) -> list:
+        return [m.in_flight() for m in self.members]
+
+    def load_in_flight(self, state: list, pool_restored: bool) -> None:
+        for m, s in zip(self.members, state, strict=True):
+            m.load_in_flight(s, pool_restored)

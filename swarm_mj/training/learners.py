@@ -7,6 +7,8 @@ Every learner here answers the same calls, so swarm_mj.train has one loop for al
     learner.act(obs, eval_mode=True)                        # one env's obs (N, ...) -> (N, A), for evaluation
     learner.state_dict() / load_state_dict()                # the checkpoint's "agent" entry
     learner.pool_state() / load_pool_state()                # --save-pool (None: nothing worth saving)
+    learner.in_flight() / load_in_flight(state, pool_restored)  # between two env steps: held decisions,
+                                                            # a partial rollout, the generators
 
 `build_learner` is the one dispatch point on --algo and --pool.
 """
@@ -96,10 +98,23 @@ class OffPolicyLearner:
     def load_pool_state(self, data: dict[str, np.ndarray]) -> None:
         self.pool.load_state_dict(data)
 
+    def in_flight(self) -> dict:
+        return {"rng": self.rng.bit_generator.state, "writer": self.writer.get_state(), "pool": self.pool.stream_state()}
+
+    def load_in_flight(self, state: dict, pool_restored: bool) -> None:
+        """The decisions in progress and the generators. The pool's stream links only with the pool they
+        point into; without it, each stream's next transition starts its episode afresh in the new pool."""
+        self.rng.bit_generator.state = state["rng"]
+        self.writer.set_state(state["writer"])
+        if pool_restored:
+            self.pool.load_stream_state(state["pool"])
+        else:
+            self.pool.rng.bit_generator.state = state["pool"]["rng"]
+
 
 class PPOTrainLearner:
-    """PPOLearner behind the loop's interface. Its rollout is on-policy data, used once: it is never
-    saved, and a resumed run starts a fresh one (a partial rollout is dropped)."""
+    """PPOLearner behind the loop's interface. Its rollout is on-policy data, used once: a checkpoint
+    keeps the partial rollout with the run's other state in flight (swarm_mj.training.loop_state)."""
 
     def __init__(self, agent: PPOAgent, num_envs: int) -> None:
         self.agent = agent
@@ -133,6 +148,13 @@ class PPOTrainLearner:
 
     def load_pool_state(self, data: dict[str, np.ndarray]) -> None:
         del data
+
+    def in_flight(self) -> dict:
+        return self.learner.in_flight()
+
+    def load_in_flight(self, state: dict, pool_restored: bool) -> None:
+        del pool_restored  # PPO has no pool: its partial rollout is in the state itself
+        self.learner.load_in_flight(state)
 
 
 def build_one(cfg: TrainConfig, obs_space: gym.spaces.Dict, act_space: gym.spaces.Box, device: torch.device,

@@ -163,7 +163,9 @@ def run_loop_workers(cfg: TrainConfig) -> Path:
     try:
         spaces = fleet.spaces()
         learner = build_learner(cfg, *spaces, device)
-        counters = restore(out, cfg, spaces, learner, np_rng, device) if cfg.resume else Counters()
+        # The workers' episodes in flight are not saved: a resumed run starts fresh ones (and so does not
+        # repeat an uninterrupted one, as the in-process loop does; swarm_mj.training.loop_state).
+        counters = restore(out, cfg, spaces, learner, np_rng, device)[0] if cfg.resume else Counters()
         fleet.start([int(s) for s in np_rng.integers(0, 2**31, cfg.workers)])
         return _learn(cfg, out, fleet, spaces, learner, counters, np_rng)
     finally:
