@@ -93,6 +93,7 @@ CASES = {  # each stopped mid-episode and mid-decision (action_repeat 4), PPO mi
                                              learning_starts=60),
     "ppo": dict(algo="ppo", rollout_steps=50, total_steps=300),
     "ddpg, a pool per drone": dict(algo="ddpg", pool="independent"),
+    "sac, 2 env processes": dict(num_envs=2, total_steps=300),
 }
 
 
@@ -121,7 +122,8 @@ def episodes(run) -> list[str]:
 def test_a_run_stopped_and_resumed_trains_the_same_networks_as_one_never_stopped(tmp_path, case):
     config = lambda name, **kw: flat_config(**(BASE | CASES[case] | {"out": str(tmp_path / name)} | kw))  # noqa: E731
     whole = train(config("whole"))
-    stopped = train(config("stopped", total_steps=170 if CASES[case].get("num_worlds", 1) == 1 else 90))
+    envs = CASES[case].get("num_worlds", 1) * CASES[case].get("num_envs", 1)
+    stopped = train(config("stopped", total_steps=170 if envs == 1 else 90))
     assert (stopped / "checkpoints" / loop_state.FILE).is_file()
     train(config("stopped", resume=str(stopped)))
     assert largest_difference(whole, stopped) == 0.0

@@ -128,6 +128,16 @@ class RoundUpEnv(gym.Env):
         rng.bit_generator.state = state["np_random"]
         self._np_random = rng
 
+    @property
+    def episode_state(self) -> dict | None:
+        """get_state() as an attribute (None before the first reset), set_state() as its setter: what a
+        Gymnasium vector env's get_attr / set_attr reach, also in an AsyncVectorEnv's worker processes."""
+        return None if self._np_random is None else self.get_state()
+
+    @episode_state.setter
+    def episode_state(self, state: dict) -> None:
+        self.set_state(state)
+
     # -- rendering ----------------------------------------------------------------------------------
     def render(self):
         if self.render_mode != "rgb_array":

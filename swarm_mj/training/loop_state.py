@@ -9,8 +9,8 @@ back by `train.py --resume` when it belongs to that checkpoint. With the pool sa
 (`--save-pool`), a run stopped and resumed trains the same networks as one never stopped, weight for
 weight (tests/test_exact_resume.py).
 
-Envs that cannot say their state (an AsyncVectorEnv's subprocesses, another package's env) are
-reported and left out; the resumed run then starts fresh episodes, as a run on Ray workers does.
+Envs that cannot say their state (another package's env) are reported and left out; the resumed run
+then starts fresh episodes, as a run on Ray workers does.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from gymnasium.vector import SyncVectorEnv
 
 from swarm_mj.training.checkpoint import atomic_write
 from swarm_mj.training.loop_parts import EpisodeStats
@@ -27,29 +26,29 @@ from swarm_mj.training.loop_parts import EpisodeStats
 FILE = "loop_state.pt"
 
 
-def saves_episodes(envs) -> bool:
-    """Whether the vector env can say its state: a RoundUpVectorEnv (B worlds in this process), or a
-    SyncVectorEnv of envs that can."""
-    if hasattr(envs, "get_state"):
-        return True
-    return isinstance(envs, SyncVectorEnv) and all(hasattr(e.unwrapped, "get_state") for e in envs.envs)
-
-
 def env_state(envs) -> list | dict | None:
-    """The vector env's state, or None where it cannot say it."""
-    if not saves_episodes(envs):
+    """The vector env's state: a RoundUpVectorEnv's (B worlds in this process), or each env's
+    `episode_state` (RoundUpEnv) in a Gymnasium vector env (SyncVectorEnv, AsyncVectorEnv); None where the
+    envs cannot say theirs."""
+    if hasattr(envs, "get_state"):
+        return envs.get_state()
+    try:
+        return list(envs.get_attr("episode_state"))
+    except AttributeError:
         return None
-    return envs.get_state() if hasattr(envs, "get_state") else [e.unwrapped.get_state() for e in envs.envs]
+
+
+def saves_episodes(envs) -> bool:
+    return hasattr(envs, "get_state") or env_state(envs) is not None
 
 
 def set_env_state(envs, state: list | dict) -> None:
     if hasattr(envs, "set_state"):
         envs.set_state(state)
         return
-    if len(state) != len(envs.envs):
-        raise ValueError(f"a saved state of {len(state)} envs is not allowed here; this run has {len(envs.envs)}")
-    for env, saved in zip(envs.envs, state):
-        env.unwrapped.set_state(saved)
+    if len(state) != envs.num_envs:
+        raise ValueError(f"a saved state of {len(state)} envs is not allowed here; this run has {envs.num_envs}")
+    envs.set_attr("episode_state", list(state))
 
 
 def capture(envs, learner, obs: dict, stats: EpisodeStats, env_steps: int) -> dict | None:
