@@ -8,7 +8,6 @@ the env's own reward and info, and checkpoints are written periodically, on Ctrl
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import random
@@ -173,18 +172,23 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-@contextlib.contextmanager
-def held_interrupts(deliver: bool = True):
-    """Ctrl-C and SIGTERM wait until the block is done (a stop landing in a checkpoint's write, or in the
-    first save's import of matplotlib, would leave it half done), then stop the loop (`deliver`)."""
-    _Held.depth += 1
-    try:
-        yield
-    finally:
+class held_interrupts:  # noqa: N801  (used as a function: `with held_interrupts():`)
+    """Ctrl-C and SIGTERM wait until the block is done (a stop landing in a checkpoint's write, in the
+    first save's import of matplotlib or in an env step would leave it half done), then stop the loop
+    (`deliver`). A class, not a generator: the loop enters one every env step (1.6 us against 3.7 us).
+    """
+
+    def __init__(self, deliver: bool = True) -> None:
+        self.deliver = deliver
+
+    def __enter__(self) -> None:
+        _Held.depth += 1
+
+    def __exit__(self, *exc) -> None:
         _Held.depth -= 1
         if not _Held.depth and _Held.pending:
             _Held.pending = False
-            if deliver:
+            if self.deliver:
                 raise KeyboardInterrupt
 
 
