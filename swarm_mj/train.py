@@ -256,7 +256,8 @@ def run_loop(cfg: TrainConfig) -> Path:
     learner = build_learner(cfg, envs.single_observation_space, envs.single_action_space, device)
     counters, pool_restored = restore(out, cfg, envs, learner, np_rng, device) if cfg.resume else (Counters(), False)
     rows = read_metrics(out / "metrics.csv", counters.episodes)
-    writer = SummaryWriter(str(out / "tb"))
+    # A resumed run hides the events its stopped run logged after the checkpoint it goes on from.
+    writer = SummaryWriter(str(out / "tb"), purge_step=counters.env_steps if cfg.resume else None)
     k_envs = cfg.worlds
     obs, stats = start_episodes(cfg, out, envs, learner, np_rng, counters.env_steps, pool_restored)
     bar = tqdm(total=cfg.total_steps, initial=counters.env_steps, unit="step", dynamic_ncols=True)

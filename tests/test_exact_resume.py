@@ -177,3 +177,25 @@ def test_a_run_resumed_on_another_number_of_worlds_starts_fresh_episodes(tmp_pat
     train(config(num_worlds=3, total_steps=160, resume=str(stopped)))
     assert "holds 2 envs of RoundUpVectorEnv, this run has 3 of RoundUpVectorEnv" in capsys.readouterr().out
     assert load_checkpoint(stopped / "policy.pt")["counters"]["env_steps"] >= 160
+
+
+def test_tensorboard_shows_each_step_once_after_a_crash_and_a_resume(tmp_path, monkeypatch):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    real = loop.record_episodes
+
+    def die_mid_episode(stats, reward, terminated, truncated, infos, counters):
+        if counters.env_steps == 250:  # after the checkpoint at 200 and the episode that ended at 240
+            raise RuntimeError("the machine went away")  # no final checkpoint, as with kill -9 or an OOM kill
+        return real(stats, reward, terminated, truncated, infos, counters)
+
+    config = lambda **kw: flat_config(**(BASE | {"out": str(tmp_path / "run"), "checkpoint_every": 200} | kw))  # noqa: E731
+    monkeypatch.setattr(loop, "record_episodes", die_mid_episode)
+    with pytest.raises(RuntimeError, match="went away"):
+        train(config())
+    monkeypatch.setattr(loop, "record_episodes", real)
+    run = train(config(resume=str(tmp_path / "run")))
+    events = EventAccumulator(str(run / "tb"))
+    events.Reload()
+    steps = [e.step for e in events.Scalars("episode/team_return")]
+    assert steps == [60, 120, 180, 240, 300, 360]  # 240 once, though logged before the crash and again after

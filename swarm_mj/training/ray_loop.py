@@ -176,7 +176,7 @@ def run_loop_workers(cfg: TrainConfig) -> Path:
 
 def _learn(cfg: TrainConfig, out: Path, fleet: Fleet, spaces: Spaces, learner, counters: Counters, np_rng) -> Path:
     rows = read_metrics(out / "metrics.csv", counters.episodes)
-    writer = SummaryWriter(str(out / "tb"))
+    writer = SummaryWriter(str(out / "tb"), purge_step=counters.env_steps if cfg.resume else None)
     bar = tqdm(total=cfg.total_steps, initial=counters.env_steps, unit="step", dynamic_ncols=True)
     schedule = Schedule(counters.env_steps, log=cfg.log_every, eval=cfg.eval_every, checkpoint=cfg.checkpoint_every)
     metrics: dict[str, float] = {}
