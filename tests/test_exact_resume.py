@@ -179,7 +179,7 @@ def test_a_run_resumed_on_another_number_of_worlds_starts_fresh_episodes(tmp_pat
     assert load_checkpoint(stopped / "policy.pt")["counters"]["env_steps"] >= 160
 
 
-def test_tensorboard_shows_each_step_once_after_a_crash_and_a_resume(tmp_path, monkeypatch):
+def test_a_run_that_crashed_goes_on_from_its_last_checkpoint_and_tensorboard_shows_each_step_once(tmp_path, monkeypatch):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     real = loop.record_episodes
@@ -199,3 +199,5 @@ def test_tensorboard_shows_each_step_once_after_a_crash_and_a_resume(tmp_path, m
     events.Reload()
     steps = [e.step for e in events.Scalars("episode/team_return")]
     assert steps == [60, 120, 180, 240, 300, 360]  # 240 once, though logged before the crash and again after
+    whole = train(config(out=str(tmp_path / "whole")))  # and it went on from its last checkpoint exactly
+    assert largest_difference(whole, run) == 0.0 and episodes(whole) == episodes(run)
