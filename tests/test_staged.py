@@ -89,3 +89,44 @@ def test_a_teacher_stage_needs_pixels_and_sac():
         flat_config(obs="state").replace(dagger=DAGGER)
     with pytest.raises(ValueError, match="algo='ddpg'"):
         flat_config(algo="ddpg").replace(dagger=DAGGER)
+
+
+def actors_equal(a, b, name: str) -> bool:
+    import torch
+
+    x, y = (load_checkpoint(run / name)["agent"]["actor"] for run in (a, b))
+    return all(torch.equal(x[k], y[k]) for k in x)
+
+
+@pytest.mark.parametrize("stage", ["teacher", "dagger"])
+def test_a_staged_run_stopped_and_resumed_gives_the_policy_of_one_never_stopped(tmp_path, monkeypatch, stage):
+    import os
+    import signal
+
+    import swarm_mj.train as loop
+    import swarm_mj.training.distill as distill
+
+    whole = train(staged(tmp_path / "whole", DAGGER.env_steps))
+    record, collect, calls = loop.record_episodes, distill.collect, []
+
+    def terminate_mid_teacher(stats, reward, terminated, truncated, infos, counters):
+        if counters.env_steps == 57:  # mid-episode, after the teacher's first checkpoint and updates
+            os.kill(os.getpid(), signal.SIGTERM)
+        return record(stats, reward, terminated, truncated, infos, counters)
+
+    def terminate_in_the_second_round(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)  # lands in the round's flights
+        return collect(*args, **kwargs)
+
+    if stage == "teacher":
+        monkeypatch.setattr(loop, "record_episodes", terminate_mid_teacher)
+    else:
+        monkeypatch.setattr(distill, "collect", terminate_in_the_second_round)
+    stopped = train(staged(tmp_path / "stopped", DAGGER.env_steps))
+    assert not (stopped / "policy.pt").exists()
+    monkeypatch.setattr(loop, "record_episodes", record)
+    monkeypatch.setattr(distill, "collect", collect)
+    train(TrainConfig(resume=str(stopped), total_steps=DAGGER.env_steps))
+    assert actors_equal(whole, stopped, "teacher/policy.pt") and actors_equal(whole, stopped, "policy.pt")

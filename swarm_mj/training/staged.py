@@ -23,12 +23,14 @@ from swarm_mj.training.train_config import DaggerConfig, TrainConfig
 
 
 def teacher_config(cfg: TrainConfig, teacher_dir: Path) -> TrainConfig:
-    """The same run on the privileged state: same env otherwise, same learner, the teacher's budget."""
+    """The same run on the privileged state: same env otherwise, same learner, the teacher's budget. Its
+    pool is checkpointed (about 30 MB at the preset's 150,000 env steps), so that a teacher stopped and
+    resumed trains the teacher an uninterrupted run would (swarm_mj.training.loop_state)."""
     resume = str(teacher_dir) if (teacher_dir / "checkpoints" / "latest.pt").is_file() else None
     d = cfg.dagger
     return cfg.replace(env=cfg.env.replace(observation="state"), dagger=DaggerConfig(), total_steps=d.teacher_steps,
                        out=str(teacher_dir), resume=resume, torch_threads=d.teacher_threads, eval_every=0,
-                       keep_checkpoints=cfg.keep_checkpoints or d.pick_from > 1)  # the pick flies the kept ones
+                       save_pool=True, keep_checkpoints=cfg.keep_checkpoints or d.pick_from > 1)  # the pick flies the kept ones
 
 
 def rounds_done(out: Path) -> int:
