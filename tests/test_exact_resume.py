@@ -201,3 +201,17 @@ def test_a_run_that_crashed_goes_on_from_its_last_checkpoint_and_tensorboard_sho
     assert steps == [60, 120, 180, 240, 300, 360]  # 240 once, though logged before the crash and again after
     whole = train(config(out=str(tmp_path / "whole")))  # and it went on from its last checkpoint exactly
     assert largest_difference(whole, run) == 0.0 and episodes(whole) == episodes(run)
+
+
+def test_the_bench_stops_a_run_by_sigterm_resumes_it_and_finds_it_equal_to_one_never_stopped(tmp_path):
+    import json
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import exact_resume
+
+    small = BASE | {"total_steps": 600, "checkpoint_every": 200, "save_pool": False, "out": str(tmp_path / "x")}
+    (tmp_path / "config.json").write_text(json.dumps(flat_config(**small).to_dict()))
+    result = exact_resume.main(exact_resume.Args(str(tmp_path), stop_at=300, out=str(tmp_path / "out"), poll=0.1,
+                                                 reference=None))
+    assert 300 <= result["stopped_at_env_step"] < 600  # stopped where it was told, not at the end
+    assert result["largest_weight_difference"] == 0.0 and result["same_episodes"]
