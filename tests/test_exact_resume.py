@@ -215,3 +215,23 @@ def test_the_bench_stops_a_run_by_sigterm_resumes_it_and_finds_it_equal_to_one_n
                                                  reference=None))
     assert 300 <= result["stopped_at_env_step"] < 600  # stopped where it was told, not at the end
     assert result["largest_weight_difference"] == 0.0 and result["same_episodes"]
+
+
+def test_a_pettingzoo_env_given_another_ones_state_flies_on_exactly_as_it_would():
+    kw = dict(scenario="dynamic", observation="state", dynamics="quadrotor", max_steps=40)
+    first, second = swarm_mj.parallel_env(**kw), swarm_mj.parallel_env(**kw)
+    first.reset(seed=3, options=CLOSE)
+    second.reset(seed=99)
+    acts = actions(first.unwrapped.action_space.shape, 30)
+    by_agent = lambda env, a: {name: a[i] for i, name in enumerate(env.possible_agents) if name in env.agents}  # noqa: E731
+    for a in acts[:12]:
+        first.step(by_agent(first, a))
+    assert len(first.agents) < len(first.possible_agents), "a crashed drone should have left the agents"
+    second.set_state(first.get_state())
+    for a in acts[12:]:
+        if not first.agents:
+            break
+        want, got = first.step(by_agent(first, a)), second.step(by_agent(second, a))
+        assert want[1] == got[1] and want[2] == got[2] and first.agents == second.agents
+        for agent in want[0]:
+            assert np.array_equal(want[0][agent]["state"], got[0][agent]["state"])

@@ -69,6 +69,15 @@ class RoundUpParallelEnv(ParallelEnv):
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]
         return observations, rewards, terminations, truncations, infos
 
+    def get_state(self) -> dict:
+        """The joint env's state (RoundUpEnv.get_state) and which agents still fly."""
+        return {"env": self.env.get_state(), "agents": list(self.agents)}
+
+    def set_state(self, state: dict) -> None:
+        """Into a parallel env of the same keywords: it flies on exactly as the one it came from would."""
+        self.env.set_state(state["env"])
+        self.agents = list(state["agents"])
+
     def render(self):
         return self.env.render()
 
