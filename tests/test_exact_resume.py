@@ -119,13 +119,15 @@ def episodes(run) -> list[str]:
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_a_run_stopped_and_resumed_trains_the_same_networks_as_one_never_stopped(tmp_path, case):
+def test_a_run_stopped_and_resumed_trains_the_same_networks_as_one_never_stopped(tmp_path, case, capsys):
     config = lambda name, **kw: flat_config(**(BASE | CASES[case] | {"out": str(tmp_path / name)} | kw))  # noqa: E731
     whole = train(config("whole"))
     envs = CASES[case].get("num_worlds", 1) * CASES[case].get("num_envs", 1)
     stopped = train(config("stopped", total_steps=170 if envs == 1 else 90))
     assert (stopped / "checkpoints" / loop_state.FILE).is_file()
+    capsys.readouterr()
     train(config("stopped", resume=str(stopped)))
+    assert "episodes in flight at env step" in (said := capsys.readouterr().out) and "with the saved pool" in said
     assert largest_difference(whole, stopped) == 0.0
     assert episodes(whole) == episodes(stopped)
 
