@@ -127,7 +127,8 @@ def test_a_run_stopped_and_resumed_trains_the_same_networks_as_one_never_stopped
     assert (stopped / "checkpoints" / loop_state.FILE).is_file()
     capsys.readouterr()
     train(config("stopped", resume=str(stopped)))
-    assert "episodes in flight at env step" in (said := capsys.readouterr().out) and "with the saved pool" in said
+    said = capsys.readouterr().out
+    assert "episodes in flight at env step" in said and ("with the saved pool" in said) == (case != "ppo")
     assert largest_difference(whole, stopped) == 0.0
     assert episodes(whole) == episodes(stopped)
 
