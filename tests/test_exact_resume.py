@@ -9,11 +9,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from configs import flat_config
 
 import swarm_mj  # noqa: F401  (registers the env)
 import swarm_mj.train as loop
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from exact_resume import episodes, largest_difference  # noqa: E402  (policy.pt against policy.pt)
 from swarm_mj.training import loop_state
 from swarm_mj.training.checkpoint import load_checkpoint
 from swarm_mj.train import train
@@ -97,27 +99,6 @@ CASES = {  # each stopped mid-episode and mid-decision (action_repeat 4), PPO mi
 }
 
 
-def weights(run) -> dict[str, torch.Tensor]:
-    def walk(d, prefix=""):
-        for k, v in (d.items() if isinstance(d, dict) else enumerate(d)):
-            if isinstance(v, dict | list):
-                yield from walk(v, f"{prefix}{k}/")
-            elif isinstance(v, torch.Tensor) and v.dtype.is_floating_point:
-                yield f"{prefix}{k}", v
-    return dict(walk(load_checkpoint(run / "checkpoints" / "latest.pt")["agent"]))
-
-
-def largest_difference(a, b) -> float:
-    wa, wb = weights(a), weights(b)
-    assert wa.keys() == wb.keys()
-    return max(float((wa[k] - wb[k]).abs().max()) for k in wa)
-
-
-def episodes(run) -> list[str]:
-    """metrics.csv without its wall-time column."""
-    return [line.rsplit(",", 1)[0] for line in (run / "metrics.csv").read_text().splitlines()]
-
-
 @pytest.mark.parametrize("case", list(CASES))
 def test_a_run_stopped_and_resumed_trains_the_same_networks_as_one_never_stopped(tmp_path, case, capsys):
     config = lambda name, **kw: flat_config(**(BASE | CASES[case] | {"out": str(tmp_path / name)} | kw))  # noqa: E731
@@ -162,7 +143,6 @@ def test_a_sigterm_inside_a_step_stops_after_it_and_the_resumed_run_is_exact(tmp
 
 
 def test_the_cost_bench_sets_the_loop_state_beside_the_checkpoint_it_rides_with():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
     import loop_state_cost
 
     cases = loop_state_cost.main(loop_state_cost.Args(repeats=1, steps=5))["cases"]
@@ -209,7 +189,6 @@ def test_a_run_that_crashed_goes_on_from_its_last_checkpoint_and_tensorboard_sho
 def test_the_bench_stops_a_run_by_sigterm_resumes_it_and_finds_it_equal_to_one_never_stopped(tmp_path):
     import json
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
     import exact_resume
 
     small = BASE | {"total_steps": 600, "checkpoint_every": 200, "save_pool": False, "out": str(tmp_path / "x")}
