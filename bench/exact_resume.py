@@ -51,9 +51,9 @@ def config_of(path: str) -> dict:
 def start(cfg: TrainConfig, folder: Path) -> subprocess.Popen:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "run_config.json").write_text(json.dumps(cfg.to_dict()))
-    log = (folder / "train.log").open("a")
-    return subprocess.Popen([sys.executable, "-c", TRAIN, str(folder / "run_config.json")], stdout=log,
-                            stderr=subprocess.STDOUT)
+    with (folder / "train.log").open("a") as log:  # the child keeps its own copy of the file
+        return subprocess.Popen([sys.executable, "-c", TRAIN, str(folder / "run_config.json")], stdout=log,
+                                stderr=subprocess.STDOUT)
 
 
 def last_env_step(run: Path) -> int:

@@ -239,8 +239,11 @@ def start_episodes(cfg: TrainConfig, out: Path, envs, learner, np_rng, env_steps
     saved = loop_state.load(out / "checkpoints" / loop_state.FILE, env_steps, envs) if cfg.resume else None
     if saved is not None:
         envs.reset(seed=0)  # the wrappers' first reset; every world is then overwritten
-        pool = " with the saved pool" if pool_restored else "" if cfg.algo == "ppo" else \
-            " (the pool refills: --save-pool keeps it)"
+        pool = ""  # PPO has none
+        if pool_restored:
+            pool = " with the saved pool"
+        elif cfg.algo != "ppo":
+            pool = " (the pool refills: --save-pool keeps it)"
         print(f"resume: the episodes in flight at env step {env_steps:,} go on{pool}")
         return loop_state.restore(saved, envs, learner, pool_restored)
     learner.reseed(int(np_rng.integers(2**31)))

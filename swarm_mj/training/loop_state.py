@@ -76,13 +76,14 @@ def load(path: Path, env_steps: int, envs) -> dict | None:
         return None
     state = _arrays(torch.load(path, map_location="cpu", weights_only=True))
     saved_by, here = (state["vector_env"], state["worlds"]), (type(envs).__name__, int(envs.num_envs))
-    why = (f"is from env step {state['env_steps']:,}, the checkpoint from {env_steps:,}"
-           if state["env_steps"] != env_steps else
-           f"holds {saved_by[1]} envs of {saved_by[0]}, this run has {here[1]} of {here[0]}" if saved_by != here else None)
-    if why:
-        print(f"resume: {FILE} {why}; the envs start fresh episodes")
-        return None
-    return state
+    if state["env_steps"] != env_steps:
+        why = f"is from env step {state['env_steps']:,}, the checkpoint from {env_steps:,}"
+    elif saved_by != here:
+        why = f"holds {saved_by[1]} envs of {saved_by[0]}, this run has {here[1]} of {here[0]}"
+    else:
+        return state
+    print(f"resume: {FILE} {why}; the envs start fresh episodes")
+    return None
 
 
 def restore(state: dict, envs, learner, pool_restored: bool) -> tuple[dict, EpisodeStats]:
