@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController, assign_slots  # noqa: E402
+from swarm_mj.depth_map import DepthMap  # noqa: E402
 from swarm_mj.metrics import aggregate, episode_metrics  # noqa: E402
 from swarm_mj.task.mission import soonest_ring  # noqa: E402
 from swarm_mj.task.paths import GrownObstacles, outside  # noqa: E402
@@ -44,6 +45,9 @@ BAR_KEYS = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio",
 # How a plan picks the ring's rotation and who takes which slot: the soonest latest arrival (then the least total,
 # among those), or the least total clear path.
 ASSIGN = ("latest", "total")
+# What a plan goes round: the layout's obstacles (privileged) or the map the drones' depth cameras build.
+OBSTACLE_MAPS = ("layout", "depth")
+REMAP = 0.05  # m an obstacle's estimate moves before a MappedPlanner plans round the new map
 
 
 @dataclass(frozen=True)
@@ -81,10 +85,14 @@ class Planner(APFController):
         self.paths = self.slots = self.held = self.offsets = None
         self.age = 0
 
+    def obstacle_centres(self) -> np.ndarray:
+        """(M, 2) the obstacles planned round: the layout's (MappedPlanner: what the depth cameras have shown)."""
+        return np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
+
     def grown_obstacles(self, indices: tuple[int, ...] | None = None) -> GrownObstacles:
         """The obstacles (all, or those at `indices`) grown by the clearance: built once per layout and set (the
         cylinders stand still)."""
-        cfg, centres = self.env.config, np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
+        cfg, centres = self.env.config, self.obstacle_centres()
         if self.layout is None or not np.array_equal(self.layout, centres):
             self.layout, self.grown = centres, {}
         if indices not in self.grown:
@@ -97,7 +105,7 @@ class Planner(APFController):
         (what its observation lists), so that its label depends on what it knows."""
         if not self.nearest:
             return [self.grown_obstacles()] * len(pos)
-        centres = np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
+        centres = self.obstacle_centres()
         near = np.argsort(np.linalg.norm(pos[:, None] - centres[None], axis=-1), axis=1)[:, :self.nearest]
         return [self.grown_obstacles(tuple(sorted(int(j) for j in row))) for row in near]
 
@@ -195,14 +203,59 @@ class Planner(APFController):
         return self.held
 
 
+class MappedPlanner(Planner):
+    """The planner round the obstacles the swarm's depth cameras have shown so far (swarm_mj.depth_map), not the
+    layout: it flies the `pixels` preset's camera ring and maps each fresh frame from the drone's pose."""
+
+    algo = "planner_mapped"
+
+    def __init__(self, env, gains: PlannerGains = PlannerGains(), **options) -> None:
+        super().__init__(env, gains, **options)
+        self.map, self.frame, self.planned = DepthMap(env.config), None, None
+
+    def reset(self) -> None:
+        super().reset()
+        self.map.reset()
+        self.frame = self.planned = None
+
+    def obstacle_centres(self) -> np.ndarray:
+        """The map as last planned round, until an obstacle is added or an estimate has moved REMAP metres: a
+        new set of grown obstacles costs about 0.6 s, and the estimates settle within centimetres."""
+        mapped = self.map.centres
+        if self.planned is None or len(mapped) != len(self.planned) or \
+                np.abs(mapped - self.planned).max(initial=0.0) > REMAP:
+            self.planned = mapped
+        return self.planned
+
+    def act(self, obs=None, eval_mode: bool = True) -> np.ndarray:
+        depth = np.asarray(obs["depth"])
+        if self.frame is None or not np.array_equal(depth, self.frame):  # a fresh frame, drawn from this pose
+            self.frame = depth.copy()
+            self.map.update(depth, np.asarray(self.env.sim.positions)[:, :2], np.asarray(self.env.sim.yaw))
+        return super().act(obs, eval_mode)
+
+
+def camera_env(scenario: str, mission_slots: bool = False) -> dict:
+    """The env kwargs of the `pixels` preset's camera ring, issue 17's 16-21 m starts."""
+    from swarm_mj.training.presets import pixels
+
+    cfg = dataclasses.replace(pixels().env, approach_range=(16.0, 21.0), scenario=scenario,
+                              mission_slots=mission_slots)
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+
+
 def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", controller=None,
         mission_slots: bool = False, **options) -> dict:
     """Aggregate metrics of `controller` (a Planner subclass; the Planner unless given), built with `options`
-    (replan_every, rotations, ...), over the episodes; with `mission_slots`, to the env's mission order's slots."""
+    (replan_every, rotations, ...), over the episodes; with `mission_slots`, to the env's mission order's slots.
+    A MappedPlanner flies the camera ring's env."""
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
-    env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario,
-                    "mission_slots": mission_slots})
+    if controller is MappedPlanner:
+        env = make_env(camera_env(scenario, mission_slots))
+    else:
+        env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario,
+                        "mission_slots": mission_slots})
     planner = (controller or Planner)(env.unwrapped, gains, **options)
     try:
         per_episode = [{"seed": s, **episode_metrics(run_episode(env, planner, EpisodeSpec(s, None)))}
@@ -233,6 +286,8 @@ def main(argv=None) -> dict:
                    "with the target) and plans the paths alone afresh")
     p.add_argument("--mission-slots", action="store_true", help="fly to the slots the env's mission order gives "
                    "(EnvConfig.mission_slots: the soonest ring along paths clear of the obstacles), the paths planned anew")
+    p.add_argument("--obstacle-map", default="layout", choices=OBSTACLE_MAPS, help="what the paths go round: the "
+                   "layout's obstacles, or those the drones' depth cameras have shown so far (the camera ring's env)")
     p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
@@ -241,12 +296,13 @@ def main(argv=None) -> dict:
     gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), **named)
     options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold", "keep_slots",
                                              "mission_slots")}
-    result = fly(args.episodes, args.seed, gains, args.scenario, **options)
+    controller = MappedPlanner if args.obstacle_map == "depth" else Planner
+    result = fly(args.episodes, args.seed, gains, args.scenario, controller, **options)
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
            "assign": args.assign, "nearest": args.nearest, "hold": args.hold, "keep_slots": args.keep_slots,
-           "mission_slots": args.mission_slots,
+           "mission_slots": args.mission_slots, "obstacle_map": args.obstacle_map,
            "clearance": gains.clearance, "look": gains.look, **{k: result[k] for k in BAR_KEYS}}
     print(json.dumps(out, default=float, indent=1))
     return out

@@ -64,16 +64,13 @@ class DepthShield:
     @classmethod
     def for_env(cls, cfg: EnvConfig, margin: float, substep: float = ARENA_TIMESTEP,
                 obstacle_margin: float | None = None) -> DepthShield:
-        k = cfg.num_cameras
-        height, per_camera = cfg.depth_hw  # each camera's; the strip holds k of them side by side
-        tangent = math.tan(cfg.camera_half_width)
-        local = -np.arctan(((np.arange(per_camera) + 0.5) / (per_camera / 2) - 1.0) * tangent)  # left is +yaw
-        axes = np.radians([360.0 * ((k - 1) / 2 - c) / k for c in range(k)])  # strip order: +120, 0, -120 for 3
-        bearing = (axes[:, None] + local[None]).reshape(-1)
+        height = cfg.depth_hw[0]
+        axis, local = column_angles(cfg)
+        bearing = axis + local
         rise = (1.0 - (np.arange(height) + 0.5) / (height / 2)) * math.tan(math.radians(cfg.camera_fovy_deg) / 2)
         margin = check_margin(margin, GUARD)
         obstacle_margin = margin if obstacle_margin is None else check_margin(obstacle_margin, OBSTACLE_GUARD)
-        return cls(bearing, np.tile(np.cos(local), k), horizon_rows(cfg, height), cfg.depth_max, cfg.a_max,
+        return cls(bearing, np.cos(local), horizon_rows(cfg, height), cfg.depth_max, cfg.a_max,
                    cfg.v_max, cfg.drone_radius, cfg.render_every * cfg.dt, margin, cfg.dt, substep,
                    cfg.dynamics, rise, obstacle_margin)
 
@@ -81,6 +78,16 @@ class DepthShield:
     def wider_berth(self) -> bool:
         """Whether the obstacles get a margin of their own (then the pillars are looked for)."""
         return self.obstacle_margin != self.margin
+
+
+def column_angles(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per column of the depth strip (left first), its camera's axis from the heading and its centre ray's angle
+    from that axis, both (W,) radians, +yaw to the left."""
+    k, per_camera = cfg.num_cameras, cfg.depth_hw[1]  # the strip holds k cameras' images side by side
+    tangent = math.tan(cfg.camera_half_width)
+    local = -np.arctan(((np.arange(per_camera) + 0.5) / (per_camera / 2) - 1.0) * tangent)
+    axes = np.radians([360.0 * ((k - 1) / 2 - c) / k for c in range(k)])  # strip order: +120, 0, -120 for 3
+    return np.repeat(axes, per_camera), np.tile(local, k)
 
 
 def horizon_rows(cfg: EnvConfig, height: int) -> slice:

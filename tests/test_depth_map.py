@@ -1,0 +1,92 @@
+"""The obstacle map from the depth cameras (swarm_mj.depth_map): a circle fit finds a cylinder's centre from its
+visible arc, runs of pillar columns split at another surface and join across the strip's ends, a swarm flying in
+maps every obstacle of its layout within a few centimetres and nothing else, and the planner flying round that
+map (bench/planner_bars.py's MappedPlanner) plans round what it has seen, not the layout."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_mj.config import EnvConfig
+from swarm_mj.depth_map import BREAK, DepthMap, fit_circle, runs
+from swarm_mj.evaluate import make_env
+from swarm_mj.training.presets import RING
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from planner_bars import MappedPlanner, camera_env  # noqa: E402
+
+RING_ENV = {"observation": "pixels", "dynamics": "quadrotor", "visible_hulls": True, **RING}
+
+
+@pytest.mark.parametrize("half_arc_deg", [10.0, 40.0])
+def test_circle_fit_finds_the_centre_behind_the_visible_arc(half_arc_deg):
+    """Points on the near arc of a 1 m circle, seen from 6 m along -x, fit back to its centre; the middle point
+    pushed by the radius would miss by its depth error, which the fit removes."""
+    centre = np.array([6.0, 0.5])
+    angles = np.radians(180.0 + np.linspace(-half_arc_deg, half_arc_deg, 7))
+    points = centre + np.stack([np.cos(angles), np.sin(angles)], 1)
+    points[3] += [0.3, 0.0]  # the middle point read 0.3 m too deep
+    fitted = fit_circle(points, np.array([1.0, 0.0]), 1.0)
+    assert np.linalg.norm(fitted - centre) < (0.1 if half_arc_deg > 20 else 0.3)
+    assert np.linalg.norm(fitted - centre) < np.linalg.norm(points[3] + [1.0, 0.0] - centre)
+
+
+def test_runs_split_at_another_surface_and_join_across_the_strip_ends():
+    width = 12
+    tall = np.zeros(width, bool)
+    tall[[0, 1, 4, 5, 6, 11]] = True
+    points = np.zeros((width, 2))
+    points[6] = [BREAK + 0.1, 0.0]  # column 6 is a surface behind columns 4-5
+    assert runs(tall, points, per_camera=4) == [[11, 0, 1], [4, 5], [6]]
+    assert runs(tall, points, per_camera=width) == [[0, 1], [4, 5], [6], [11]]  # one camera: no wrap
+
+
+def test_a_swarm_flying_in_maps_each_obstacle_and_nothing_else():
+    """Five drones flown straight at the target for 120 steps, every fresh frame mapped from the true pose: four
+    obstacles mapped, each within 0.15 m of its centre."""
+    env = make_env({**RING_ENV, "approach_range": (16.0, 21.0)})
+    mapped = DepthMap(env.unwrapped.config)
+    try:
+        obs, _ = env.reset(seed=907700)
+        sim = env.unwrapped.sim
+        for t in range(120):
+            if t % RING["render_every"] == 0:
+                mapped.update(obs["depth"], sim.positions[:, :2], sim.yaw)
+            to_target = env.unwrapped.target_xy[:2] - sim.positions[:, :2]
+            action = 0.5 * to_target / np.linalg.norm(to_target, axis=1, keepdims=True)
+            obs, *_ = env.step(action.astype(np.float32))
+        layout = np.asarray(env.unwrapped.obstacle_xy).reshape(-1, 2)
+    finally:
+        env.close()
+    assert len(mapped.centres) == len(layout) == 4
+    errors = np.linalg.norm(mapped.centres[:, None] - layout[None], axis=-1).min(axis=1)
+    assert errors.max() < 0.15, errors
+
+
+def test_the_mapped_planner_plans_round_what_it_has_seen():
+    """Before any frame nothing is mapped; after its first act the planner's obstacles are the map's, never the
+    layout's arrays; and a reset forgets them."""
+    env = make_env(camera_env("static"))
+    planner = MappedPlanner(env.unwrapped, replan_every=4, rotations=12)
+    try:
+        obs, _ = env.reset(seed=907701)
+        planner.reset()
+        assert planner.obstacle_centres().shape == (0, 2)
+        for _ in range(40):
+            obs, *_ = env.step(planner.act(obs))
+        seen = planner.obstacle_centres()
+        layout = np.asarray(env.unwrapped.obstacle_xy).reshape(-1, 2)
+        assert 0 < len(seen) <= len(layout)
+        assert not np.array_equal(seen, layout[:len(seen)])  # estimates, not the layout's own numbers
+        assert np.linalg.norm(seen[:, None] - layout[None], axis=-1).min(axis=1).max() < 0.3
+        planner.reset()
+        assert planner.obstacle_centres().shape == (0, 2)
+    finally:
+        env.close()
+
+
+def test_a_depth_map_refuses_an_env_without_depth_cameras():
+    with pytest.raises(ValueError, match="observation='state'.*choose 'pixels'"):
+        DepthMap(EnvConfig(observation="state"))
