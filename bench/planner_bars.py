@@ -12,7 +12,14 @@ moving target's velocity fed forward; neighbours nearer than d_rep push it away,
 paths through one gap), but near the ring never outward, out of capture. The action tracks that velocity. The path
 keeps more than the bar because pursuit cuts the corners a little.
 
+With --obstacle-map depth the paths go round the obstacles that the drones' depth cameras have shown so far
+(swarm_mj.depth_map, on the `pixels` preset's camera ring) instead of the layout's; the drones' own positions, the
+target's and the swarm's are still read from the state. --obstacle-map seen is the reference for it: the layout's
+obstacles once within --seen-within metres of a drone, a perfect sensor of that range.
+
     python bench/planner_bars.py --episodes 100 --seed 901000 --replan-every 4 --rotations 12
+    MUJOCO_GL=egl python bench/planner_bars.py --episodes 100 --seed 206500 --replan-every 4 --rotations 12 \
+        --obstacle-map depth
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController, assign_slots  # noqa: E402
-from swarm_mj.depth_map import DepthMap  # noqa: E402
+from swarm_mj.depth_map import MIN_COLUMNS, DepthMap  # noqa: E402
 from swarm_mj.metrics import aggregate, episode_metrics  # noqa: E402
 from swarm_mj.task.mission import soonest_ring  # noqa: E402
 from swarm_mj.task.paths import GrownObstacles, outside  # noqa: E402
@@ -46,7 +53,7 @@ BAR_KEYS = ("success_rate", "crash_free_rate", "collisions", "efficiency_ratio",
 # among those), or the least total clear path.
 ASSIGN = ("latest", "total")
 # What a plan goes round: the layout's obstacles (privileged) or the map the drones' depth cameras build.
-OBSTACLE_MAPS = ("layout", "depth")
+OBSTACLE_MAPS = ("layout", "depth", "seen")
 REMAP = 0.05  # m an obstacle's estimate moves before a MappedPlanner plans round the new map
 
 
@@ -209,9 +216,9 @@ class MappedPlanner(Planner):
 
     algo = "planner_mapped"
 
-    def __init__(self, env, gains: PlannerGains = PlannerGains(), **options) -> None:
+    def __init__(self, env, gains: PlannerGains = PlannerGains(), min_columns: int = MIN_COLUMNS, **options) -> None:
         super().__init__(env, gains, **options)
-        self.map, self.frame, self.planned = DepthMap(env.config), None, None
+        self.map, self.frame, self.planned = DepthMap(env.config, min_columns), None, None
 
     def reset(self) -> None:
         super().reset()
@@ -235,24 +242,50 @@ class MappedPlanner(Planner):
         return super().act(obs, eval_mode)
 
 
-def camera_env(scenario: str, mission_slots: bool = False) -> dict:
-    """The env kwargs of the `pixels` preset's camera ring, issue 17's 16-21 m starts."""
+class SeenPlanner(Planner):
+    """The planner round the layout's obstacles that have come within `seen_within` metres (surface to drone
+    centre) of some drone so far: the map of a perfect sensor of that range, beside MappedPlanner's cameras."""
+
+    algo = "planner_seen"
+
+    def __init__(self, env, gains: PlannerGains = PlannerGains(), seen_within: float = 10.0, **options) -> None:
+        super().__init__(env, gains, **options)
+        self.seen_within, self.seen = float(seen_within), None
+
+    def reset(self) -> None:
+        super().reset()
+        self.seen = None
+
+    def obstacle_centres(self) -> np.ndarray:
+        layout = super().obstacle_centres()
+        drones = np.asarray(self.env.sim.positions)[:, :2]
+        near = (np.linalg.norm(layout[:, None] - drones[None], axis=-1) - self.env.config.obstacle_radius
+                < self.seen_within).any(axis=1)
+        self.seen = near if self.seen is None else self.seen | near
+        return layout[self.seen]
+
+
+def camera_env(scenario: str, mission_slots: bool = False, depth_max: float | None = None) -> dict:
+    """The env kwargs of the `pixels` preset's camera ring, issue 17's 16-21 m starts (`depth_max`: the depth
+    cameras' range, the preset's unless given)."""
     from swarm_mj.training.presets import pixels
 
     cfg = dataclasses.replace(pixels().env, approach_range=(16.0, 21.0), scenario=scenario,
                               mission_slots=mission_slots)
+    if depth_max is not None:
+        cfg = dataclasses.replace(cfg, depth_max=depth_max)
     return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
 
 
 def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static", controller=None,
-        mission_slots: bool = False, **options) -> dict:
+        mission_slots: bool = False, depth_max: float | None = None, **options) -> dict:
     """Aggregate metrics of `controller` (a Planner subclass; the Planner unless given), built with `options`
     (replan_every, rotations, ...), over the episodes; with `mission_slots`, to the env's mission order's slots.
-    A MappedPlanner flies the camera ring's env."""
+    A MappedPlanner flies the camera ring's env (its cameras' range `depth_max`, the preset's unless given)."""
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
     if controller is MappedPlanner:
-        env = make_env(camera_env(scenario, mission_slots))
+        env = make_env(camera_env(scenario, mission_slots, depth_max))
     else:
         env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario,
                         "mission_slots": mission_slots})
@@ -287,7 +320,13 @@ def main(argv=None) -> dict:
     p.add_argument("--mission-slots", action="store_true", help="fly to the slots the env's mission order gives "
                    "(EnvConfig.mission_slots: the soonest ring along paths clear of the obstacles), the paths planned anew")
     p.add_argument("--obstacle-map", default="layout", choices=OBSTACLE_MAPS, help="what the paths go round: the "
-                   "layout's obstacles, or those the drones' depth cameras have shown so far (the camera ring's env)")
+                   "layout's obstacles; those the drones' depth cameras have shown so far (depth: the camera ring's "
+                   "env); or the layout's that have come within --seen-within of a drone (seen)")
+    p.add_argument("--seen-within", type=float, default=10.0, help="m: with --obstacle-map seen, the sensing range")
+    p.add_argument("--min-columns", type=int, default=MIN_COLUMNS, help="with --obstacle-map depth, the fewest "
+                   "depth columns a sighting must span to be mapped")
+    p.add_argument("--depth-max", type=float, default=None, help="with --obstacle-map depth, the depth cameras' "
+                   "range in m (the pixels preset's 10 unless given)")
     p.add_argument("--gains", default="", help="other PlannerGains fields, FIELD=VALUE,... (e.g. d_close=2.5,k_close=1)")
     args = p.parse_args(argv)
     from swarm_mj.evaluate import parse_gains
@@ -296,13 +335,19 @@ def main(argv=None) -> dict:
     gains = dataclasses.replace(parse_gains(f"planner:{args.gains}", PlannerGains), **named)
     options = {k: getattr(args, k) for k in ("replan_every", "rotations", "assign", "nearest", "hold", "keep_slots",
                                              "mission_slots")}
-    controller = MappedPlanner if args.obstacle_map == "depth" else Planner
+    controller = {"layout": Planner, "depth": MappedPlanner, "seen": SeenPlanner}[args.obstacle_map]
+    if args.obstacle_map == "depth":
+        options.update(min_columns=args.min_columns, depth_max=args.depth_max)
+    elif args.obstacle_map == "seen":
+        options.update(seen_within=args.seen_within)
     result = fly(args.episodes, args.seed, gains, args.scenario, controller, **options)
     out = {"bench": "bench/planner_bars.py", "machine": machine(), "seed": args.seed, "episodes": args.episodes,
            "gains": dataclasses.asdict(gains),
            "scenario": args.scenario, "replan_every": args.replan_every, "rotations": args.rotations,
            "assign": args.assign, "nearest": args.nearest, "hold": args.hold, "keep_slots": args.keep_slots,
            "mission_slots": args.mission_slots, "obstacle_map": args.obstacle_map,
+           **({"min_columns": args.min_columns, "depth_max": args.depth_max} if args.obstacle_map == "depth" else {}),
+           **({"seen_within": args.seen_within} if args.obstacle_map == "seen" else {}),
            "clearance": gains.clearance, "look": gains.look, **{k: result[k] for k in BAR_KEYS}}
     print(json.dumps(out, default=float, indent=1))
     return out

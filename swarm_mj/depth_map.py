@@ -32,14 +32,16 @@ BREAK = 0.5  # m between neighbouring columns' points: a run ends there (another
 class DepthMap:
     """The obstacle centres that the swarm's depth images have shown so far (reset per episode)."""
 
-    def __init__(self, cfg: EnvConfig) -> None:
+    def __init__(self, cfg: EnvConfig, min_columns: int = MIN_COLUMNS) -> None:
         if cfg.observation != "pixels":
             raise ValueError(f"a depth map reads the depth cameras; observation={cfg.observation!r} has none "
                              "(choose 'pixels')")
         self.shield = DepthShield.for_env(cfg, margin=1.0)  # its strip geometry and pillar test; it never brakes here
         self.axis, self.local = column_angles(cfg)
         self.per_camera = cfg.depth_hw[1]
-        self.radius = cfg.obstacle_radius
+        self.radius, self.min_columns = cfg.obstacle_radius, int(min_columns)
+        if self.min_columns < 1:
+            raise ValueError(f"min_columns={min_columns!r} is not allowed; a run spans at least 1 column")
         self.reset()
 
     def reset(self) -> None:
@@ -55,8 +57,9 @@ class DepthMap:
         for points, ray in self.sightings(np.asarray(depth), np.asarray(position, float), np.asarray(heading, float)):
             self.add(fit_circle(points, ray, self.radius), len(points))
 
-    def sightings(self, depth, position, heading):
-        """Each run of pillar columns of each drone's strip: its (K, 2) surface points and its middle ray."""
+    def sightings(self, depth, position, heading, every_run: bool = False):
+        """Each run of pillar columns of each drone's strip: its (K, 2) surface points and its middle ray; runs
+        narrower than min_columns only with `every_run` (bench/depth_map_accuracy.py scores them)."""
         s = self.shield
         band = depth[:, s.rows].min(axis=1)  # (N, W) nearest surface per column, as bytes
         along_axis = band * (s.depth_max / 255.0)
@@ -69,7 +72,7 @@ class DepthMap:
         rays = heading[:, None] + self.axis[None] + self.local[None]
         for i in range(len(depth)):
             for run in runs(tall[i], points[i], self.per_camera):
-                if len(run) < MIN_COLUMNS:
+                if len(run) < self.min_columns and not every_run:
                     continue
                 middle = rays[i, run[len(run) // 2]]
                 yield points[i, run], np.array([math.cos(middle), math.sin(middle)])

@@ -15,7 +15,7 @@ from swarm_mj.evaluate import make_env
 from swarm_mj.training.presets import RING
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from planner_bars import MappedPlanner, camera_env  # noqa: E402
+from planner_bars import MappedPlanner, PlannerGains, SeenPlanner, camera_env  # noqa: E402
 
 RING_ENV = {"observation": "pixels", "dynamics": "quadrotor", "visible_hulls": True, **RING}
 
@@ -87,6 +87,24 @@ def test_the_mapped_planner_plans_round_what_it_has_seen():
         env.close()
 
 
-def test_a_depth_map_refuses_an_env_without_depth_cameras():
+def test_the_seen_planner_knows_an_obstacle_once_it_came_within_range():
+    """A sensor range past the field shows the whole layout at once; 0 m shows none at the start, and an obstacle
+    once shown stays on the map."""
+    env = make_env({"observation": "state", "dynamics": "quadrotor"})
+    try:
+        env.reset(seed=907702)
+        layout = np.asarray(env.unwrapped.obstacle_xy).reshape(-1, 2)
+        far, blind = (SeenPlanner(env.unwrapped, PlannerGains(), seen_within=r) for r in (100.0, 0.0))
+        assert np.array_equal(far.obstacle_centres(), layout)
+        assert blind.obstacle_centres().shape == (0, 2)
+        blind.seen[:] = True  # as if each had been passed
+        assert np.array_equal(blind.obstacle_centres(), layout)
+    finally:
+        env.close()
+
+
+def test_a_depth_map_refuses_an_env_without_depth_cameras_or_a_run_of_no_columns():
     with pytest.raises(ValueError, match="observation='state'.*choose 'pixels'"):
         DepthMap(EnvConfig(observation="state"))
+    with pytest.raises(ValueError, match="min_columns=0 is not allowed"):
+        DepthMap(EnvConfig(**RING_ENV), min_columns=0)
