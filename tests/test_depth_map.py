@@ -108,3 +108,26 @@ def test_a_depth_map_refuses_an_env_without_depth_cameras_or_a_run_of_no_columns
         DepthMap(EnvConfig(observation="state"))
     with pytest.raises(ValueError, match="min_columns=0 is not allowed"):
         DepthMap(EnvConfig(**RING_ENV), min_columns=0)
+
+
+def test_the_mapped_planner_rounds_up_clear_of_obstacles_it_never_read():
+    """planner_bars.py --obstacle-map depth on one development layout: the swarm rounds up in a ring more than
+    2 m from every obstacle surface, planning round nothing but its cameras' map."""
+    from planner_bars import main as planner_main
+
+    result = planner_main(["--episodes", "1", "--seed", "907660", "--replan-every", "4", "--rotations", "12",
+                           "--obstacle-map", "depth"])
+    assert result["obstacle_map"] == "depth" and result["min_columns"] == 4
+    assert result["success_rate"] == 1.0 and result["min_obstacle_clearance"]["mean"] > 2.0
+    assert result["max_bearing_gap_deg"]["mean"] < 100
+
+
+def test_the_accuracy_bench_finds_every_obstacle_and_scores_narrow_runs_worse():
+    from depth_map_accuracy import main as accuracy_main
+
+    result = accuracy_main(["--episodes", "1", "--seed", "907661"])
+    final = result["final_map"]
+    assert final["found"] == final["obstacles"] == 4 and final["spurious"] == 0 and final["max_error_m"] < 0.1
+    runs_by_columns = result["sightings_by_columns"]
+    assert runs_by_columns["1"]["median_error_m"] > runs_by_columns["8+"]["median_error_m"]
+    assert not runs_by_columns["3"]["mapped"] and runs_by_columns["4"]["mapped"]
