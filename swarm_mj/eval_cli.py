@@ -35,8 +35,10 @@ class OneLineParser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="evaluate.py", description=__doc__.splitlines()[0])
     p.add_argument("policies", nargs="+", metavar="POLICY",
-                   help="run directory or checkpoint file from train.py, or a builtin: apf, random; "
-                        "apf:FIELD=VALUE,... changes the APF's gains (swarm_mj.baselines.apf.APFGains)")
+                   help="run directory or checkpoint file from train.py, or a builtin: apf, random, planner (a "
+                        "path planner round the layout), planner-depth (round what the depth cameras map); "
+                        "apf:FIELD=VALUE,... changes the APF's gains (swarm_mj.baselines.apf.APFGains), "
+                        "planner:FIELD=VALUE,... a planner's (swarm_mj.baselines.planner.PlannerGains)")
     p.add_argument("--scenario", default="static", help="static, dynamic, evasive, or a comma list")
     p.add_argument("--layouts", default=None, help="comma list of fixed test layouts: up,down,left,right")
     p.add_argument("--episodes", type=int, default=None,

@@ -18,10 +18,15 @@ import numpy as np
 from swarm_mj import metrics
 from swarm_mj.config import DYNAMICS, LAYOUTS, OBSERVATIONS, SCENARIOS, EnvConfig
 from swarm_mj.baselines.apf import APFController, APFGains, RandomController
+from swarm_mj.baselines.planner import MappedPlanner, Planner, PlannerGains, camera_env
 from swarm_mj.depth_shield import DepthShield, DepthShielded
 from swarm_mj.geofence import Fence, Geofenced
 
-BUILTINS = {"apf": APFController, "random": RandomController}
+BUILTINS = {"apf": APFController, "random": RandomController, "planner": Planner, "planner-depth": MappedPlanner}
+# Builtins whose gains "NAME:FIELD=VALUE,..." changes, and the gains dataclass each reads.
+BUILTIN_GAINS = {"apf": APFGains, "planner": PlannerGains, "planner-depth": PlannerGains}
+# The planners as they were measured (BENCHMARKS.md): replanned every 4 steps, 12 rotations of the ring searched.
+PLANNER_OPTIONS = {"replan_every": 4, "rotations": 12}
 
 
 class EvalError(Exception):
@@ -38,7 +43,7 @@ class PolicySpec:
     env_kwargs: dict
     policy: object = None  # loaded Policy for checkpoints; None for builtins (built per env)
     run_dir: Path | None = None  # where metrics.csv (learning curve) may live
-    gains: APFGains | None = None  # the APF's: its defaults, or those "apf:field=value,..." changes
+    gains: object = None  # a builtin's gains (APFGains, PlannerGains): "NAME:field=value,..." changes its defaults
     geofence: float | None = None  # m: the braking geofence's margin (swarm_mj.geofence), None: no fence
     depth_shield: float | None = None  # m: the depth cameras' braking shield's margin (swarm_mj.depth_shield)
     obstacle_berth: float | None = None  # m: the shield's margin before an obstacle; None: depth_shield's
@@ -107,11 +112,18 @@ def resolve_policy(name: str, observation: str | None = None, dynamics: str | No
     if dynamics is not None and dynamics not in DYNAMICS:
         raise EvalError(f"--dynamics {dynamics!r} is not valid; choose one of {list(DYNAMICS)}")
     overrides = {k: v for k, v in (("observation", observation), ("dynamics", dynamics)) if v is not None}
-    if name in BUILTINS or name.startswith("apf:"):
-        # Builtins read the privileged state, so any observation mode and dynamics are fine.
+    if name in BUILTINS or name.partition(":")[0] in BUILTIN_GAINS:
+        # Builtins read the privileged state, so any observation mode and dynamics are fine, but for the planner
+        # round the depth cameras' map, which flies the `pixels` preset's camera ring.
         source = name.partition(":")[0]
-        gains = parse_gains(name) if source == "apf" else None
-        return PolicySpec(name, source, source, dict(overrides), gains=gains)
+        gains = parse_gains(name, BUILTIN_GAINS[source]) if source in BUILTIN_GAINS else None
+        env = {}
+        if source == "planner-depth":
+            if overrides.get("observation", "pixels") != "pixels":
+                raise EvalError(f"{name}: it maps the obstacles from the depth cameras; --obs "
+                                f"{overrides['observation']!r} has none (choose pixels)")
+            env = camera_env("static")
+        return PolicySpec(name, source, source, {**env, **overrides}, gains=gains)
     path = Path(name)
     if not path.exists():
         raise EvalError(f"policy {name!r} is neither a builtin ({', '.join(BUILTINS)}) nor an existing file or run directory")
@@ -209,6 +221,8 @@ def _bare_controller(spec: PolicySpec, env, seed: int):
         return spec.policy
     if spec.source == "random":
         return RandomController(env.unwrapped, seed=seed)
+    if spec.source in ("planner", "planner-depth"):
+        return BUILTINS[spec.source](env.unwrapped, spec.gains, **PLANNER_OPTIONS)
     return APFController(env.unwrapped, spec.gains)
 
 

@@ -131,3 +131,30 @@ def test_the_accuracy_bench_finds_every_obstacle_and_scores_narrow_runs_worse():
     runs_by_columns = result["sightings_by_columns"]
     assert runs_by_columns["1"]["median_error_m"] > runs_by_columns["8+"]["median_error_m"]
     assert not runs_by_columns["3"]["mapped"] and runs_by_columns["4"]["mapped"]
+
+
+def test_evaluate_flies_the_planners_by_name(tmp_path):
+    """`evaluate.py planner planner-depth`: both round up one layout clear of the obstacles, the second on the camera
+    ring's env (its observation the depth cameras), and a planner's gains change by name."""
+    import json
+
+    from swarm_mj.eval_cli import main as evaluate_main
+
+    out = tmp_path / "eval"
+    assert evaluate_main(["planner", "planner-depth", "planner:clearance=2.6", "--episodes", "1", "--seed", "907781",
+                          "--out", str(out)]) == 0
+    rows = {r["policy"]: r for r in json.loads((out / "report.json").read_text())["results"]}
+    assert set(rows) == {"planner", "planner-depth", "planner:clearance=2.6"}
+    assert rows["planner-depth"]["observation"] == "pixels" and rows["planner"]["observation"] == "state"
+    for row in rows.values():
+        assert row["success_rate"] == 1.0 and row["min_obstacle_clearance"]["mean"] > 2.0
+    assert rows["planner:clearance=2.6"]["min_obstacle_clearance"]["mean"] > rows["planner"]["min_obstacle_clearance"]["mean"]
+
+
+def test_evaluate_refuses_the_depth_planner_without_cameras_and_unknown_gains():
+    from swarm_mj.evaluate import EvalError, resolve_policy
+
+    with pytest.raises(EvalError, match="planner-depth: .*--obs 'state' has none"):
+        resolve_policy("planner-depth", observation="state")
+    with pytest.raises(EvalError, match="'speed=2' is not allowed.*'clearance'"):
+        resolve_policy("planner:speed=2")
