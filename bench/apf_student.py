@@ -1,5 +1,5 @@
 """Can a policy that reads only its own observation fly the scripted ring? DAgger from the privileged APF (or, with
---teacher planner, from bench/planner_bars.py's path planner).
+--teacher planner, from swarm_mj/baselines/planner.py's path planner).
 
 The APF (swarm_mj.baselines.apf) assigns every drone a slot on a ring before anyone arrives, reading all
 drones, the target and the obstacles from the simulator; with `ring_radius=1.85,v_cap=1.95,drone_range=2.1`
@@ -63,7 +63,7 @@ DECISIONS = "decisions.npz"  # every labelled decision so far, beside policy.pt:
 @dataclass
 class Args:
     teacher: Literal["apf", "planner"] = "apf"
-    """who labels: the APF (swarm_mj.baselines.apf), or bench/planner_bars.py's path planner, replanned from the
+    """who labels: the APF (swarm_mj.baselines.apf), or swarm_mj.baselines.planner's path planner, replanned from the
     present state at every decision (clear paths kept `clearance` from the obstacles into a ring of slots)"""
     assign: Literal["latest", "total"] = "latest"
     """the planner's ring: the soonest latest arrival, or the least total clear path (planner_bars.ASSIGN)"""

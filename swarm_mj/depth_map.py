@@ -24,7 +24,7 @@ from swarm_mj.depth_shield import CAMERA_AHEAD, DepthShield, column_angles, pill
 
 MERGE = 1.5  # m: a fitted centre this near a mapped one is that obstacle seen again
 # Fewest columns a run must span to be fitted: an obstacle's grazing edges split off as runs of one or two columns
-# whose fits miss by 0.2-0.8 m (median); four or more, 0.05 m or less (bench/planner_bars.py's static flights).
+# whose fits miss by 0.2-0.8 m (median); four or more, 0.05 m or less (bench/depth_map_accuracy.py).
 MIN_COLUMNS = 4
 BREAK = 0.5  # m between neighbouring columns' points: a run ends there (another surface)
 

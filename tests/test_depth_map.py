@@ -1,7 +1,8 @@
 """The obstacle map from the depth cameras (swarm_mj.depth_map): a circle fit finds a cylinder's centre from its
 visible arc, runs of pillar columns split at another surface and join across the strip's ends, a swarm flying in
 maps every obstacle of its layout within a few centimetres and nothing else, and the planner flying round that
-map (bench/planner_bars.py's MappedPlanner) plans round what it has seen, not the layout."""
+map (swarm_mj.baselines.planner.MappedPlanner) plans round what it has seen, not the layout, and evaluate.py
+flies both planners by name."""
 
 import sys
 from pathlib import Path
@@ -9,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm_mj.baselines.planner import MappedPlanner, PlannerGains, SeenPlanner, camera_env
 from swarm_mj.config import EnvConfig
 from swarm_mj.depth_map import BREAK, DepthMap, fit_circle, runs
 from swarm_mj.evaluate import make_env
 from swarm_mj.training.presets import RING
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from planner_bars import MappedPlanner, PlannerGains, SeenPlanner, camera_env  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # the benches' main()s
 
 RING_ENV = {"observation": "pixels", "dynamics": "quadrotor", "visible_hulls": True, **RING}
 

@@ -58,7 +58,7 @@ def ring_slots(target_xy: np.ndarray, n: int, radius: float, phase: float) -> np
 def assign_slots(pos_xy: np.ndarray, target_xy: np.ndarray, radius: float, phases: int = 24,
                  distance=None) -> np.ndarray:
     """(N,2) slot per drone minimising total distance over ring phase and assignment. `distance(pos (N, 2),
-    slots (N, 2)) -> (N, N)` metres: straight lines unless given (bench/planner_bars.py's clear paths)."""
+    slots (N, 2)) -> (N, N)` metres: straight lines unless given (swarm_mj.baselines.planner's clear paths)."""
     n = len(pos_xy)
     best, best_cost = None, np.inf
     for phase in np.linspace(0, 2 * np.pi / n, phases, endpoint=False):
