@@ -33,15 +33,12 @@ class ScoredPlanner(MappedPlanner):
         super().__init__(env, **options)
         self.errors = defaultdict(list)  # columns in the run (up to WIDEST) -> metres from the nearest centre
 
-    def act(self, obs=None, eval_mode: bool = True) -> np.ndarray:
-        depth = np.asarray(obs["depth"])
-        if self.frame is None or not np.array_equal(depth, self.frame):
-            layout = np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
-            sim = self.env.sim
-            for points, ray in self.map.sightings(depth, sim.positions[:, :2], sim.yaw, every_run=True):
-                centre = fit_circle(points, ray, self.map.radius)
-                self.errors[min(len(points), WIDEST)].append(float(np.linalg.norm(layout - centre, axis=1).min()))
-        return super().act(obs, eval_mode)
+    def see(self, depth: np.ndarray, position: np.ndarray, heading: np.ndarray) -> None:
+        layout = np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
+        for points, ray in self.map.sightings(depth, position, heading, every_run=True):
+            centre = fit_circle(points, ray, self.map.radius)
+            self.errors[min(len(points), WIDEST)].append(float(np.linalg.norm(layout - centre, axis=1).min()))
+        super().see(depth, position, heading)
 
 
 def final_map(mapped: np.ndarray, layout: np.ndarray) -> dict:

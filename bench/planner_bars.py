@@ -55,7 +55,7 @@ def fly(episodes: int, seed: int, gains: PlannerGains, scenario: str = "static",
     A MappedPlanner flies the camera ring's env (its cameras' range `depth_max`, the preset's unless given)."""
     from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 
-    if controller is MappedPlanner:
+    if controller is not None and issubclass(controller, MappedPlanner):
         env = make_env(camera_env(scenario, mission_slots, depth_max))
     else:
         env = make_env({"observation": "state", "dynamics": "quadrotor", "scenario": scenario,

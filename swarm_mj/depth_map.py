@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from swarm_mj.config import EnvConfig
-from swarm_mj.depth_shield import CAMERA_AHEAD, DepthShield, column_angles, pillars
+from swarm_mj.depth_shield import CAMERA_AHEAD, DepthShield, column_angles, nearest_surface, pillars
 
 MERGE = 1.5  # m: a fitted centre this near a mapped one is that obstacle seen again
 # Fewest columns a run must span to be fitted: an obstacle's grazing edges split off as runs of one or two columns
@@ -60,16 +60,14 @@ class DepthMap:
     def sightings(self, depth, position, heading, every_run: bool = False):
         """Each run of pillar columns of each drone's strip: its (K, 2) surface points and its middle ray; runs
         narrower than min_columns only with `every_run` (bench/depth_map_accuracy.py scores them)."""
-        s = self.shield
-        band = depth[:, s.rows].min(axis=1)  # (N, W) nearest surface per column, as bytes
-        along_axis = band * (s.depth_max / 255.0)
-        tall = pillars(s, depth, along_axis) & (band > 0) & (band < 255)
+        seen, along_axis = nearest_surface(self.shield, depth)
+        tall = pillars(self.shield, depth, along_axis) & seen
         axis = heading[:, None] + self.axis[None]  # (N, W) each column's camera axis in the world
         a = np.stack([np.cos(axis), np.sin(axis)], -1)
         left = np.stack([-a[..., 1], a[..., 0]], -1)
         points = (position[:, None] + (CAMERA_AHEAD + along_axis)[..., None] * a
                   + (along_axis * np.tan(self.local))[..., None] * left)  # (N, W, 2)
-        rays = heading[:, None] + self.axis[None] + self.local[None]
+        rays = axis + self.local[None]
         for i in range(len(depth)):
             for run in runs(tall[i], points[i], self.per_camera):
                 if len(run) < self.min_columns and not every_run:

@@ -118,9 +118,7 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     tensors with xp=torch (in the action's dtype: the exported graph)."""
     cos, bearing = (shield.cos, shield.bearing) if xp is np else (
         xp.as_tensor(shield.cos, dtype=action.dtype), xp.as_tensor(shield.bearing, dtype=action.dtype))
-    band = xp.amin(depth[:, shield.rows], 1)  # (N, W) nearest surface per column, as depth bytes
-    seen = (band > 0) & (band < 255)  # 255: nothing within depth_max; 0: a drone whose cameras are off
-    along_axis = band * (shield.depth_max / 255.0)
+    seen, along_axis = nearest_surface(shield, depth, xp)
     distance = along_axis / cos + CAMERA_AHEAD * cos  # from the drone centre, along the ray
     angle = heading[:, None] + bearing[None]
     ray = xp.stack([xp.cos(angle), xp.sin(angle)], -1)  # (N, W, 2) world directions
@@ -136,6 +134,14 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     u = ray[drones, worst]  # (N, 2)
     across = action - (action * u).sum(-1)[:, None] * u
     return xp.where(braking[:, None], xp.clip(across - u, -1.0, 1.0), action)
+
+
+def nearest_surface(shield: DepthShield, depth, xp=np):
+    """(seen, along_axis), both (N, W): per strip column whether the horizon band shows a surface, and the nearest
+    one's depth in metres along its camera's axis."""
+    band = xp.amin(depth[:, shield.rows], 1)  # nearest surface per column, as depth bytes
+    seen = (band > 0) & (band < 255)  # 255: nothing within depth_max; 0: a drone whose cameras are off
+    return seen, band * (shield.depth_max / 255.0)
 
 
 def pillars(shield: DepthShield, depth, along_axis, xp=np):

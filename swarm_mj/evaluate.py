@@ -22,9 +22,10 @@ from swarm_mj.baselines.planner import MappedPlanner, Planner, PlannerGains, cam
 from swarm_mj.depth_shield import DepthShield, DepthShielded
 from swarm_mj.geofence import Fence, Geofenced
 
-BUILTINS = {"apf": APFController, "random": RandomController, "planner": Planner, "planner-depth": MappedPlanner}
+PLANNERS = {"planner": Planner, "planner-depth": MappedPlanner}
+BUILTINS = {"apf": APFController, "random": RandomController, **PLANNERS}
 # Builtins whose gains "NAME:FIELD=VALUE,..." changes, and the gains dataclass each reads.
-BUILTIN_GAINS = {"apf": APFGains, "planner": PlannerGains, "planner-depth": PlannerGains}
+BUILTIN_GAINS = {"apf": APFGains, **dict.fromkeys(PLANNERS, PlannerGains)}
 # The planners as they were measured (BENCHMARKS.md): replanned every 4 steps, 12 rotations of the ring searched.
 PLANNER_OPTIONS = {"replan_every": 4, "rotations": 12}
 
@@ -221,8 +222,8 @@ def _bare_controller(spec: PolicySpec, env, seed: int):
         return spec.policy
     if spec.source == "random":
         return RandomController(env.unwrapped, seed=seed)
-    if spec.source in ("planner", "planner-depth"):
-        return BUILTINS[spec.source](env.unwrapped, spec.gains, **PLANNER_OPTIONS)
+    if spec.source in PLANNERS:
+        return PLANNERS[spec.source](env.unwrapped, spec.gains, **PLANNER_OPTIONS)
     return APFController(env.unwrapped, spec.gains)
 
 

@@ -216,8 +216,12 @@ class MappedPlanner(Planner):
         depth = np.asarray(obs["depth"])
         if self.frame is None or not np.array_equal(depth, self.frame):  # a fresh frame, drawn from this pose
             self.frame = depth.copy()
-            self.map.update(depth, np.asarray(self.env.sim.positions)[:, :2], np.asarray(self.env.sim.yaw))
+            self.see(depth, np.asarray(self.env.sim.positions)[:, :2], np.asarray(self.env.sim.yaw))
         return super().act(obs, eval_mode)
+
+    def see(self, depth: np.ndarray, position: np.ndarray, heading: np.ndarray) -> None:
+        """Map a fresh frame (bench/depth_map_accuracy.py scores it here first)."""
+        self.map.update(depth, position, heading)
 
 
 class SeenPlanner(Planner):
