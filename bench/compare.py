@@ -5,7 +5,8 @@ For every seed it trains (state observations, point_mass dynamics unless --dynam
 SAC, DDPG and PPO on `static` and on `dynamic`, SAC with --pool independent on both, and with
 --obs pixels also SAC on pixels on `static`; each run in its own directory under --out. Then it
 evaluates every run with evaluate.py's code (--episodes random layouts per scenario, plus the four
-fixed layouts on static) next to the APF controller, and writes --results: the Table 5 layout with our
+fixed layouts on static) next to the scripted references (--references: the APF controller unless told, the
+path planners on request), and writes --results: the Table 5 layout with our
 numbers (mean ± std over seeds of each seed's episode means) beside the paper's, learning curves (mean
 over seeds), shared vs independent curves, trajectory figures, and a reading generated from the numbers.
 
@@ -41,7 +42,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import tyro  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-from compare_report import guarded_dir, write_results  # noqa: E402
+from compare_report import REFERENCES, guarded_dir, write_results  # noqa: E402
 
 from swarm_mj import eval_cli  # noqa: E402
 from swarm_mj.config import LAYOUTS, EnvConfig, check_positive  # noqa: E402
@@ -90,17 +91,23 @@ class CompareConfig:
     policies: tuple[str, ...] = ()
     """policy files evaluated beside the runs, a row each: NAME=PATH[,PATH...] (the row's seeds, one file
     each), or PATH (named by its file), e.g. 'SAC camera-only (pixels preset)=seed0/policy.pt,seed1/policy.pt';
-    evaluate.py's guards may follow, for that row alone (evaluated apart from the others, without APF):
+    evaluate.py's guards may follow, for that row alone (evaluated apart from the others, without the references):
     'SAC camera-only, shielded=results/pixels_targets.pt --depth-shield 0.3 --geofence 0.5'."""
     methods: tuple[str, ...] = ()
     """only these rows, trained and evaluated (names as in RESULTS.md: SAC, DDPG, PPO, 'SAC independent',
     'SAC pixels'); empty: all. Two commands with disjoint --methods can share one --out on two machines."""
+    references: tuple[str, ...] = ("apf",)
+    """scripted controllers flown beside the rows, a row each, by their evaluate.py names: apf (the potential field),
+    planner (the privileged path planner), planner-depth (the same round the obstacles the depth cameras map)"""
     recipe: bool = False
     """the `state` preset's knobs where they apply (recipe_sections) instead of the paper's: its env (near
     starts, neighbour velocities) for every method, its learner for SAC and DDPG, its discount for PPO."""
 
     def __post_init__(self) -> None:
         check_positive("jobs", self.jobs, integer=True)
+        unknown = [r for r in self.references if r not in REFERENCES]
+        if unknown:
+            raise ValueError(f"references={unknown!r} are not scripted references; choose from {list(REFERENCES)}")
         allowed = [m.name for m in full_plan(self)]
         unknown = [m for m in self.methods if m not in allowed]
         if unknown:
@@ -162,7 +169,7 @@ class Method:
 
 @dataclass
 class Group:
-    """One evaluate.py call: these methods' runs plus APF, on one scenario (random or fixed layouts)."""
+    """One evaluate.py call: these methods' runs plus the references, on one scenario (random or fixed layouts)."""
     name: str
     scenario: str
     layouts: bool
@@ -270,13 +277,16 @@ def groups(methods: list[Method]) -> list[Group]:
             Group("dynamic", "dynamic", False, [m for m in methods if m.scenario == "dynamic"])]
 
 
-def up_to_date(out: Path, files: list[Path]) -> bool:
+def up_to_date(out: Path, files: list[Path], builtins: list[str] = ()) -> bool:
     """Whether out/report.json has evaluated every one of `files` (policies or run directories) since they
-    last changed."""
+    last changed, and every one of the `builtins` (the references)."""
     report = out / "report.json"
     if not report.is_file():
         return False
-    sources = [Path(e["source"]) for e in json.loads(report.read_text())["results"]]
+    results = json.loads(report.read_text())["results"]
+    if not {e["policy"] for e in results} >= set(builtins):
+        return False
+    sources = [Path(e["source"]) for e in results]
     done = {str(run_of(p).resolve()) for p in sources} | {str(p.resolve()) for p in sources}
     newest = max([(policy_file(f) or f).stat().st_mtime for f in files], default=0.0)
     return {str(f.resolve()) for f in files} <= done and report.stat().st_mtime > newest
@@ -284,7 +294,7 @@ def up_to_date(out: Path, files: list[Path]) -> bool:
 
 def group_jobs(cfg: CompareConfig, g: Group) -> list[tuple[Path, list[str] | None]]:
     """The group's evaluate.py calls, each (its report folder, its argv; None when that report is newer than all
-    it flies): the existing runs, the --policies without guards and APF; then each guarded row on its own."""
+    it flies): the existing runs, the --policies without guards and the references; then each guarded row on its own."""
     runs = [r for m in g.methods for s in cfg.seeds if policy_file(r := m.run_dir(Path(cfg.out), s))]
     guards = cfg.policy_guards()
     plain = [Path(p) for name, paths in cfg.extra_policies().items() if name not in guards for p in paths]
@@ -295,17 +305,17 @@ def group_jobs(cfg: CompareConfig, g: Group) -> list[tuple[Path, list[str] | Non
     tail += ["--layouts", ",".join(LAYOUTS)] if g.layouts else ["--episodes", str(cfg.episodes)]
     if cfg.eval_max_steps is not None:
         tail += ["--max-steps", str(cfg.eval_max_steps)]
-    calls = [(out, [*runs, *plain], ["apf"], [])]
+    calls = [(out, [*runs, *plain], list(cfg.references), [])]
     calls += [(out / guarded_dir(name, flags), [Path(p) for p in cfg.extra_policies()[name]], [], flags)
               for name, flags in guards.items()]
     jobs = []
     for folder, files, also, flags in calls:
-        if up_to_date(folder, files):
+        if up_to_date(folder, files, also):
             print(f"[compare] eval {g.name} ({folder.name}): up to date, skipped", flush=True)
             jobs.append((folder, None))
             continue
         argv = [*(str(f.resolve()) for f in files), *also, *tail, *flags, "--out", str(folder.resolve())]
-        print(f"[compare] eval {g.name} ({folder.name}): {len(files)} policies{' + apf' if also else ''} "
+        print(f"[compare] eval {g.name} ({folder.name}): {len(files)} policies{''.join(' + ' + r for r in also)} "
               f"{' '.join(flags)}".rstrip(), flush=True)
         jobs.append((folder, argv))
     return jobs

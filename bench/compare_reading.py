@@ -8,6 +8,10 @@ import numpy as np
 
 from paper_table5 import PAPER, PAPER_STEPS
 
+# The scripted controllers a comparison flies beside its rows (compare.py --references), by their evaluate.py
+# names, and each one's row name in RESULTS.md.
+REFERENCES = {"apf": "APF", "planner": "path planner", "planner-depth": "path planner, depth map"}
+
 
 def pool_reading(scenario: str, table: dict[str, dict], pool_training: dict[str, dict | None]) -> list[str]:
     """Shared against independent pools (SAC, on one scenario), by round-ups in training and evaluation."""
@@ -61,9 +65,10 @@ def reading(summaries: dict[str, dict[str, dict]], pool_training: dict[str, dict
         if crashes:
             lines.append("  Crashed drones per evaluation episode (obstacle, drone and other contacts; of 5): "
                          + ", ".join(f"{n} {v:.1f}" for n, v in crashes.items()) + ".")
-        if "APF" in table:
-            lines.append(f"  The APF controller (no learning) rounds up in {100 * table['APF']['success_rate'][0]:.0f}% "
-                         f"of the episodes.")
+        for name in REFERENCES.values():
+            if name in table:
+                lines.append(f"  The {name} controller (no learning) rounds up in "
+                             f"{100 * table[name]['success_rate'][0]:.0f}% of the episodes.")
     for scenario, table in summaries.items():
         lines += pool_reading(scenario, table, pool_training.get(scenario, {}))
     lines.append("- Longer SAC runs (1-2M steps, several seeds) and the measurements behind the learner's settings: "

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from common import machine
 
-from compare_reading import reading
+from compare_reading import REFERENCES, reading
 from paper_table5 import PAPER
 
 from swarm_mj.config import LAYOUTS
@@ -47,8 +47,8 @@ def guarded_dir(name: str, guards: list[str]) -> str:
 
 
 def load_entries(evals: dict, runs: dict) -> dict[str, dict[str, list[dict]]]:
-    """group -> method name (or "APF") -> report.json entries, one per seed: the group's report, and those of its
-    guarded --policies rows in the folders below it."""
+    """group -> method name (or a reference's, REFERENCES) -> report.json entries, one per seed: the group's report,
+    and those of its guarded --policies rows in the folders below it."""
     out: dict[str, dict[str, list[dict]]] = {}
     for group, path in evals.items():
         table: dict[str, list[dict]] = {}
@@ -59,8 +59,8 @@ def load_entries(evals: dict, runs: dict) -> dict[str, dict[str, list[dict]]]:
                 run = src.parent.parent if src.parent.name == "checkpoints" else src.parent
                 # A run is known by its directory, a --policies file by its own (resolved) path, a guarded row's
                 # by its folder's name beside it.
-                name = "APF" if e["policy"] == "apf" else runs.get(key + str(run.resolve()),
-                                                                    runs.get(key + str(src.resolve()), (None,)))[0]
+                name = REFERENCES.get(e["policy"]) or runs.get(key + str(run.resolve()),
+                                                               runs.get(key + str(src.resolve()), (None,)))[0]
                 if name:
                     table.setdefault(name, []).append(e)
         out[group] = table
@@ -68,7 +68,7 @@ def load_entries(evals: dict, runs: dict) -> dict[str, dict[str, list[dict]]]:
 
 
 def summarise(entries: list[dict]) -> dict:
-    """Over seeds: each seed's episode mean; one entry (APF) keeps its std over episodes."""
+    """Over seeds: each seed's episode mean; one entry (a reference, or a row of one file) keeps its std over episodes."""
     if len(entries) == 1:
         e = entries[0]
         stats = {k: (e[k]["mean"], e[k]["std"]) if e[k]["mean"] is not None else None for _, k, _ in COLUMNS}
@@ -232,7 +232,8 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
     extra = cfg.extra_policies()
     entries = load_entries(evals, row_names(cfg, methods))
     summaries = {g: {n: summarise(es) for n, es in entries[g].items()} for g in ("static", "dynamic")}
-    names = {sc: [m.name for m in methods if m.scenario == sc] + list(extra) + ["APF"] for sc in ("static", "dynamic")}
+    flown = [REFERENCES[r] for r in cfg.references]
+    names = {sc: [m.name for m in methods if m.scenario == sc] + list(extra) + flown for sc in ("static", "dynamic")}
     link = lambda p: os.path.relpath(p, results.parent)  # noqa: E731
     dirs = {m: [m.run_dir(out, s) for s in cfg.seeds if (m.run_dir(out, s) / "metrics.csv").is_file()] for m in methods}
     curve_files = []
@@ -264,7 +265,7 @@ def write_results(cfg, methods, evals: dict, wall_seconds: float, recipe: str = 
         f"- Wall time: {sum(train_wall):,.0f} s of training over {len(train_wall)} runs (as logged by each run); "
         f"this invocation {wall_seconds:,.0f} s.\n",
         "## Table 5\n",
-        "Ours: each seed's mean over its evaluation episodes, then mean ± std over seeds (APF: one controller, "
+        "Ours: each seed's mean over its evaluation episodes, then mean ± std over seeds (a scripted reference: one controller, "
         "mean ± std over episodes; so is a --policies row of one file). Efficiency counts steps to the round-up over "
         "successful episodes only; "
         "\"/\" = no episode rounded up. Safety in m, consumption as mean specific thrust in m/s² (hover 9.81).\n",

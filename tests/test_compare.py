@@ -233,3 +233,25 @@ def test_results_md_carries_the_developers_reading_that_a_regeneration_would_wri
     root = Path(__file__).resolve().parents[1]
     shipped = (root / "RESULTS.md").read_text().split("## Reading (by the developers)\n")[1]
     assert shipped.strip() == (root / "results" / "reading.md").read_text().strip()
+
+
+def test_the_path_planners_fly_beside_the_rows_as_references_when_asked(tmp_path, monkeypatch):
+    cfg = compare.CompareConfig(out=str(tmp_path), episodes=1, eval_max_steps=20, dynamics="quadrotor",
+                                policies=(f"SAC={SHIPPED}",), references=("apf", "planner"))
+    group = [compare.Group("static", "static", False, [])]
+    out = compare.evaluate_groups(cfg, group)["static"]
+    entries = compare_report.load_entries({"static": out}, compare_report.row_names(cfg, []))["static"]
+    assert set(entries) == {"SAC", "APF", "path planner"}
+    text = compare_reading.reading({"static": {n: compare_report.summarise(e) for n, e in entries.items()}}, {}, 100)
+    assert "The path planner controller (no learning) rounds up in" in text
+    flown = []
+    monkeypatch.setattr(compare.eval_cli, "main", lambda argv: flown.append(argv) or 0)
+    compare.evaluate_groups(cfg, group)
+    assert not flown  # up to date
+    compare.evaluate_groups(dataclasses.replace(cfg, references=("apf", "planner", "planner-depth")), group)
+    assert len(flown) == 1 and "planner-depth" in flown[0]  # a reference the report lacks: flown again
+
+
+def test_a_reference_that_is_not_one_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"references=\['pid'\].*'planner-depth'"):
+        compare.CompareConfig(references=("apf", "pid"))
