@@ -277,7 +277,7 @@ def groups(methods: list[Method]) -> list[Group]:
             Group("dynamic", "dynamic", False, [m for m in methods if m.scenario == "dynamic"])]
 
 
-def up_to_date(out: Path, files: list[Path], builtins: list[str] = ()) -> bool:
+def up_to_date(out: Path, files: list[Path], builtins: tuple[str, ...] | list[str] = ()) -> bool:
     """Whether out/report.json has evaluated every one of `files` (policies or run directories) since they
     last changed, and every one of the `builtins` (the references)."""
     report = out / "report.json"
