@@ -181,13 +181,19 @@ class HeadingTracker:
             self.heading = np.where(speed > 0, np.arctan2(velocity[:, 1], velocity[:, 0]), self.heading)
             return velocity, self.heading
         else:  # the step just flown turned the drone toward the reference set from the observation before
-            w, z = QuadrotorController.W_YAW, QuadrotorController.Z_YAW
             for _ in range(self.substeps):
                 error = np.angle(np.exp(1j * (self.reference - self.heading)))
-                self.rate = self.rate + (w * w * error - 2.0 * z * w * self.rate) * self.substep
+                self.rate = self.rate + self.yaw_accel(error) * self.substep
                 self.heading = self.heading + self.rate * self.substep
         self.reference = np.where(speed > TRAVEL_SPEED, np.arctan2(velocity[:, 1], velocity[:, 0]), self.reference)
         return velocity, self.heading
+
+    def yaw_accel(self, error: np.ndarray) -> np.ndarray:
+        """rad/s²: the yaw loop's response to the heading `error` at the present rate, as a linear PD. MuJoCo caps
+        it at the yaw actuator's torque limit, which this leaves out: a drone hovering with its reference flipping
+        is then tracked up to 37 degrees off (bench/heading_tracker.py)."""
+        w, z = QuadrotorController.W_YAW, QuadrotorController.Z_YAW
+        return w * w * error - 2.0 * z * w * self.rate
 
 
 class DepthShielded:

@@ -100,3 +100,23 @@ def test_the_true_heading_shield_brakes_by_the_drones_yaw_not_its_tracked_headin
     tracked = DepthShielded(Recorder(), shield).act(obs)
     assert braked[0, 0] < 0  # full braking against its flight into the surface ahead
     np.testing.assert_allclose(tracked, 0.25)  # read as facing -x, the surface lies behind: no braking
+
+
+def test_a_torque_limited_tracker_turns_to_a_flipped_reference_no_faster_than_its_cap():
+    from heading_tracker import TorqueLimitedTracker
+
+    from swarm_mj.depth_shield import HeadingTracker
+
+    dt, substep, cap = 0.05, 0.0125, 27.8
+    at_rest = np.zeros((1, 8))
+    at_rest[0, 4] = 1.0  # the target ahead, along +x: each tracker starts facing it
+    flying_back = at_rest.copy()
+    flying_back[0, 0] = -0.5  # now flying -x: the yaw reference flips by 180 degrees
+    turned = {}
+    for tracker in (HeadingTracker(2.0, dt, substep), TorqueLimitedTracker(2.0, dt, substep, cap)):
+        tracker.update(at_rest)
+        tracker.update(flying_back)  # the reference flips
+        turned[type(tracker).__name__] = abs(tracker.update(flying_back)[1][0])  # one step of turning toward it
+    n = round(dt / substep)
+    assert turned["TorqueLimitedTracker"] <= cap * substep**2 * n * (n + 1) / 2 + 1e-9  # the cap, step by step
+    assert turned["HeadingTracker"] > 2 * turned["TorqueLimitedTracker"]  # the linear loop's 113 rad/s² at 180 degrees
