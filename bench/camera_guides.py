@@ -38,16 +38,16 @@ from common import machine  # noqa: E402
 from planner_bars import BAR_KEYS  # noqa: E402
 
 from swarm_mj.baselines.apf import assign_slots  # noqa: E402
+from swarm_mj.baselines.planner import camera_env, remapped  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.depth_map import DepthMap  # noqa: E402
-from swarm_mj.depth_shield import DepthShield, DepthShielded, HeadingTracker, shielded  # noqa: E402
+from swarm_mj.depth_shield import DepthShield, DepthShielded, HeadingTracker  # noqa: E402
 from swarm_mj.metrics import aggregate, episode_metrics  # noqa: E402
 from swarm_mj.task.observations import LOCAL_SCALE, OBS_LIMIT  # noqa: E402
 from swarm_mj.task.paths import GrownObstacles, outside  # noqa: E402
 
 GUIDES = ("none", "goal", "fly", "ring")
 HEADINGS = ("tracked", "true")  # what the depth shield reads each drone's heading from
-REMAP = 0.05  # m an estimate moves before the routes are planned round the new map (a rebuild costs ~0.6 s)
 TARGET = slice(4, 6)  # the target's offset in proprio and state, on the LOCAL_SCALE scale
 HAND_OVER = 1.0  # m from its approach point at which a drone is sent on to the target
 
@@ -98,10 +98,10 @@ class RouteGuided:
         return self.controller.act(guided, eval_mode=eval_mode)
 
     def obstacles(self) -> GrownObstacles | None:
-        """The mapped obstacles grown by the clearance, rebuilt only when one is added or an estimate has moved."""
+        """The mapped obstacles grown by the clearance, rebuilt only when the map has changed as the mapped planner
+        replans for (one added, or an estimate moved REMAP)."""
         mapped = self.map.centres
-        if self.planned is None or len(mapped) != len(self.planned) or \
-                np.abs(mapped - self.planned).max(initial=0.0) > REMAP:
+        if remapped(self.planned, mapped):
             self.planned, self.grown = mapped, GrownObstacles(mapped, self.grow_to) if len(mapped) else None
         return self.grown
 
@@ -160,11 +160,9 @@ class TrueHeadingShield(DepthShielded):
         super().__init__(controller, shield)
         self.env = env
 
-    def act(self, obs: dict, eval_mode: bool = True) -> np.ndarray:
-        action = np.asarray(self.controller.act(obs, eval_mode=eval_mode), dtype=np.float32)
-        velocity, _ = self.tracker.update(np.asarray(obs["proprio"]))
-        yaw = np.asarray(self.env.sim.yaw, float)
-        return shielded(self.shield, action, velocity, yaw, np.asarray(obs["depth"])).astype(np.float32)
+    def pose(self, obs: dict) -> tuple[np.ndarray, np.ndarray]:
+        velocity, _ = super().pose(obs)
+        return velocity, np.asarray(self.env.sim.yaw, float)
 
 
 def guided(policy, env, args):
@@ -201,7 +199,6 @@ def main(argv=None) -> dict:
     args = p.parse_args(argv)
     if args.clearance <= 0 or args.approach < 0:
         p.error(f"--clearance {args.clearance} must be positive and --approach {args.approach} not negative")
-    from swarm_mj.baselines.planner import camera_env
     from swarm_mj.evaluate import EpisodeSpec, env_kwargs_for, make_env, resolve_policy, run_episode
 
     spec = resolve_policy(args.policy)

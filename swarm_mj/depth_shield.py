@@ -210,5 +210,9 @@ class DepthShielded:
 
     def act(self, obs: dict, eval_mode: bool = True) -> np.ndarray:
         action = np.asarray(self.controller.act(obs, eval_mode=eval_mode), dtype=np.float32)
-        velocity, heading = self.tracker.update(np.asarray(obs["proprio"]))
+        velocity, heading = self.pose(obs)
         return shielded(self.shield, action, velocity, heading, np.asarray(obs["depth"])).astype(np.float32)
+
+    def pose(self, obs: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Each drone's velocity (N, 2) m/s and heading (N,) radians, from its proprio entries (HeadingTracker)."""
+        return self.tracker.update(np.asarray(obs["proprio"]))

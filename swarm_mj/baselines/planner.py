@@ -207,8 +207,7 @@ class MappedPlanner(Planner):
         """The map as last planned round, until an obstacle is added or an estimate has moved REMAP metres: a
         new set of grown obstacles costs about 0.6 s, and the estimates settle within centimetres."""
         mapped = self.map.centres
-        if self.planned is None or len(mapped) != len(self.planned) or \
-                np.abs(mapped - self.planned).max(initial=0.0) > REMAP:
+        if remapped(self.planned, mapped):
             self.planned = mapped
         return self.planned
 
@@ -245,6 +244,12 @@ class SeenPlanner(Planner):
                 < self.seen_within).any(axis=1)
         self.seen = near if self.seen is None else self.seen | near
         return layout[self.seen]
+
+
+def remapped(planned: np.ndarray | None, mapped: np.ndarray) -> bool:
+    """Whether a map's obstacle centres (M, 2) differ from those last planned round: none planned yet, an obstacle
+    added, or an estimate moved REMAP metres."""
+    return planned is None or len(mapped) != len(planned) or np.abs(mapped - planned).max(initial=0.0) > REMAP
 
 
 def camera_env(scenario: str, mission_slots: bool = False, depth_max: float | None = None) -> dict:
