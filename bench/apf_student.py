@@ -76,6 +76,9 @@ class Args:
     """the env's mission order gives each drone its ring slot at reset (EnvConfig.mission_slots, 2 more entries of
     state): the planner flies to those slots, its paths planned afresh at every decision; an --init student
     without the entries is widened by zero weights for them"""
+    mission_route: bool = False
+    """with --mission-slots, the order is a route too (EnvConfig.mission_route, 2 more entries of state): the
+    offset to the next corner of the drone's path to its slot, the corner of the planner's own plan"""
     gains: str | None = None
     """the teacher's gains as evaluate.py's apf:FIELD=VALUE,... without the prefix (APFGains or PlannerGains
     fields); None: RING for the APF, PlannerGains' defaults for the planner"""
@@ -198,6 +201,9 @@ def teach(args: Args) -> dict:
     if args.mission_slots and (args.teacher != "planner" or args.reassign):
         raise SystemExit(f"apf_student.py: --mission-slots gives the planner the order's slots for the episode: it "
                          f"needs --teacher planner (not {args.teacher!r}) and no --reassign")
+    if args.mission_route and not args.mission_slots:
+        raise SystemExit("apf_student.py: --mission-route tells each drone its route to the mission order's slot: it "
+                         "needs --mission-slots")
     cfg: TrainConfig = presets.preset(args.preset)
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
     # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
@@ -210,7 +216,7 @@ def teach(args: Args) -> dict:
     if args.approach_range is not None:
         swarm |= dict(approach_range=tuple(args.approach_range))
     if args.mission_slots:
-        swarm |= dict(mission_slots=True)
+        swarm |= dict(mission_slots=True, mission_route=args.mission_route)
     cfg = cfg.replace(env=cfg.env.replace(observation="state", scenario=args.scenarios[0], scenario_mix=mix, **swarm),
                       dagger=dataclasses.replace(cfg.dagger, teacher_steps=0), total_steps=args.rounds * args.steps_per_round,
                       out=args.out, seed=args.seed)
@@ -262,7 +268,7 @@ def teach(args: Args) -> dict:
     planner = args.teacher == "planner"
     return {"teacher": f"{args.teacher}:{args.gains or ''}", "assign": args.assign if planner else None,
             "nearest": args.nearest if planner else None, "keep_slots": args.keep_slots,
-            "mission_slots": args.mission_slots,
+            "mission_slots": args.mission_slots, "mission_route": args.mission_route,
             "teacher_share": args.teacher_share,
             "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
             "obstacle_count_mix": list(counts), "approach_range": list(cfg.env.approach_range),

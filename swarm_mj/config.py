@@ -155,6 +155,10 @@ class EnvConfig:
     # with the target. `state` (and `proprio`) end with the offset to it (2 more entries), so that a student
     # of a teacher that keeps its ring knows which slot is its own.
     mission_slots: bool = False
+    # Not in the paper: the mission order is a route too (needs mission_slots): `state` (and `proprio`) end with
+    # 2 more entries, the offset to the next corner of the drone's shortest path to its slot round the field's map,
+    # keeping 2.4 m from the obstacles and planned afresh from where it is (task/mission.py).
+    mission_route: bool = False
 
     def __post_init__(self) -> None:
         _choice("scenario", self.scenario, SCENARIOS)
@@ -171,9 +175,13 @@ class EnvConfig:
             check_positive(name, getattr(self, name), integer=True)
         object.__setattr__(self, "swarm_size_mix", _counts("swarm_size_mix", self.swarm_size_mix, "swarm sizes", 1,
                                                             self.num_drones, "num_drones"))
-        for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls", "mission_slots"):
+        for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls", "mission_slots",
+                     "mission_route"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; it must be true or false")
+        if self.mission_route and not self.mission_slots:
+            raise ValueError("mission_route=True is not allowed without mission_slots=True: the route leads to the "
+                             "mission order's slot")
         if not isinstance(self.num_cameras, int) or isinstance(self.num_cameras, bool) or self.num_cameras not in (1, 3, 5, 7):
             raise ValueError(f"num_cameras={self.num_cameras!r} is not allowed; choose one of [1, 3, 5, 7] "
                              "(odd, so the ring is symmetric about the heading)")

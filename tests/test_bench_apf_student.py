@@ -231,3 +231,16 @@ def test_mission_slots_widen_an_init_student_that_acts_as_before_and_the_planner
             teach(Args(mission_slots=True, out=str(tmp_path / "apf")))
     finally:
         env.close()
+
+
+def test_a_mission_route_widens_the_student_by_the_corners_entries_and_needs_the_slots(tmp_path):
+    teach(Args(rounds=1, steps_per_round=100, updates_per_round=20, out=str(tmp_path / "plain")))
+    result = teach(Args(teacher="planner", mission_slots=True, mission_route=True, rounds=1, steps_per_round=100,
+                        updates_per_round=1, lr=1e-12, init=str(tmp_path / "plain" / "policy.pt"),
+                        out=str(tmp_path / "routed")))
+    assert result["mission_route"] and resolve_policy(str(tmp_path / "routed")).env_kwargs["mission_route"]
+    before, after = (torch.load(tmp_path / name / "policy.pt", weights_only=False)["agent"]["actor"]["trunk.0.weight"]
+                     for name in ("plain", "routed"))
+    assert after.shape[1] == before.shape[1] + 4 and after[:, -4:].abs().max() < 1e-6  # slot, corner: zero weights
+    with pytest.raises(SystemExit, match="--mission-route .* needs --mission-slots"):
+        teach(Args(teacher="planner", mission_route=True, out=str(tmp_path / "x")))

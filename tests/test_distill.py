@@ -258,6 +258,22 @@ def test_more_rounds_continue_a_finished_student(teacher_dir, tmp_path):
         distill(dataclasses.replace(cfg, init_actor=str(teacher_dir)))
 
 
+def test_a_student_for_a_mission_orders_teacher_goes_on_from_one_without_the_order_widened(teacher_dir, tmp_path):
+    ordered = tmp_path / "ordered_teacher"
+    train(flat_config(obs="state", total_steps=60, learning_starts=40, batch_size=16, checkpoint_every=60,
+                      camera_size=(36, 36), out=str(ordered), torch_threads=1, mission_slots=True, mission_route=True,
+                      **SMALL_ENV))
+    first = distill(small_distill(teacher_dir, tmp_path / "first", rounds=1))
+    cfg = small_distill(ordered, tmp_path / "widened", rounds=1, updates_per_round=1, lr=1e-12)
+    widened = distill(dataclasses.replace(cfg, init_actor=str(first)))
+    before, after = (load_checkpoint(run / "policy.pt")["agent"]["actor"]["trunk.0.weight"] for run in (first, widened))
+    assert after.shape[1] == before.shape[1] + 4  # the slot's and the route corner's proprio entries
+    torch.testing.assert_close(after[:, :-4], before, atol=1e-6, rtol=0)
+    assert after[:, -4:].abs().max() < 1e-6
+    with pytest.raises(CheckpointError, match="observation shapes per drone"):  # without the order: not widened
+        distill(dataclasses.replace(small_distill(teacher_dir, tmp_path / "narrow", rounds=1), init_actor=str(widened)))
+
+
 def test_kept_decisions_are_learnt_from_again_by_a_stage_started_from_the_run(teacher_dir, tmp_path):
     plain = distill(small_distill(teacher_dir, tmp_path / "plain", rounds=1))
     assert not (plain / "decisions").exists() and not (plain / "dagger").exists()  # nothing kept unless asked

@@ -89,3 +89,46 @@ def test_the_env_checker_passes_and_without_the_order_the_state_is_as_before():
 def test_a_bad_value_is_one_clear_error():
     with pytest.raises(ValueError, match="mission_slots='yes'"):
         EnvConfig(mission_slots="yes")
+
+
+def test_the_route_is_the_next_corner_of_the_planners_own_path_to_the_slot():
+    from swarm_mj.baselines.planner import Planner
+
+    env = make(mission_route=True, observation="pixels", camera_size=(16, 16), approach_range=(16.0, 21.0))
+    assert env.observation_space["state"].shape == (5, 22) and env.observation_space["proprio"].shape == (5, 12)
+    obs, _ = env.reset(seed=3)
+    planner = Planner(env.unwrapped, replan_every=1)
+    turned = 0
+    for _ in range(120):
+        action = planner.act()
+        here = np.asarray(env.unwrapped.sim.positions)[:, :2]
+        corners = np.array([path[1] for path in planner.paths])
+        np.testing.assert_allclose(obs["state"][:, -2:], np.clip((corners - here) / LOCAL_SCALE, -5, 5), atol=1e-6)
+        np.testing.assert_allclose(obs["state"][:, -4:-2], np.clip((planner.slots - here) / LOCAL_SCALE, -5, 5),
+                                   atol=1e-6)
+        turned += int((np.linalg.norm(corners - planner.slots, axis=1) > 1e-6).sum())
+        obs, *_ = env.step(action)
+    assert turned > 0  # some drone's straight line to its slot was blocked: its route turned at a corner
+    np.testing.assert_array_equal(obs["proprio"][:, -4:], obs["state"][:, -4:])  # slot, then corner
+    env.close()
+
+
+def test_a_route_corner_is_the_slot_in_plain_sight_and_a_clear_leg_behind_an_obstacle():
+    from swarm_mj.task.mission import mission_obstacles, route_corners
+    from swarm_mj.task.paths import clear_of
+
+    cfg = EnvConfig()
+    grown = mission_obstacles(cfg, np.array([[0.0, 0.0]]))
+    drones, slots = np.array([[-10.0, 0.0], [-10.0, 8.0], [50.0, 50.0]]), np.array([[10.0, 0.0], [10.0, 8.0], [0, 0]])
+    corners = route_corners(grown, drones, slots, np.array([True, True, False]))
+    assert np.linalg.norm(corners[0] - slots[0]) > 5  # the cylinder stands on the line: the route turns first
+    assert clear_of(drones[:1], corners[:1], grown.centres, grown.radius)[0, 0]
+    np.testing.assert_array_equal(corners[1], slots[1])  # 8 m off the cylinder: the line is clear
+    np.testing.assert_array_equal(corners[2], drones[2])  # absent: nothing planned
+
+
+def test_a_route_without_the_slots_is_one_clear_error():
+    with pytest.raises(ValueError, match="mission_route=True is not allowed without mission_slots=True"):
+        EnvConfig(mission_route=True)
+    with pytest.raises(ValueError, match="mission_route='yes'"):
+        EnvConfig(mission_slots=True, mission_route="yes")

@@ -15,7 +15,7 @@ from swarm_mj.config import EnvConfig
 from swarm_mj.sim.simulator import BatchSimulator
 from swarm_mj.task import geometry, target_motion
 from swarm_mj.task.layouts import layout_from_options, random_layout
-from swarm_mj.task.mission import ring_slot_offsets
+from swarm_mj.task.mission import mission_obstacles, ring_slot_offsets, route_corners
 from swarm_mj.task.observations import OBS_LIMIT, proprio_dim, proprio_from_state, state_dim, state_observation
 from swarm_mj.task.reward import TERM_NAMES, reward_terms, total_reward
 from swarm_mj.task.success import RoundUpTracker
@@ -61,6 +61,7 @@ class RoundUpBatch:
         self.crash_kind = np.zeros((b, n), dtype=np.int64)
         self.present = np.ones((b, n), dtype=bool)  # drones flying this episode (swarm_size_mix draws how many)
         self.slot_offset = np.zeros((b, n, 2))  # each drone's mission slot minus the target (mission_slots)
+        self.route_map: list[tuple[bytes, object] | None] = [None] * b  # each world's grown obstacles (mission_route)
         self.trajectory: list[target_motion.KnownTrajectory | None] = [None] * b
         self.trajectory_kind: list[str | None] = [None] * b
         self.scenario: list[str] = [cfg.scenario] * b  # each world's current episode's (scenario_mix draws it)
@@ -221,14 +222,29 @@ class RoundUpBatch:
         xy, vel, target = sim.positions[worlds, :, :2], sim.velocities[worlds, :, :2], sim.target_xy[worlds]
         return geometry.drone_geometry(xy, vel, target, sim.obstacle_xy[worlds], cfg.obstacle_radius)
 
+    def _route_corners(self, worlds: np.ndarray, drone_xy: np.ndarray, slot_xy: np.ndarray) -> np.ndarray:
+        """(W, N, 2) each drone's route's next corner (EnvConfig.mission_route). The grown obstacles are built once
+        per layout and kept by its bytes, so a restored state (get_state) finds them again."""
+        corners = np.empty_like(drone_xy)
+        for k, w in enumerate(worlds):
+            layout = self.sim.obstacle_xy[w]
+            key = np.ascontiguousarray(layout).tobytes()
+            if self.route_map[w] is None or self.route_map[w][0] != key:
+                self.route_map[w] = (key, mission_obstacles(self.config, layout))
+            flying = self.present[w] & ~self.crashed[w]
+            corners[k] = route_corners(self.route_map[w][1], drone_xy[k], slot_xy[k], flying)
+        return corners
+
     def observe(self, worlds: np.ndarray, m: dict, rewards: np.ndarray, terms: dict, rounded_up: np.ndarray,
                 render: np.ndarray):
         """Observations and infos of the listed worlds; their cameras render where `render` is set."""
         cfg, sim = self.config, self.sim
         pos, vel = sim.positions[worlds], sim.velocities[worlds]
         slot_xy = sim.target_xy[worlds][:, None, :] + self.slot_offset[worlds] if cfg.mission_slots else None
+        corner_xy = self._route_corners(worlds, pos[..., :2], slot_xy) if cfg.mission_route else None
         state = state_observation(cfg, pos[..., :2], vel[..., :2], sim.target_xy[worlds], sim.target_velocity[worlds],
-                                  sim.obstacle_xy[worlds], sim.yaw[worlds], absent=~self.present[worlds], slot_xy=slot_xy)
+                                  sim.obstacle_xy[worlds], sim.yaw[worlds], absent=~self.present[worlds], slot_xy=slot_xy,
+                                  corner_xy=corner_xy)
         obs = {"state": state}
         if self.cameras is not None:
             obs["proprio"] = proprio_from_state(state, cfg)

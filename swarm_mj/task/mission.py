@@ -6,6 +6,11 @@ rotation and the drone-to-slot assignment whose latest arrival, flying the short
 MISSION_CLEARANCE from every cylinder's surface (task/paths.py), is soonest, and among those assignments the
 least total path, so that the routes do not cross. It is the ring the path-planner teacher keeps
 (bench/planner_bars.py --keep-slots). The slots are kept as offsets from the target: they move with a moving one.
+
+With EnvConfig.mission_route the order is a route too: each drone is told the next corner of its shortest path to
+its slot round the field's map, kept MISSION_CLEARANCE from the cylinders' surfaces and planned afresh from where
+it is (its slot itself when the straight line is clear), as a waypoint mission uploaded with the map would. It is
+the corner of the path-planner teacher's own plan (swarm_mj/baselines/planner.py flying the order's slots).
 """
 
 from __future__ import annotations
@@ -43,9 +48,25 @@ def ring_slot_offsets(cfg: EnvConfig, drone_xy: np.ndarray, target_xy: np.ndarra
     offsets = np.zeros((len(drone_xy), 2))
     if not len(flying):
         return offsets
-    grown = GrownObstacles(obstacle_xy, cfg.obstacle_radius + MISSION_CLEARANCE)
+    grown = mission_obstacles(cfg, obstacle_xy)
     start = outside(np.asarray(drone_xy, float)[flying, :2], grown)  # a start inside the clearance: from its edge
     target = np.asarray(target_xy, float)[:2]
     slots = soonest_ring(start, target, v_max=cfg.v_max, a_max=cfg.a_max, path_length=grown.path_length)
     offsets[flying] = slots - target
     return offsets
+
+
+def mission_obstacles(cfg: EnvConfig, obstacle_xy: np.ndarray) -> GrownObstacles:
+    """The field's cylinders grown by the order's clearance: what its slots and routes are planned round."""
+    return GrownObstacles(obstacle_xy, cfg.obstacle_radius + MISSION_CLEARANCE)
+
+
+def route_corners(grown: GrownObstacles, drone_xy: np.ndarray, slot_xy: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """(N, 2) the next corner of each present drone's shortest path round `grown` to its slot, planned from where
+    it is (from the clearance's edge when it has cut into it, as the planner plans); its slot when the line is
+    clear; absent drones get their own position (they never read it)."""
+    corners = np.array(drone_xy, float)
+    for i in np.flatnonzero(present):
+        start = outside(corners[i][None], grown)[0]
+        corners[i] = grown.path(start, np.asarray(slot_xy[i], float))[1]
+    return corners

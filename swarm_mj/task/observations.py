@@ -11,7 +11,8 @@ and velocities when those are on), as if the drones shared their GPS fixes by ra
 have to find only the obstacles. With `EnvConfig.visible_neighbours` (not in the paper) the neighbour
 entries list only drones the depth camera could see (`hidden_neighbours`), the others read as missing.
 With `EnvConfig.mission_slots` (not in the paper) `state` and `proprio` end with 2 more: the offset to
-the drone's ring slot given by the mission order (task/mission.py), on the 5 m scale of the target's.
+the drone's ring slot given by the mission order (task/mission.py), on the 5 m scale of the target's;
+with `EnvConfig.mission_route` 2 more after them: the offset to the next corner of its route to that slot.
 
 Scales: velocities by v_max; the own position by the region half-width (15 m by default); every
 relative offset (target, obstacles, neighbours) by LOCAL_SCALE (5 m; the neighbours' by
@@ -44,17 +45,22 @@ FAR = 1e3  # m: where a missing obstacle or neighbour is put; clipped to the far
 NEIGHBOUR_START = PROPRIO_DIM + 2 * NEAREST_OBSTACLES
 NEIGHBOUR_VELOCITY_DIM = 2 * NEAREST_DRONES
 MISSION_DIM = 2  # the offset to the mission order's slot, last in `state` and `proprio`
+ROUTE_DIM = 2  # the offset to its route's next corner, after the slot's (mission_route)
+
+
+def mission_dim(cfg: EnvConfig) -> int:
+    """The mission order's entries at the end of `state` and `proprio`: the slot's, then the route's corner."""
+    return (MISSION_DIM if cfg.mission_slots else 0) + (ROUTE_DIM if cfg.mission_route else 0)
 
 
 def state_dim(cfg: EnvConfig) -> int:
-    return (STATE_DIM + (NEIGHBOUR_VELOCITY_DIM if cfg.neighbour_velocities else 0)
-            + (MISSION_DIM if cfg.mission_slots else 0))
+    return STATE_DIM + (NEIGHBOUR_VELOCITY_DIM if cfg.neighbour_velocities else 0) + mission_dim(cfg)
 
 
 def proprio_dim(cfg: EnvConfig) -> int:
-    if cfg.proprio_neighbours:  # the neighbour entries of `state` and, when on, the slot after them
+    if cfg.proprio_neighbours:  # the neighbour entries of `state` and, when on, the mission's after them
         return PROPRIO_DIM + state_dim(cfg) - NEIGHBOUR_START
-    return PROPRIO_DIM + (MISSION_DIM if cfg.mission_slots else 0)
+    return PROPRIO_DIM + mission_dim(cfg)
 
 
 def _nearest(origin_xy: np.ndarray, others_xy: np.ndarray, k: int, hidden: np.ndarray | None = None
@@ -135,11 +141,13 @@ def state_observation(
     yaw: np.ndarray | None = None,
     absent: np.ndarray | None = None,
     slot_xy: np.ndarray | None = None,
+    corner_xy: np.ndarray | None = None,
 ) -> np.ndarray:
     """(..., N, state_dim(cfg)) float32 state observation for every drone of one world (drones (N, 2),
     target (2,), obstacles (M, 2)) or of a batch (a leading axis on each); `yaw` (..., N) headings are
     needed only with cfg.visible_neighbours; drones `absent` (..., N) this episode are nobody's neighbour;
-    `slot_xy` (..., N, 2), each drone's mission slot, only with cfg.mission_slots."""
+    `slot_xy` (..., N, 2), each drone's mission slot, only with cfg.mission_slots; `corner_xy` (..., N, 2), its
+    route's next corner, only with cfg.mission_route."""
     lead = drone_xy.shape[:-1]  # (..., N)
     half = cfg.region_half
     hidden = hidden_neighbours(cfg, drone_xy, yaw)
@@ -160,6 +168,10 @@ def state_observation(
         if slot_xy is None:
             raise ValueError("mission_slots is on: state_observation needs each drone's slot_xy (..., N, 2)")
         parts.append((slot_xy - drone_xy) / LOCAL_SCALE)
+    if cfg.mission_route:
+        if corner_xy is None:
+            raise ValueError("mission_route is on: state_observation needs each drone's corner_xy (..., N, 2)")
+        parts.append((corner_xy - drone_xy) / LOCAL_SCALE)
     obs = np.concatenate(parts, axis=-1)
     return np.clip(obs, -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
@@ -167,6 +179,6 @@ def state_observation(
 def proprio_from_state(state: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     if cfg.proprio_neighbours:  # own 8 entries, then every neighbour entry (state[12:]) and the slot's
         return np.concatenate([state[..., :PROPRIO_DIM], state[..., NEIGHBOUR_START:]], axis=-1)
-    if cfg.mission_slots:  # own 8 entries, then the slot's
-        return np.concatenate([state[..., :PROPRIO_DIM], state[..., -MISSION_DIM:]], axis=-1)
+    if cfg.mission_slots:  # own 8 entries, then the mission's (the slot's, and the route's corner)
+        return np.concatenate([state[..., :PROPRIO_DIM], state[..., -mission_dim(cfg):]], axis=-1)
     return np.ascontiguousarray(state[..., :PROPRIO_DIM])

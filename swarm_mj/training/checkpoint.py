@@ -129,15 +129,16 @@ def load_actor(agent, ckpt: dict, obs_space: gym.spaces.Dict, where: str, widen:
     ours = {k: list(s) for k, s in per_agent_shapes(obs_space).items()}
     weights = ckpt["agent"]["actor"]
     if widen and theirs != ours:
-        weights = _widened(weights, theirs, ours, agent.actor.vector_key, where)
+        weights = _widened(weights, theirs, ours, agent.actor.vector_key, agent.actor.obs_keys, where)
     elif theirs != ours:
         raise CheckpointError(f"{where}: its observation shapes per drone {theirs} are not this env's {ours}")
     _load_weights(agent.actor, weights)
 
 
-def _widened(weights: dict, theirs: dict, ours: dict, key: str, where: str) -> dict:
-    """The actor's weights with zero columns in its first layer for the entries `ours[key]` has beyond `theirs`."""
-    others_match = {k: v for k, v in theirs.items() if k != key} == {k: v for k, v in ours.items() if k != key}
+def _widened(weights: dict, theirs: dict, ours: dict, key: str, read: tuple[str, ...], where: str) -> dict:
+    """The actor's weights with zero columns in its first layer for the entries `ours[key]` has beyond `theirs`.
+    Only what the actor reads (`read`) must otherwise match: a pixel actor's critic-only `state` may grow too."""
+    others_match = all(theirs.get(k) == ours.get(k) for k in read if k != key)
     if key not in theirs or not others_match or theirs[key][:-1] != ours[key][:-1] or theirs[key][-1] > ours[key][-1]:
         raise CheckpointError(f"{where}: its observation shapes per drone {theirs} are not this env's {ours}, nor "
                               f"this env's with entries appended to {key!r} alone")

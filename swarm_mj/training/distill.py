@@ -231,12 +231,14 @@ def save_student(path: Path, train_cfg: TrainConfig, spaces: tuple, student: Off
                     agent=student.state_dict() | {"update_debt": 0.0}, counters=counters, rng=rng_state(rng))
 
 
-def start_from(student: OffPolicyAgent, path: str, obs_space) -> dict:
-    """Load a finished student's actor into `student`; returns its counters (what it was trained for)."""
+def start_from(student: OffPolicyAgent, path: str, obs_space, widen: bool = False) -> dict:
+    """Load a finished student's actor into `student`; returns its counters (what it was trained for). With
+    `widen` (the env's mission order is on) a student without the order's proprio entries gets zero weights
+    for them, as bench/apf_student.py widens a state student."""
     ckpt = load_checkpoint(resolve_checkpoint(path))
     if ckpt["observation"] != "pixels":
         raise CheckpointError(f"init_actor {path} is not a pixel run: a camera student goes on from a camera student")
-    load_actor(student, ckpt, obs_space, f"init_actor {path}")
+    load_actor(student, ckpt, obs_space, f"init_actor {path}", widen=widen)
     counters = dict(ckpt["counters"])
     counters.setdefault("teacher_env_steps", counters["env_steps"])
     return counters
@@ -262,7 +264,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     teacher, student = build_student(teacher_ckpt, *spaces, train_cfg.torch_device())
     taught = teacher_ckpt["counters"]
     if cfg.init_actor:
-        taught = start_from(student, cfg.init_actor, obs_space)
+        taught = start_from(student, cfg.init_actor, obs_space, widen=train_cfg.env.mission_slots)
     repeat, n = train_cfg.action_repeat, obs_space["state"].shape[0]
     # At most one decision per drone and env step, and a round runs each world's last episode to its end. The
     # arrays are np.zeros, whose pages are only touched as rows are written: the bound costs address
