@@ -38,9 +38,9 @@ from common import machine  # noqa: E402
 from planner_bars import BAR_KEYS  # noqa: E402
 
 from swarm_mj.baselines.apf import assign_slots  # noqa: E402
-from swarm_mj.baselines.planner import camera_env, remapped  # noqa: E402
+from swarm_mj.baselines.planner import camera_env  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
-from swarm_mj.depth_map import DepthMap  # noqa: E402
+from swarm_mj.depth_map import DepthMap, remapped  # noqa: E402
 from swarm_mj.depth_shield import DepthShield, DepthShielded, HeadingTracker  # noqa: E402
 from swarm_mj.metrics import aggregate, episode_metrics  # noqa: E402
 from swarm_mj.task.observations import LOCAL_SCALE, OBS_LIMIT  # noqa: E402

@@ -19,11 +19,13 @@ Observation = Literal["state", "pixels"]
 Dynamics = Literal["quadrotor", "point_mass"]
 Trajectory = Literal["random", "line", "circle", "figure8"]
 CameraFloor = Literal["checker", "plain"]
+RouteMap = Literal["field", "depth"]
 SCENARIOS: tuple[str, ...] = get_args(Scenario)
 OBSERVATIONS: tuple[str, ...] = get_args(Observation)
 DYNAMICS: tuple[str, ...] = get_args(Dynamics)
 TRAJECTORIES: tuple[str, ...] = get_args(Trajectory)
 CAMERA_FLOORS: tuple[str, ...] = get_args(CameraFloor)
+ROUTE_MAPS: tuple[str, ...] = get_args(RouteMap)
 LAYOUTS = ("up", "down", "left", "right")
 RENDER_MODES = (None, "rgb_array")
 
@@ -159,6 +161,10 @@ class EnvConfig:
     # 2 more entries, the offset to the next corner of the drone's shortest path to its slot round the field's map,
     # keeping 2.4 m from the obstacles and planned afresh from where it is (task/mission.py).
     mission_route: bool = False
+    # What the route is planned round: the field's map (the ground station's), or the obstacles the swarm's own
+    # depth cameras have shown so far this episode (swarm_mj/depth_map.py; needs the pixel observation). The slots
+    # stay the order's either way.
+    route_map: RouteMap = "field"
 
     def __post_init__(self) -> None:
         _choice("scenario", self.scenario, SCENARIOS)
@@ -171,6 +177,7 @@ class EnvConfig:
         _choice("trajectory", self.trajectory, TRAJECTORIES)
         _choice("render_mode", self.render_mode, RENDER_MODES)
         _choice("camera_floor", self.camera_floor, CAMERA_FLOORS)
+        _choice("route_map", self.route_map, ROUTE_MAPS)
         for name in ("num_drones", "max_steps", "hold_steps", "render_every"):
             check_positive(name, getattr(self, name), integer=True)
         object.__setattr__(self, "swarm_size_mix", _counts("swarm_size_mix", self.swarm_size_mix, "swarm sizes", 1,
@@ -182,6 +189,9 @@ class EnvConfig:
         if self.mission_route and not self.mission_slots:
             raise ValueError("mission_route=True is not allowed without mission_slots=True: the route leads to the "
                              "mission order's slot")
+        if self.mission_route and self.route_map == "depth" and self.observation != "pixels":
+            raise ValueError(f"route_map='depth' is not allowed with observation={self.observation!r}: the map is "
+                             "built from the depth cameras (choose observation='pixels')")
         if not isinstance(self.num_cameras, int) or isinstance(self.num_cameras, bool) or self.num_cameras not in (1, 3, 5, 7):
             raise ValueError(f"num_cameras={self.num_cameras!r} is not allowed; choose one of [1, 3, 5, 7] "
                              "(odd, so the ring is symmetric about the heading)")

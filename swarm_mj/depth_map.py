@@ -27,6 +27,7 @@ MERGE = 1.5  # m: a fitted centre this near a mapped one is that obstacle seen a
 # whose fits miss by 0.2-0.8 m (median); four or more, 0.05 m or less (bench/depth_map_accuracy.py).
 MIN_COLUMNS = 4
 BREAK = 0.5  # m between neighbouring columns' points: a run ends there (another surface)
+REMAP = 0.05  # m an obstacle's estimate moves before a planner (or the env's mission route) plans round the new map
 
 
 class DepthMap:
@@ -85,6 +86,12 @@ class DepthMap:
                 return
         self.sums = np.vstack([self.sums, weight * centre])
         self.weights = np.append(self.weights, weight)
+
+
+def remapped(planned: np.ndarray | None, mapped: np.ndarray) -> bool:
+    """Whether a map's obstacle centres (M, 2) differ from those last planned round: none planned yet, an obstacle
+    added, or an estimate moved REMAP metres."""
+    return planned is None or len(mapped) != len(planned) or np.abs(mapped - planned).max(initial=0.0) > REMAP
 
 
 def runs(tall: np.ndarray, points: np.ndarray, per_camera: int) -> list[list[int]]:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from swarm_mj.config import EnvConfig  # noqa: E402
+from swarm_mj.config import ROUTE_MAPS, EnvConfig  # noqa: E402
 from swarm_mj.evaluate import (EvalError, episode_plan, env_kwargs_for, evaluate, parse_layouts,  # noqa: E402
                                parse_scenarios, resolve_policy)
 from swarm_mj import depth_shield  # noqa: E402
@@ -65,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--obstacle-berth", type=float, default=None, metavar="M",
                    help="with --depth-shield: stop each drone M metres short of an obstacle instead (a column of "
                         "its depth images that shows a pillar; swarm_mj.depth_shield; default: the shield's margin)")
+    p.add_argument("--route-map", default=None, metavar="MAP",
+                   help="for policies told a mission route (--env.mission-route): plan it round this map instead of "
+                        f"the trained one, one of {list(ROUTE_MAPS)} (depth: what the drones' depth cameras have "
+                        "shown so far; default: the policy's)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -107,8 +111,15 @@ def check_inputs(args):
             reason = depth_shield.why_not(EnvConfig(**env_kwargs_for(s, scenarios[0], args.max_steps)))
             if reason:
                 raise EvalError(f"--depth-shield cannot fly {s.label}: {reason}")
+    if args.route_map is not None and args.route_map not in ROUTE_MAPS:
+        raise EvalError(f"--route-map {args.route_map!r} is not valid; choose one of {list(ROUTE_MAPS)}")
+    for s in specs:
+        if args.route_map is not None and not s.env_kwargs.get("mission_route"):
+            raise EvalError(f"--route-map cannot fly {s.label}: it was not told a mission route (--env.mission-route)")
     for s in specs:
         s.env_kwargs.update(field)
+        if args.route_map is not None:
+            s.env_kwargs["route_map"], s.label = args.route_map, f"{s.label}+route-{args.route_map}"
         if args.depth_shield is not None:
             s.depth_shield, s.obstacle_berth, s.label = args.depth_shield, args.obstacle_berth, f"{s.label}+depth-shield"
         if args.geofence is not None:
@@ -175,7 +186,7 @@ def _meta(args, scenarios, layouts, plan) -> dict:
     return {"scenarios": scenarios, "layouts": layouts, "episodes": len(plan), "seed": args.seed,
             "max_steps": args.max_steps or EnvConfig().max_steps,
             "num_drones": args.num_drones, "num_obstacles": args.num_obstacles, "geofence": args.geofence,
-            "depth_shield": args.depth_shield, "obstacle_berth": args.obstacle_berth,
+            "depth_shield": args.depth_shield, "obstacle_berth": args.obstacle_berth, "route_map": args.route_map,
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 

@@ -242,5 +242,12 @@ def test_a_mission_route_widens_the_student_by_the_corners_entries_and_needs_the
     before, after = (torch.load(tmp_path / name / "policy.pt", weights_only=False)["agent"]["actor"]["trunk.0.weight"]
                      for name in ("plain", "routed"))
     assert after.shape[1] == before.shape[1] + 4 and after[:, -4:].abs().max() < 1e-6  # slot, corner: zero weights
+    from swarm_mj import eval_cli
+
+    argv = [str(tmp_path / "routed"), "--route-map", "field", "--episodes", "1", "--max-steps", "40", "--no-progress",
+            "--out", str(tmp_path / "eval")]
+    assert eval_cli.main(argv) == 0  # evaluate.py flies it with its route planned round the map named
+    report = (tmp_path / "eval" / "report.json").read_text()
+    assert "routed+route-field" in report and '"route_map": "field"' in report
     with pytest.raises(SystemExit, match="--mission-route .* needs --mission-slots"):
         teach(Args(teacher="planner", mission_route=True, out=str(tmp_path / "x")))

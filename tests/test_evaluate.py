@@ -153,6 +153,8 @@ def test_a_trained_policy_flies_another_swarm_size_and_field(tmp_path):
     ["apf", "--num-obstacles", "-1"],
     ["apf:ring_radius=-1"],
     ["apf:radius=1.8"],
+    ["apf", "--route-map", "depth"],
+    ["apf", "--route-map", "sketch"],
 ])
 def test_bad_inputs_one_line_exit_2_no_outputs(tmp_path, capsys, argv):
     (tmp_path / "garbage.pt").write_bytes(os.urandom(512))

@@ -50,6 +50,8 @@ def fly(env, acts, vector: bool) -> list:
     (dict(scenario="dynamic", observation="state", dynamics="quadrotor"), True),
     (dict(scenario="static", observation="pixels", dynamics="quadrotor", num_cameras=3, camera_fovy_deg=120.0,
           camera_size=(40, 40), render_every=4, visible_hulls=True), True),
+    (dict(scenario="static", observation="pixels", dynamics="quadrotor", num_cameras=3, camera_fovy_deg=120.0,
+          camera_size=(40, 40), render_every=4, mission_slots=True, mission_route=True, route_map="depth"), False),
 ])
 def test_an_env_given_another_envs_state_flies_on_exactly_as_it_would(kw, vector):
     kw = kw | {"max_steps": 30}  # episodes end, and the next ones are drawn, after the state is taken

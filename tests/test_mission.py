@@ -127,8 +127,32 @@ def test_a_route_corner_is_the_slot_in_plain_sight_and_a_clear_leg_behind_an_obs
     np.testing.assert_array_equal(corners[2], drones[2])  # absent: nothing planned
 
 
+def test_a_route_round_the_depth_map_is_the_mapped_planners_own_corner():
+    from swarm_mj.baselines.planner import MappedPlanner, camera_env
+
+    env = gym.make(swarm_mj.ENV_ID, **(camera_env("static", mission_slots=True) | dict(mission_route=True,
+                                                                                      route_map="depth")))
+    obs, _ = env.reset(seed=3)
+    planner, mapped = MappedPlanner(env.unwrapped, replan_every=1), []
+    for _ in range(80):
+        action = planner.act(obs)
+        here = np.asarray(env.unwrapped.sim.positions)[:, :2]
+        corners = np.array([path[1] for path in planner.paths])
+        np.testing.assert_allclose(obs["proprio"][:, -2:], np.clip((corners - here) / LOCAL_SCALE, -5, 5), atol=1e-6)
+        mapped.append(len(env.unwrapped.batch.depth_maps[0].centres))
+        obs, *_ = env.step(action)
+    assert 0 < mapped[0] < mapped[-1] == len(env.unwrapped.obstacle_xy)  # mapped as the swarm flew in
+    env.reset(seed=4)
+    assert len(env.unwrapped.batch.depth_maps[0].centres) <= mapped[0] + 2  # a new episode's map starts afresh
+    env.close()
+
+
 def test_a_route_without_the_slots_is_one_clear_error():
     with pytest.raises(ValueError, match="mission_route=True is not allowed without mission_slots=True"):
         EnvConfig(mission_route=True)
     with pytest.raises(ValueError, match="mission_route='yes'"):
         EnvConfig(mission_slots=True, mission_route="yes")
+    with pytest.raises(ValueError, match="route_map='depth' is not allowed with observation='state'"):
+        EnvConfig(mission_slots=True, mission_route=True, route_map="depth", observation="state")
+    with pytest.raises(ValueError, match="route_map='sketch'"):
+        EnvConfig(route_map="sketch")

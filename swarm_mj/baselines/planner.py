@@ -25,14 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_mj.baselines.apf import APFController, assign_slots
-from swarm_mj.depth_map import MIN_COLUMNS, DepthMap
+from swarm_mj.depth_map import MIN_COLUMNS, DepthMap, remapped
 from swarm_mj.task.mission import soonest_ring
 from swarm_mj.task.paths import GrownObstacles, outside
 
 # How a plan picks the ring's rotation and who takes which slot: the soonest latest arrival (then the least total,
 # among those), or the least total clear path.
 ASSIGN = ("latest", "total")
-REMAP = 0.05  # m an obstacle's estimate moves before a MappedPlanner plans round the new map
 
 
 @dataclass(frozen=True)
@@ -204,8 +203,9 @@ class MappedPlanner(Planner):
         self.frame = self.planned = None
 
     def obstacle_centres(self) -> np.ndarray:
-        """The map as last planned round, until an obstacle is added or an estimate has moved REMAP metres: a
-        new set of grown obstacles costs about 0.6 s, and the estimates settle within centimetres."""
+        """The map as last planned round, until an obstacle is added or an estimate has moved REMAP metres
+        (depth_map.remapped): a new set of grown obstacles costs about 0.6 s, and the estimates settle within
+        centimetres."""
         mapped = self.map.centres
         if remapped(self.planned, mapped):
             self.planned = mapped
@@ -244,12 +244,6 @@ class SeenPlanner(Planner):
                 < self.seen_within).any(axis=1)
         self.seen = near if self.seen is None else self.seen | near
         return layout[self.seen]
-
-
-def remapped(planned: np.ndarray | None, mapped: np.ndarray) -> bool:
-    """Whether a map's obstacle centres (M, 2) differ from those last planned round: none planned yet, an obstacle
-    added, or an estimate moved REMAP metres."""
-    return planned is None or len(mapped) != len(planned) or np.abs(mapped - planned).max(initial=0.0) > REMAP
 
 
 def camera_env(scenario: str, mission_slots: bool = False, depth_max: float | None = None) -> dict:

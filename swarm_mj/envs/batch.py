@@ -12,6 +12,7 @@ from gymnasium import spaces
 
 from swarm_mj.constants import CRASH_DRONE, CRASH_FLOOR, CRASH_NONE, CRASH_OBSTACLE, CRASH_REGION
 from swarm_mj.config import EnvConfig
+from swarm_mj.depth_map import DepthMap, remapped
 from swarm_mj.sim.simulator import BatchSimulator
 from swarm_mj.task import geometry, target_motion
 from swarm_mj.task.layouts import layout_from_options, random_layout
@@ -61,7 +62,10 @@ class RoundUpBatch:
         self.crash_kind = np.zeros((b, n), dtype=np.int64)
         self.present = np.ones((b, n), dtype=bool)  # drones flying this episode (swarm_size_mix draws how many)
         self.slot_offset = np.zeros((b, n, 2))  # each drone's mission slot minus the target (mission_slots)
-        self.route_map: list[tuple[bytes, object] | None] = [None] * b  # each world's grown obstacles (mission_route)
+        # mission_route: each world's obstacles the route is planned round and those grown (None: plan afresh), and
+        # with route_map="depth" the map its drones' depth cameras have built this episode
+        self.route_map: list[tuple[np.ndarray, object] | None] = [None] * b
+        self.depth_maps = [DepthMap(cfg) for _ in range(b)] if cfg.mission_route and cfg.route_map == "depth" else None
         self.trajectory: list[target_motion.KnownTrajectory | None] = [None] * b
         self.trajectory_kind: list[str | None] = [None] * b
         self.scenario: list[str] = [cfg.scenario] * b  # each world's current episode's (scenario_mix draws it)
@@ -100,6 +104,9 @@ class RoundUpBatch:
         self.crash_kind[w] = CRASH_NONE
         self.tracker.reset(w)
         self.steps[w] = 0
+        self.route_map[w] = None
+        if self.depth_maps is not None:
+            self.depth_maps[w].reset()
 
     def _sit_out(self, w: int, rng: np.random.Generator, drones: np.ndarray, obstacles: np.ndarray):
         """The layout's drones and obstacles with those this episode's mixes leave out parked: the first n
@@ -135,7 +142,10 @@ class RoundUpBatch:
         return {"sim": self.sim.get_state(), **arrays, "held": self.tracker.held.copy(),
                 "any_crash": self.tracker.any_crash.copy(), "scenario": list(self.scenario),
                 "trajectory": [None if t is None else t.args() for t in self.trajectory],
-                "frames": None if self.frames is None else tuple(f.copy() for f in self.frames)}
+                "frames": None if self.frames is None else tuple(f.copy() for f in self.frames),
+                "route_planned": [None if r is None else r[0].copy() for r in self.route_map],
+                "depth_maps": None if self.depth_maps is None else [(m.sums.copy(), m.weights.copy())
+                                                                     for m in self.depth_maps]}
 
     def set_state(self, state: dict) -> None:
         if len(state["scenario"]) != self.num_worlds:
@@ -152,6 +162,12 @@ class RoundUpBatch:
         if self.frames is not None:
             for mine, saved in zip(self.frames, state["frames"]):
                 mine[:] = saved
+        # The route's grown obstacles are rebuilt from what was planned round; the depth maps are restored as built.
+        self.route_map = [None if planned is None else (planned, mission_obstacles(self.config, planned))
+                          for planned in state.get("route_planned", [None] * self.num_worlds)]
+        if self.depth_maps is not None:
+            for m, (sums, weights) in zip(self.depth_maps, state["depth_maps"]):
+                m.sums, m.weights = sums.copy(), weights.copy()
 
     # -- step -------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray):
@@ -223,14 +239,19 @@ class RoundUpBatch:
         return geometry.drone_geometry(xy, vel, target, sim.obstacle_xy[worlds], cfg.obstacle_radius)
 
     def _route_corners(self, worlds: np.ndarray, drone_xy: np.ndarray, slot_xy: np.ndarray) -> np.ndarray:
-        """(W, N, 2) each drone's route's next corner (EnvConfig.mission_route). The grown obstacles are built once
-        per layout and kept by its bytes, so a restored state (get_state) finds them again."""
+        """(W, N, 2) each drone's route's next corner (EnvConfig.mission_route), round the field's obstacles (grown
+        once an episode) or round its depth map (grown again when an obstacle is added or an estimate has moved
+        depth_map.REMAP, as the mapped planner replans)."""
         corners = np.empty_like(drone_xy)
         for k, w in enumerate(worlds):
-            layout = self.sim.obstacle_xy[w]
-            key = np.ascontiguousarray(layout).tobytes()
-            if self.route_map[w] is None or self.route_map[w][0] != key:
-                self.route_map[w] = (key, mission_obstacles(self.config, layout))
+            planned = None if self.route_map[w] is None else self.route_map[w][0]
+            if self.depth_maps is None:
+                stale, layout = planned is None, self.sim.obstacle_xy[w]
+            else:
+                layout = self.depth_maps[w].centres
+                stale = remapped(planned, layout)
+            if stale:
+                self.route_map[w] = (layout.copy(), mission_obstacles(self.config, layout))
             flying = self.present[w] & ~self.crashed[w]
             corners[k] = route_corners(self.route_map[w][1], drone_xy[k], slot_xy[k], flying)
         return corners
@@ -240,6 +261,13 @@ class RoundUpBatch:
         """Observations and infos of the listed worlds; their cameras render where `render` is set."""
         cfg, sim = self.config, self.sim
         pos, vel = sim.positions[worlds], sim.velocities[worlds]
+        if self.cameras is not None:  # drawn first: a route round the depth map reads the fresh frames
+            gray, depth = self.frames
+            for w in worlds[render]:  # absent and crashed drones' cameras are off: their images are 0
+                flying = self.present[w] & ~self.crashed[w]
+                gray[w], depth[w] = self.cameras.render(sim.worlds.datas[w], None if flying.all() else flying)
+                if self.depth_maps is not None:
+                    self.depth_maps[w].update(depth[w][flying], sim.positions[w][flying, :2], sim.yaw[w][flying])
         slot_xy = sim.target_xy[worlds][:, None, :] + self.slot_offset[worlds] if cfg.mission_slots else None
         corner_xy = self._route_corners(worlds, pos[..., :2], slot_xy) if cfg.mission_route else None
         state = state_observation(cfg, pos[..., :2], vel[..., :2], sim.target_xy[worlds], sim.target_velocity[worlds],
@@ -248,10 +276,6 @@ class RoundUpBatch:
         obs = {"state": state}
         if self.cameras is not None:
             obs["proprio"] = proprio_from_state(state, cfg)
-            gray, depth = self.frames
-            for w in worlds[render]:  # absent and crashed drones' cameras are off: their images are 0
-                flying = self.present[w] & ~self.crashed[w]
-                gray[w], depth[w] = self.cameras.render(sim.worlds.datas[w], None if flying.all() else flying)
             obs["gray"], obs["depth"] = gray[worlds], depth[worlds]
         zeros = np.zeros(pos.shape[:-1])
         target = np.concatenate([sim.target_xy[worlds], np.full((len(worlds), 1), cfg.altitude)], axis=-1)
