@@ -20,6 +20,9 @@ Prints JSON (one row per round).
         --init runs/apf_student_sizes --out runs/apf_student_fields
     MUJOCO_GL=egl python bench/apf_student.py --teacher planner --preset pixels --reassign --scenarios static dynamic \
         --approach-range 16 21 --init results/state_ring_targets_student.pt --rounds 8 --out runs/planner_student
+    MUJOCO_GL=egl python bench/apf_student.py --teacher planner --mission-slots --mission-route --teacher-share 0.6 \
+        --preset pixels --scenarios static dynamic --steps-per-round 15000 --approach-range 16 21 \
+        --init results/state_ring_targets_student.pt --rounds 20 --updates-per-round 8000 --seed 31 --out runs/route_seed31
     MUJOCO_GL=egl python evaluate.py runs/apf_student --episodes 100 --seed 160000 --scenario static
 """
 

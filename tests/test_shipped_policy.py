@@ -35,6 +35,11 @@ SHIPPED = {
     "state_ring_targets_student.pt": ("state", "quadrotor", None, ALL),
     # its camera student (from the mixed-size cameras, 6 + 6 rounds on moving targets): `down` crashes a drone
     "pixels_targets.pt": ("pixels", "quadrotor", 3, ("up", "left", "right")),
+    # the path planner taught by DAgger, each drone told its mission slot and its route's next corner (BENCHMARKS.md,
+    # "The route as a mission order"), 20 rounds from state_ring_targets_student.pt; then its camera student
+    # (6 + 6 rounds from pixels_targets.pt)
+    "state_route_student.pt": ("state", "quadrotor", None, ALL),
+    "pixels_route.pt": ("pixels", "quadrotor", 3, ALL),
 }
 # The default `pixels` preset's policies: they see the drones as their colliders.
 DEFAULT_PRESET = ("pixels_quadrotor.pt", "pixels_preset_seed0.pt", "pixels_preset_seed1.pt", "pixels_preset_seed2.pt")
@@ -69,6 +74,23 @@ def test_shipped_policy_still_rounds_up_its_layouts(shipped):
     result = ev.evaluate(spec, "static", ev.episode_plan(None, list(layouts), seed=0))
     outcomes = [(e["layout"], e["success"], sum(e["collisions"].values())) for e in result.per_episode]
     assert all(success and crashes == 0 for _, success, crashes in outcomes), outcomes
+
+
+def test_told_its_route_the_camera_policy_keeps_the_planners_berth_where_the_ring_student_skims_the_obstacles():
+    """On the `up` layout the route's camera student keeps about 2 m from the cylinders, the three-target camera
+    policy that was never told a route about 1 m (BENCHMARKS.md, "The route as a mission order")."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        clearance = {}
+        for name in ("pixels_route.pt", "pixels_targets.pt"):
+            spec = ev.resolve_policy(str(RESULTS / name))
+            (episode,) = ev.evaluate(spec, "static", ev.episode_plan(None, ["up"], seed=0)).per_episode
+            assert episode["success"], name
+            clearance[name] = episode["min_obstacle_clearance"]
+    finally:
+        torch.set_num_threads(threads)
+    assert clearance["pixels_route.pt"] > 1.9 > 1.5 > clearance["pixels_targets.pt"], clearance
 
 
 def test_the_ring_student_surrounds_the_target_where_rl_policies_clump():
