@@ -156,3 +156,13 @@ def test_a_route_without_the_slots_is_one_clear_error():
         EnvConfig(mission_slots=True, mission_route=True, route_map="depth", observation="state")
     with pytest.raises(ValueError, match="route_map='sketch'"):
         EnvConfig(route_map="sketch")
+
+
+def test_next_corners_are_each_paths_second_point_for_many_drones_at_once():
+    grown = GrownObstacles(np.array([[-4.0, -3.0], [2.0, -6.0], [-8.0, 4.0]]), 3.4)
+    rng = np.random.default_rng(1)
+    starts, goals = outside(rng.uniform(-16, 8, (40, 2)), grown), rng.uniform(-16, 8, (40, 2))
+    want = np.array([grown.path(s, g)[1] for s, g in zip(starts, goals)])
+    np.testing.assert_array_equal(grown.next_corners(starts, goals), want)
+    assert (np.linalg.norm(want - goals, axis=1) > 1e-9).sum() >= 5  # some routes turn first, some fly straight
+    np.testing.assert_array_equal(GrownObstacles(np.zeros((0, 2)), 3.4).next_corners(starts, goals), goals)

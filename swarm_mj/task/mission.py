@@ -65,8 +65,6 @@ def route_corners(grown: GrownObstacles, drone_xy: np.ndarray, slot_xy: np.ndarr
     """(N, 2) the next corner of each present drone's shortest path round `grown` to its slot, planned from where
     it is (from the clearance's edge when it has cut into it, as the planner plans); its slot when the line is
     clear; absent drones get their own position (they never read it)."""
-    corners = np.array(drone_xy, float)
-    for i in np.flatnonzero(present):
-        start = outside(corners[i][None], grown)[0]
-        corners[i] = grown.path(start, np.asarray(slot_xy[i], float))[1]
+    corners, flying = np.array(drone_xy, float), np.flatnonzero(present)
+    corners[flying] = grown.next_corners(outside(corners[flying], grown), np.asarray(slot_xy, float)[flying])
     return corners

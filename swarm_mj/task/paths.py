@@ -78,6 +78,22 @@ class GrownObstacles:
         via = (self.from_starts(starts)[:, None, :] + self.legs(goals)[None]).min(axis=-1)  # (N, K)
         return np.where(clear_of(starts, goals, self.centres, self.radius), straight, via)
 
+    def next_corners(self, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """(N, 2) the point after each start on its shortest clear path to its own goal (starts and goals (N, 2)):
+        path(start, goal)[1] for every row at once, the same sums in the same order; a clear line costs no search."""
+        starts, goals = np.asarray(starts, float), np.asarray(goals, float)
+        corners = goals.copy()
+        if not len(self.centres) or not len(starts):
+            return corners
+        turn = np.flatnonzero(~np.diagonal(clear_of(starts, goals, self.centres, self.radius)))
+        if len(turn):
+            total = (self.legs(starts[turn])[:, :, None] + self.between[None]) + self.legs(goals[turn])[:, None, :]
+            flat = total.reshape(len(turn), -1)
+            best = flat.argmin(axis=1)
+            reachable = np.isfinite(flat[np.arange(len(turn)), best])  # else the straight line, as path() flies it
+            corners[turn[reachable]] = self.vertices[best[reachable] // total.shape[2]]
+        return corners
+
     def path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """(K, 2) points of the shortest clear path from start to goal (the straight line when it is clear or
         when no clear path exists)."""
