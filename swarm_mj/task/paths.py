@@ -80,30 +80,35 @@ class GrownObstacles:
 
     def next_corners(self, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """(N, 2) the point after each start on its shortest clear path to its own goal (starts and goals (N, 2)):
-        path(start, goal)[1] for every row at once, the same sums in the same order; a clear line costs no search."""
+        path(start, goal)[1] for every row at once; a clear line costs no search."""
         starts, goals = np.asarray(starts, float), np.asarray(goals, float)
         corners = goals.copy()
         if not len(self.centres) or not len(starts):
             return corners
         turn = np.flatnonzero(~np.diagonal(clear_of(starts, goals, self.centres, self.radius)))
         if len(turn):
-            total = (self.legs(starts[turn])[:, :, None] + self.between[None]) + self.legs(goals[turn])[:, None, :]
-            flat = total.reshape(len(turn), -1)
-            best = flat.argmin(axis=1)
-            reachable = np.isfinite(flat[np.arange(len(turn)), best])  # else the straight line, as path() flies it
-            corners[turn[reachable]] = self.vertices[best[reachable] // total.shape[2]]
+            first, _, reachable = self.entry_and_exit(starts[turn], goals[turn])
+            corners[turn[reachable]] = self.vertices[first[reachable]]  # else the straight line, as path() flies it
         return corners
+
+    def entry_and_exit(self, starts: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per row of starts and goals (N, 2): the first and the last vertex of its shortest path round the discs,
+        and whether that path exists (no clear leg from the start or to the goal: it does not)."""
+        total = (self.legs(starts)[:, :, None] + self.between[None]) + self.legs(goals)[:, None, :]  # (N, V, V)
+        flat = total.reshape(len(starts), -1)
+        best = flat.argmin(axis=1)
+        first, last = np.divmod(best, total.shape[2])
+        return first, last, np.isfinite(flat[np.arange(len(starts)), best])
 
     def path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """(K, 2) points of the shortest clear path from start to goal (the straight line when it is clear or
         when no clear path exists)."""
         if not len(self.centres) or clear_of(start[None], goal[None], self.centres, self.radius)[0, 0]:
             return np.stack([start, goal])
-        total = self.legs(start[None])[0][:, None] + self.between + self.legs(goal[None])[0][None]  # (V, V)
-        first, last = np.unravel_index(np.argmin(total), total.shape)
-        if not np.isfinite(total[first, last]):
+        (first,), (last,), (reachable,) = self.entry_and_exit(start[None], goal[None])
+        if not reachable:
             return np.stack([start, goal])
-        chain = [last]
+        chain = [int(last)]
         while chain[-1] != first:
             chain.append(int(self.previous[first, chain[-1]]))
         return np.vstack([start, self.vertices[chain[::-1]], goal])
