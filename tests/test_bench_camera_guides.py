@@ -77,7 +77,7 @@ def test_the_ring_push_spreads_near_drones_round_the_target_only():
     np.testing.assert_allclose(push[2], 0.0)  # a drone far out untouched
 
 
-def test_the_bench_flies_the_camera_policy_guided():
+def test_the_bench_flies_the_camera_policy_guided(one_torch_thread):
     out = main([str(ROOT / "results/pixels_targets.pt"), "--guide", "goal", "--episodes", "1", "--seed", "907790"])
     assert out["success_rate"] == 1.0 and out["min_obstacle_clearance"]["mean"] > 1.5
 

@@ -76,53 +76,40 @@ def test_shipped_policy_still_rounds_up_its_layouts(shipped):
     assert all(success and crashes == 0 for _, success, crashes in outcomes), outcomes
 
 
-def test_told_its_route_the_camera_policy_keeps_the_planners_berth_where_the_ring_student_skims_the_obstacles():
+def test_told_its_route_the_camera_policy_keeps_the_planners_berth_where_the_ring_student_skims_the_obstacles(
+        one_torch_thread):
     """On the `up` layout the route's camera student keeps about 2 m from the cylinders, the three-target camera
     policy that was never told a route about 1 m (BENCHMARKS.md, "The route as a mission order")."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        clearance = {}
-        for name in ("pixels_route.pt", "pixels_targets.pt"):
-            spec = ev.resolve_policy(str(RESULTS / name))
-            (episode,) = ev.evaluate(spec, "static", ev.episode_plan(None, ["up"], seed=0)).per_episode
-            assert episode["success"], name
-            clearance[name] = episode["min_obstacle_clearance"]
-    finally:
-        torch.set_num_threads(threads)
+    clearance = {}
+    for name in ("pixels_route.pt", "pixels_targets.pt"):
+        spec = ev.resolve_policy(str(RESULTS / name))
+        (episode,) = ev.evaluate(spec, "static", ev.episode_plan(None, ["up"], seed=0)).per_episode
+        assert episode["success"], name
+        clearance[name] = episode["min_obstacle_clearance"]
     assert clearance["pixels_route.pt"] > 1.9 > 1.5 > clearance["pixels_targets.pt"], clearance
 
 
-def test_the_ring_student_surrounds_the_target_where_rl_policies_clump():
+def test_the_ring_student_surrounds_the_target_where_rl_policies_clump(one_torch_thread):
     """On the four layouts its largest bearing gap averages 88° and its ring spacing 1.96 m (the RL
     policies': 150-200°, under 1.2 m; a ring of five has 72°)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        spec = ev.resolve_policy(str(RESULTS / "state_ring_student.pt"))
-        result = ev.evaluate(spec, "static", ev.episode_plan(None, list(ALL), seed=0))
-    finally:
-        torch.set_num_threads(threads)
+    spec = ev.resolve_policy(str(RESULTS / "state_ring_student.pt"))
+    result = ev.evaluate(spec, "static", ev.episode_plan(None, list(ALL), seed=0))
     gaps = [e["max_bearing_gap_deg"] for e in result.per_episode]
     spacing = [e["ring_inter_uav_distance"] for e in result.per_episode]
     assert sum(gaps) / len(gaps) <= 110.0 and sum(spacing) / len(spacing) >= 1.6, (gaps, spacing)
 
 
 def bare_and_guarded(policy: str, scenario: str, seed: int, **guards) -> tuple[dict, dict]:
-    """One episode's metrics flown bare and behind `guards` (PolicySpec fields: geofence, depth_shield)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        bare, guarded = (ev.resolve_policy(str(RESULTS / policy)) for _ in range(2))
-        for name, margin in guards.items():
-            setattr(guarded, name, margin)
-        plan = ev.episode_plan(1, None, seed=seed)
-        return tuple(ev.evaluate(spec, scenario, plan).per_episode[0] for spec in (bare, guarded))
-    finally:
-        torch.set_num_threads(threads)
+    """One episode's metrics flown bare and behind `guards` (PolicySpec fields: geofence, depth_shield); the
+    tests that call it run on one torch thread."""
+    bare, guarded = (ev.resolve_policy(str(RESULTS / policy)) for _ in range(2))
+    for name, margin in guards.items():
+        setattr(guarded, name, margin)
+    plan = ev.episode_plan(1, None, seed=seed)
+    return tuple(ev.evaluate(spec, scenario, plan).per_episode[0] for spec in (bare, guarded))
 
 
-def test_the_geofence_keeps_the_camera_policy_on_a_fleeing_target_it_loses_without():
+def test_the_geofence_keeps_the_camera_policy_on_a_fleeing_target_it_loses_without(one_torch_thread):
     """Held-out evasive episode 204045 (BENCHMARKS.md, "A braking geofence"): without the fence two drones of
     `results/pixels_targets.pt` leave the field and the episode times out; behind it none does, and the swarm
     rounds the target up."""
@@ -131,7 +118,7 @@ def test_the_geofence_keeps_the_camera_policy_on_a_fleeing_target_it_loses_witho
     assert behind["success"] and behind["collisions"]["region"] == 0, behind["collisions"]
 
 
-def test_the_depth_shield_keeps_a_preset_student_from_the_collisions_it_loses_an_episode_to():
+def test_the_depth_shield_keeps_a_preset_student_from_the_collisions_it_loses_an_episode_to(one_torch_thread):
     """Held-out static episode 204302 (BENCHMARKS.md, "A braking shield from the depth cameras"): bare, four drones
     of the `pixels` preset's seed-2 student collide and the episode is lost; behind the shield none does, and the
     swarm rounds the target up."""
