@@ -223,6 +223,25 @@ def test_the_rounds_fly_from_the_dagger_starts_when_given_else_the_runs(teacher_
     assert load_checkpoint(out / "policy.pt")["env_kwargs"]["approach_range"] == list(own)  # the run keeps its own
 
 
+def test_the_rounds_fly_the_dagger_targets_when_given_and_the_student_keeps_the_runs(teacher_dir, tmp_path, monkeypatch):
+    import swarm_mj.train
+
+    flown = []
+    monkeypatch.setattr(swarm_mj.train, "make_envs", lambda cfg, mode: flown.append(cfg) or make_envs(cfg, mode))
+    own = TrainConfig.from_dict(load_teacher(str(teacher_dir))["train_config"]).env
+    out = distill(small_distill(teacher_dir, tmp_path / "mix", rounds=1, scenario_mix=["static", "dynamic", "dynamic"]))
+    assert flown[0].env.scenario_mix == ("static", "dynamic", "dynamic") != own.scenario_mix
+    assert flown[0].env.replace(scenario_mix=own.scenario_mix) == own.replace(observation="pixels")  # nothing else changed
+    saved = load_checkpoint(out / "policy.pt")["env_kwargs"]
+    assert tuple(saved["scenario_mix"]) == own.scenario_mix  # the run keeps its own
+
+
+@pytest.mark.parametrize("value", [(), ("statik",), "static"])
+def test_bad_dagger_targets_are_refused_by_name(value):
+    with pytest.raises(ValueError, match="scenario_mix"):
+        DaggerConfig(scenario_mix=value)
+
+
 @pytest.mark.parametrize("value", [(1.0, 21.0), (9.0, 8.0), (16.0, 40.0)])
 def test_bad_dagger_starts_are_refused_by_name(value):
     with pytest.raises(ValueError, match="approach_range"):

@@ -112,11 +112,10 @@ def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
 
 def flight_config(train_cfg: TrainConfig, dagger: DaggerConfig, worlds: int) -> TrainConfig:
     """What the rounds fly: the run's env on `worlds` batched worlds in this process, from dagger.approach_range
-    when given (the run's own config, saved with the student, keeps its starts)."""
+    and on dagger.scenario_mix's targets when given (the run's own config, saved with the student, keeps its own)."""
     flights = train_cfg.replace(num_envs=1, num_worlds=worlds)
-    if dagger.approach_range is None:
-        return flights
-    return flights.replace(env=flights.env.replace(approach_range=dagger.approach_range))
+    rounds = {name: getattr(dagger, name) for name in ("approach_range", "scenario_mix") if getattr(dagger, name) is not None}
+    return flights.replace(env=flights.env.replace(**rounds)) if rounds else flights
 
 
 def build_student(teacher: dict, obs_space, act_space, device: torch.device) -> tuple[OffPolicyAgent, OffPolicyAgent]:
@@ -282,7 +281,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # The worlds flown count as num_worlds, however they were asked for, and only when batched (a stage
     # saved before either field still resumes). Which teacher checkpoint was picked is in its counters.
     dagger = {k: v for k, v in dataclasses.asdict(cfg.dagger).items()
-              if k != "num_worlds" and not k.startswith("pick_") and not (k == "approach_range" and v is None)}
+              if k != "num_worlds" and not k.startswith("pick_") and not (k in ("approach_range", "scenario_mix") and v is None)}
     settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dagger}
     if envs.num_envs > 1:  # batched flights fly other episodes
         settings["num_worlds"] = envs.num_envs

@@ -17,7 +17,7 @@ from typing import Literal, get_args
 
 import torch
 
-from swarm_mj.config import EnvConfig, check_non_negative_int, check_positive
+from swarm_mj.config import EnvConfig, Scenario, check_non_negative_int, check_positive
 from swarm_mj.rl.offpolicy import TERM_WEIGHTS, OffPolicyConfig
 from swarm_mj.rl.ppo import PPOConfig
 
@@ -55,6 +55,9 @@ class DaggerConfig:
     pick_seed: int = 700_000  # a block no held-out evaluation in BENCHMARKS.md or RESULTS.md uses
     approach_range: tuple[float, float] | None = None
     """the rounds' start distances (m, as env.approach_range); None: the run's env's (the teacher's)"""
+    scenario_mix: tuple[Scenario, ...] | None = None
+    """the targets the rounds fly, each episode drawing one (as env.scenario_mix; a scenario named twice is drawn
+    twice as often, e.g. static dynamic dynamic); None: the run's env's (the teacher's)"""
 
     def __post_init__(self) -> None:
         for name in ("teacher_steps", "pick_seed"):
@@ -68,6 +71,11 @@ class DaggerConfig:
         if self.approach_range is not None:
             starts = EnvConfig(approach_range=self.approach_range).approach_range  # the env's check, by name
             object.__setattr__(self, "approach_range", starts)
+        if self.scenario_mix is not None:
+            if not self.scenario_mix:
+                raise ValueError("scenario_mix=() is not allowed; name at least one scenario, or None for the run's own")
+            mix = EnvConfig(scenario_mix=self.scenario_mix).scenario_mix  # the env's check, by name
+            object.__setattr__(self, "scenario_mix", mix)
 
     @property
     def env_steps(self) -> int:
