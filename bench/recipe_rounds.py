@@ -1,5 +1,6 @@
 """Did a recipe fly the recorded rounds? Each stage of a `bench/recipes.py` folder, round by round, against the round
-tables of the runs that made the shipped policies (bench/results/apf_student_*_epyc.json): every field but the wall
+tables of the runs that made the shipped policies (bench/results/apf_student_*_epyc.json and
+mission_route_epyc.json): every field but the wall
 time, compared exactly. Prints JSON: per stage the rounds compared and the first differences (none: the same run).
 A folder run with `--seed-offset K` is another training seed: its rounds cannot be the recorded ones, so each stage's
 flown success and crashes are set beside the recorded seed's, round by round and over the stage's last rounds.
@@ -36,13 +37,16 @@ def recorded_rounds() -> dict[str, list[dict]]:
     sizes, fields, targets = (json.loads((RESULTS / f"apf_student_{n}_epyc.json").read_text())
                               for n in ("sizes", "fields", "evasive"))
     state, cams = targets["teacher_stages"], targets["cameras"]
+    route = json.loads((RESULTS / "mission_route_epyc.json").read_text())["runs"]
     return {"ring_sizes30": sizes["thirty_rounds"]["training"]["rounds"], "ring_sizes_cams": sizes["cameras"]["rounds"],
             "fields": fields["teacher_training"], "fields_cams": fields["cameras_training"],
             "fields3": fields["teacher_15_rounds"]["training"],
             "fields3_cams": fields["cameras_of_the_15_round_teacher"]["training"],
             **{name: entry(state, name)["rounds"] for name in ("evasive", "evasive2", "evasive3", "ev4_control",
                                                                "ev5_evasive", "ev6_evasive")},
-            **{name: entry(cams, name)["rounds"] for name in ("cams8", "evasive_cams", "targets_cams")}}
+            **{name: entry(cams, name)["rounds"] for name in ("cams8", "evasive_cams", "targets_cams")},
+            "route_seed31": route["state_route_seed31"]["rounds"],
+            **{name: route[f"camera_{name}"]["rounds"] for name in ("route_cams31", "route_cams31b")}}
 
 
 def flown_rounds(out: Path, name: str) -> list[dict]:

@@ -13,6 +13,8 @@ actions to the camera-only actor, each going on from the last. A policy is its l
     results/state_ring_fields_student.pt  fields3        3 stages (state only)
     results/state_ring_targets_student.pt ev6_evasive    9 stages (state only)
     results/pixels_targets.pt             targets_cams   12 stages, about 4 hours on a 2-core CPU
+    results/state_route_student.pt        route_seed31   10 stages (state only)
+    results/pixels_route.pt               route_cams31b  18 stages, about 5.6 hours
 
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
 camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
@@ -47,7 +49,10 @@ STATE = ("--preset", "pixels", "--reassign", "--gains", RING)  # every state sta
 # The torch threads the camera stages were recorded with (a sum over other threads may round otherwise).
 ONE = ("--torch-threads", "1")
 FAR = ("--approach-range", "16", "21")  # evaluation's starts
+# The route stages' state student: the path planner labels, each drone told its mission slot and route corner.
+ROUTE = ("--preset", "pixels", "--teacher", "planner", "--mission-slots", "--mission-route", "--teacher-share", "0.6")
 TOOLS = {"apf_student": "bench/apf_student.py", "distill": "distill.py"}
+UPDATES = {"apf_student": 12_000, "distill": 4_000}  # actor updates a round, unless a stage names its own
 RECORD = "recipe.json"
 
 
@@ -59,6 +64,9 @@ class Stage:
     flags: tuple[str, ...]
     seconds: int  # its wall time in BENCHMARKS.md (2-core AMD EPYC VM, mostly beside another job)
     seed: int = 0
+    steps: int = 20_000  # env steps a round
+    updates: int | None = None  # actor updates a round; None: the tool's (UPDATES)
+    worlds: int = 8  # a camera stage's batched worlds (distill.py --dagger.num-worlds)
 
 
 def sizes(*n: int) -> tuple[str, ...]:
@@ -93,9 +101,19 @@ STAGES = (
     # Taught by stage 3 (evasive3), the teacher of the time, not by the shipped state student (ev6_evasive).
     Stage("targets_cams", "distill", 6, ("--teacher", "{evasive3}", "--init-actor", "{evasive_cams}", "--keep-decisions",
                                          *ONE), 1462, seed=9),
+    # The path planner told as a mission order (BENCHMARKS.md, "The route as a mission order"): from the shipped
+    # state and camera students as bare .pt files, their decisions not learnt again; the camera stages on one world.
+    Stage("route_seed31", "apf_student", 20, (*ROUTE, "--scenarios", "static", "dynamic", *FAR,
+                                              "--init", "{ev6_evasive}/policy.pt"), 1186, seed=31, steps=15_000,
+          updates=8_000),
+    Stage("route_cams31", "distill", 6, ("--teacher", "{route_seed31}", "--init-actor", "{targets_cams}/policy.pt",
+                                         "--keep-decisions", *ONE), 1040, seed=41, updates=3_000, worlds=1),
+    Stage("route_cams31b", "distill", 6, ("--teacher", "{route_seed31}", "--init-actor", "{route_cams31}",
+                                          "--keep-decisions", *ONE), 1083, seed=43, updates=3_000, worlds=1),
 )
 POLICIES = {"pixels_targets": "targets_cams", "pixels_sizes_fields": "fields_cams", "state_ring_sizes_student": "ring_sizes30",
-            "state_ring_fields_student": "fields3", "state_ring_targets_student": "ev6_evasive"}  # results/<key>.pt
+            "state_ring_fields_student": "fields3", "state_ring_targets_student": "ev6_evasive",
+            "state_route_student": "route_seed31", "pixels_route": "route_cams31b"}  # results/<key>.pt
 
 
 @dataclass
@@ -149,11 +167,11 @@ class Folder:
     seed_offset: int = 0
 
     def budget(self, stage: Stage) -> tuple[str, ...]:
-        rounds, steps = (1, 100) if self.smoke else (stage.rounds, 20_000)
-        updates = 2 if self.smoke else 12_000 if stage.tool == "apf_student" else 4_000
+        rounds, steps = (1, 100) if self.smoke else (stage.rounds, stage.steps)
+        updates = 2 if self.smoke else stage.updates or UPDATES[stage.tool]
         if stage.tool == "apf_student":
             return "--rounds", str(rounds), "--steps-per-round", str(steps), "--updates-per-round", str(updates)
-        return ("--dagger.num-worlds", "2" if self.smoke else "8", "--dagger.rounds", str(rounds),
+        return ("--dagger.num-worlds", "2" if self.smoke else str(stage.worlds), "--dagger.rounds", str(rounds),
                 "--dagger.steps-per-round", str(steps), "--dagger.updates-per-round", str(updates))
 
     def command(self, stage: Stage) -> list[str]:

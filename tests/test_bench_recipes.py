@@ -30,7 +30,8 @@ def test_each_policys_chain_starts_each_stage_only_from_stages_run_before_it(pol
 
 def test_several_policies_run_the_stages_they_share_once():
     both = chain("pixels_targets", "state_ring_targets_student")
-    assert [s.name for s in both] == [s.name for s in STAGES]  # between them, every stage
+    assert [s.name for s in both] == [s.name for s in STAGES if not s.name.startswith("route")]
+    assert [s.name for s in chain("pixels_route")] == [s.name for s in STAGES]  # it starts from both: every stage
     assert tyro.cli(Args, args=["pixels_targets", "state_ring_targets_student"]).policies == (
         "pixels_targets", "state_ring_targets_student")
 
@@ -41,6 +42,10 @@ def test_the_chains_are_the_recorded_ones():
     assert {s.name for s in STAGES} == set().union(*({s.name for s in chain(p)} for p in POLICIES))
     # The stage that taught the camera policy its three targets is stage 3's teacher, not the shipped stage 6.
     assert reads(chain("pixels_targets")[-1]) == {"evasive3", "evasive_cams"}
+    # The route's state student starts from the shipped state student, its camera student from the camera one.
+    assert len(chain("state_route_student")) == 10 and len(chain("pixels_route")) == 18
+    assert [reads(s) for s in chain("pixels_route")[-3:]] == [{"ev6_evasive"}, {"route_seed31", "targets_cams"},
+                                                              {"route_seed31", "route_cams31"}]
 
 
 @pytest.mark.parametrize("smoke", [False, True])
@@ -48,15 +53,19 @@ def test_each_stage_command_is_one_its_tool_accepts(tmp_path, smoke):
     """Every command line parses with its tool's own CLI: a flag renamed in a tool fails here, not 3 hours in."""
     for stage in STAGES:
         argv = Folder(tmp_path, smoke).command(stage)[2:]
+        budget = stage.updates or (12_000 if stage.tool == "apf_student" else 4_000)  # the recorded runs'
         if stage.tool == "apf_student":
             args = tyro.cli(apf_student.Args, args=argv)
-            assert args.rounds == (1 if smoke else stage.rounds) and args.preset == "pixels" and args.reassign
+            assert args.rounds == (1 if smoke else stage.rounds) and args.preset == "pixels"
+            assert args.reassign == (args.teacher == "apf")  # the planner's route students keep the order's slots
+            assert (args.steps_per_round, args.updates_per_round) == ((100, 2) if smoke else (stage.steps, budget))
             assert args.out == str(tmp_path / stage.name)
         else:
             cfg = tyro.cli(DistillConfig, args=argv)
             assert cfg.dagger.rounds == (1 if smoke else stage.rounds) and cfg.resume
+            assert (cfg.dagger.steps_per_round, cfg.dagger.updates_per_round) == ((100, 2) if smoke else (stage.steps, budget))
             assert cfg.out_dir() == tmp_path / stage.name
-            assert cfg.dagger.num_worlds == (2 if smoke else 8)
+            assert cfg.dagger.num_worlds == (2 if smoke else stage.worlds)
     last = tyro.cli(DistillConfig, args=Folder(tmp_path, smoke).command(chain("pixels_targets")[-1])[2:])
     assert last.keep_decisions and last.teacher == str(tmp_path / "evasive3") and last.seed == 9
 
@@ -74,6 +83,7 @@ def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(
     (out / RECORD).write_text(json.dumps(record))
     main(Args(out=str(out), smoke=True))
     assert (main(Args(("state_ring_targets_student",), out=str(out), smoke=True)) / "policy.pt").is_file()
+    assert (main(Args(("pixels_route",), out=str(out), smoke=True)) / "policy.pt").is_file()  # the route's 3 stages
     runs = {s.name: (out / "logs" / f"{s.name}.log").read_text().count("\n$ ") + 1 for s in STAGES}
     assert runs == {s.name: 2 if s.name == "targets_cams" else 1 for s in STAGES}
     with pytest.raises(SystemExit, match="'smoke': True"):
