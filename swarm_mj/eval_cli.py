@@ -8,6 +8,7 @@ atomically, videos last-moved into place, so an error never leaves half-written 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import re
@@ -69,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="for policies told a mission route (--env.mission-route): plan it round this map instead of "
                         f"the trained one, one of {list(ROUTE_MAPS)} (depth: what the drones' depth cameras have "
                         "shown so far; default: the policy's)")
+    p.add_argument("--action-repeat", type=int, default=None, metavar="K",
+                   help="trained policies decide every K steps (K x 0.05 s) instead of their training's action "
+                        "repeat, holding each action in between; a camera policy's cameras then render every "
+                        "gcd(K, its render_every) steps, so that each decision reads a fresh frame (default: the "
+                        "policy's)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -85,6 +91,22 @@ def filmed_indices(plan, layouts, video_episodes: int) -> set[int]:
             first.setdefault(ep.layout, i)
         return set(first.values())
     return set(range(min(video_episodes, len(plan))))
+
+
+def decide_every(repeat: int | None, specs) -> None:
+    """--action-repeat: each trained policy decides every `repeat` steps; its cameras render at least that often."""
+    if repeat is None:
+        return
+    if isinstance(repeat, bool) or repeat < 1:
+        raise EvalError(f"--action-repeat {repeat} is not valid; it must be a whole number of steps, at least 1")
+    for s in specs:
+        if s.policy is None:
+            raise EvalError(f"--action-repeat cannot fly {s.label}: a scripted controller acts at every step")
+    for s in specs:
+        s.policy.set_action_repeat(repeat)
+        if s.env_kwargs.get("observation") == "pixels":
+            s.env_kwargs["render_every"] = math.gcd(repeat, s.env_kwargs.get("render_every", EnvConfig().render_every))
+        s.label = f"{s.label}+repeat-{repeat}"
 
 
 def check_inputs(args):
@@ -116,6 +138,7 @@ def check_inputs(args):
     for s in specs:
         if args.route_map is not None and not s.env_kwargs.get("mission_route"):
             raise EvalError(f"--route-map cannot fly {s.label}: it was not told a mission route (--env.mission-route)")
+    decide_every(args.action_repeat, specs)
     for s in specs:
         s.env_kwargs.update(field)
         if args.route_map is not None:
@@ -187,7 +210,7 @@ def _meta(args, scenarios, layouts, plan) -> dict:
             "max_steps": args.max_steps or EnvConfig().max_steps,
             "num_drones": args.num_drones, "num_obstacles": args.num_obstacles, "geofence": args.geofence,
             "depth_shield": args.depth_shield, "obstacle_berth": args.obstacle_berth, "route_map": args.route_map,
-            "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
+            "action_repeat": args.action_repeat, "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 
 

@@ -14,7 +14,7 @@ import pytest  # noqa: E402
 
 import swarm_mj  # noqa: E402,F401
 from swarm_mj import eval_cli  # noqa: E402
-from swarm_mj.evaluate import EvalError, resolve_policy  # noqa: E402
+from swarm_mj.evaluate import EvalError, episode_plan, evaluate, resolve_policy  # noqa: E402
 from swarm_mj.baselines.apf import APFController  # noqa: E402
 from swarm_mj.viz.plots import plot_learning_curve, read_metrics_csv  # noqa: E402
 
@@ -141,6 +141,25 @@ def test_a_trained_policy_flies_another_swarm_size_and_field(tmp_path):
     assert report["meta"]["num_drones"] == 3 and report["meta"]["num_obstacles"] == 6
 
 
+def test_action_repeat_makes_a_trained_policy_decide_every_k_steps_on_fresh_frames():
+    """--action-repeat K: the policy decides every K steps (its own action repeat is 4) and holds each action;
+    a camera policy's cameras render every gcd(K, render_every) steps, a state policy's env is left as it was."""
+    results = Path(__file__).resolve().parents[1] / "results"
+    state_path, pixels_path = str(results / "state_quadrotor.pt"), str(results / "pixels_route.pt")
+    args = eval_cli.build_parser().parse_args([state_path, pixels_path, "--action-repeat", "2"])
+    _, _, (state, pixels) = eval_cli.check_inputs(args)
+    assert (state.label, state.policy.action_repeat) == ("sac:state_quadrotor+repeat-2", 2)
+    assert resolve_policy(pixels_path).env_kwargs["render_every"] == 4 and pixels.env_kwargs["render_every"] == 2
+    assert state.env_kwargs == resolve_policy(state_path).env_kwargs
+    decisions = []
+    inner = state.policy._hold._act
+    state.policy._hold._act = lambda obs, eval_mode=True: decisions.append(1) or inner(obs, eval_mode=eval_mode)
+    result = evaluate(state, "static", episode_plan(1, None, 0), max_steps=12)
+    assert result.per_episode[0]["steps"] == 12 and len(decisions) == 6
+    with pytest.raises(EvalError, match="--action-repeat 0 is not valid"):
+        eval_cli.check_inputs(eval_cli.build_parser().parse_args([state_path, "--action-repeat", "0"]))
+
+
 @pytest.mark.parametrize("argv", [
     ["no_such_policy"],
     ["{tmp}/missing.pt"],
@@ -155,6 +174,7 @@ def test_a_trained_policy_flies_another_swarm_size_and_field(tmp_path):
     ["apf:radius=1.8"],
     ["apf", "--route-map", "depth"],
     ["apf", "--route-map", "sketch"],
+    ["apf", "--action-repeat", "2"],
 ])
 def test_bad_inputs_one_line_exit_2_no_outputs(tmp_path, capsys, argv):
     (tmp_path / "garbage.pt").write_bytes(os.urandom(512))

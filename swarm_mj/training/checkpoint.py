@@ -199,6 +199,11 @@ class Policy:
     def reset(self) -> None:
         self._hold.reset()
 
+    def set_action_repeat(self, repeat: int) -> None:
+        """Decide every `repeat` calls from the next decision on: a deployment's choice (evaluate.py
+        --action-repeat); the checkpoint keeps its training's."""
+        self.action_repeat = self._hold.repeat = repeat
+
     def act(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
         return self._hold(obs, eval_mode=eval_mode)
 
