@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from swarm_mj import eval_cli
 from swarm_mj import evaluate as ev
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
@@ -87,6 +88,20 @@ def test_told_its_route_the_camera_policy_keeps_the_planners_berth_where_the_rin
         assert episode["success"], name
         clearance[name] = episode["min_obstacle_clearance"]
     assert clearance["pixels_route.pt"] > 1.9 > 1.5 > clearance["pixels_targets.pt"], clearance
+
+
+def test_deciding_every_2_steps_the_route_policy_keeps_the_hold_its_held_decisions_broke(one_torch_thread):
+    """On the `left` layout, deciding every 4 steps as trained, a drone of the route's camera policy overshoots its slot
+    out of the capture radius and the round-up comes 16 steps late; deciding every 2 (evaluate.py --action-repeat 2)
+    it holds (BENCHMARKS.md, "Deciding every 2 steps")."""
+    steps = {}
+    for repeat in (4, 2):
+        spec = ev.resolve_policy(str(RESULTS / "pixels_route.pt"))
+        eval_cli.decide_every(repeat, [spec])  # evaluate.py --action-repeat: a fresh frame at each decision
+        (episode,) = ev.evaluate(spec, "static", ev.episode_plan(None, ["left"], seed=0)).per_episode
+        assert episode["success"], repeat
+        steps[repeat] = episode["efficiency_steps"]
+    assert steps[2] + 10 < steps[4], steps
 
 
 def test_the_ring_student_surrounds_the_target_where_rl_policies_clump(one_torch_thread):
