@@ -1,7 +1,7 @@
 """Did a recipe fly the recorded rounds? Each stage of a `bench/recipes.py` folder, round by round, against the round
-tables of the runs that made the shipped policies (bench/results/apf_student_*_epyc.json and
-mission_route_epyc.json): every field but the wall
-time, compared exactly. Prints JSON: per stage the rounds compared and the first differences (none: the same run).
+tables of the runs that made the shipped policies (bench/results/apf_student_*_epyc.json, mission_route_epyc.json):
+every field but the wall time, compared exactly. Prints JSON: per stage the rounds compared and the first
+differences (none: the same run).
 A folder run with `--seed-offset K` is another training seed: its rounds cannot be the recorded ones, so each stage's
 flown success and crashes are set beside the recorded seed's, round by round and over the stage's last rounds.
 
