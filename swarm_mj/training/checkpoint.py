@@ -193,16 +193,20 @@ class Policy:
         self.counters: dict = dict(ckpt["counters"])
         from swarm_mj.training.train_config import saved_action_repeat  # the config imports the learners
 
-        self.action_repeat: int = saved_action_repeat(ckpt["train_config"])
-        self._hold = ActionHold(build_policy(ckpt, torch.device(device)).act, self.action_repeat)
+        self._hold = ActionHold(build_policy(ckpt, torch.device(device)).act, saved_action_repeat(ckpt["train_config"]))
 
     def reset(self) -> None:
         self._hold.reset()
 
+    @property
+    def action_repeat(self) -> int:
+        """The calls each decision is held for: its training's, unless set_action_repeat changed it."""
+        return self._hold.repeat
+
     def set_action_repeat(self, repeat: int) -> None:
         """Decide every `repeat` calls from the next decision on: a deployment's choice (evaluate.py
         --action-repeat); the checkpoint keeps its training's."""
-        self.action_repeat = self._hold.repeat = repeat
+        self._hold.repeat = repeat
 
     def act(self, obs: dict[str, np.ndarray], eval_mode: bool = True) -> np.ndarray:
         return self._hold(obs, eval_mode=eval_mode)

@@ -110,11 +110,15 @@ def student_config(teacher: dict, cfg: DistillConfig) -> TrainConfig:
                          num_envs=saved.num_envs if cfg.dagger.num_worlds is None else 1)
 
 
+# DaggerConfig fields that, set, replace the run's env keyword of the same name for the rounds alone (None: the run's).
+ROUND_ENV = ("approach_range", "scenario_mix")
+
+
 def flight_config(train_cfg: TrainConfig, dagger: DaggerConfig, worlds: int) -> TrainConfig:
     """What the rounds fly: the run's env on `worlds` batched worlds in this process, from dagger.approach_range
     and on dagger.scenario_mix's targets when given (the run's own config, saved with the student, keeps its own)."""
     flights = train_cfg.replace(num_envs=1, num_worlds=worlds)
-    rounds = {name: getattr(dagger, name) for name in ("approach_range", "scenario_mix") if getattr(dagger, name) is not None}
+    rounds = {name: getattr(dagger, name) for name in ROUND_ENV if getattr(dagger, name) is not None}
     return flights.replace(env=flights.env.replace(**rounds)) if rounds else flights
 
 
@@ -281,7 +285,7 @@ def distill(cfg: DistillConfig, train_cfg: TrainConfig | None = None) -> Path:
     # The worlds flown count as num_worlds, however they were asked for, and only when batched (a stage
     # saved before either field still resumes). Which teacher checkpoint was picked is in its counters.
     dagger = {k: v for k, v in dataclasses.asdict(cfg.dagger).items()
-              if k != "num_worlds" and not k.startswith("pick_") and not (k in ("approach_range", "scenario_mix") and v is None)}
+              if k != "num_worlds" and not k.startswith("pick_") and not (k in ROUND_ENV and v is None)}
     settings = {"start": dict(taught), "seed": cfg.seed, "dagger": dagger}
     if envs.num_envs > 1:  # batched flights fly other episodes
         settings["num_worlds"] = envs.num_envs
