@@ -23,6 +23,9 @@ Prints JSON (one row per round).
     MUJOCO_GL=egl python bench/apf_student.py --teacher planner --mission-slots --mission-route --teacher-share 0.6 \
         --preset pixels --scenarios static dynamic --steps-per-round 15000 --approach-range 16 21 \
         --init results/state_ring_targets_student.pt --rounds 20 --updates-per-round 8000 --seed 31 --out runs/route_seed31
+    MUJOCO_GL=egl python bench/apf_student.py --teacher planner --mission-slots --mission-route --teacher-share 0.6 \
+        --preset pixels --scenarios static dynamic --steps-per-round 15000 --approach-range 16 21 \
+        --init runs/route_seed31 --rounds 8 --updates-per-round 8000 --action-repeat 2 --seed 47 --out runs/route_10hz31
     MUJOCO_GL=egl python evaluate.py runs/apf_student --episodes 100 --seed 160000 --scenario static
 """
 
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -115,6 +119,11 @@ class Args:
     """DAgger's mixing (Ross et al. 2011): in the k-th round the student flies, each drone's decision is the
     teacher's with probability teacher_share**k (the labels are the teacher's either way), so the states flown stay
     near the teacher's while the student takes over; 0: the student's alone"""
+    action_repeat: int | None = None
+    """the student decides every K env steps and holds its action in between, as its rounds are flown and labelled
+    (its saved config's agent.action_repeat, which a camera student distilled from it inherits; the env's
+    render_every becomes gcd(K, render_every), so such a student's cameras render for every decision); None: the
+    preset's (4)"""
     seed: int = 0
     out: str = "runs/apf_student"
 
@@ -207,7 +216,12 @@ def teach(args: Args) -> dict:
     if args.mission_route and not args.mission_slots:
         raise SystemExit("apf_student.py: --mission-route tells each drone its route to the mission order's slot: it "
                          "needs --mission-slots")
+    if args.action_repeat is not None and (isinstance(args.action_repeat, bool) or args.action_repeat < 1):
+        raise SystemExit(f"apf_student.py: --action-repeat {args.action_repeat!r} is not allowed; it must be an integer >= 1")
     cfg: TrainConfig = presets.preset(args.preset)
+    if args.action_repeat is not None:
+        cfg = cfg.replace(agent=dataclasses.replace(cfg.agent, action_repeat=args.action_repeat),
+                          env=cfg.env.replace(render_every=math.gcd(args.action_repeat, cfg.env.render_every)))
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
     # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
     # cannot see): a camera preset's teacher stage does not apply to it.
@@ -276,7 +290,7 @@ def teach(args: Args) -> dict:
             "scenarios": list(args.scenarios), "swarm_size_mix": list(sizes),
             "obstacle_count_mix": list(counts), "approach_range": list(cfg.env.approach_range),
             "init": args.init, "init_decisions": kept,
-            "reassign": args.reassign,
+            "reassign": args.reassign, "action_repeat": cfg.action_repeat,
             "preset": args.preset, "seed": args.seed,
             "updates_per_round": args.updates_per_round, "rounds": rows,
             "policy": str(out / "policy.pt")}

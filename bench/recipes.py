@@ -15,6 +15,8 @@ actions to the camera-only actor, each going on from the last. A policy is its l
     results/pixels_targets.pt             targets_cams   12 stages, about 4 hours on a 2-core CPU
     results/state_route_student.pt        route_seed31   10 stages (state only)
     results/pixels_route.pt               route_cams31b  18 stages, about 5.6 hours
+    results/state_route_10hz_student.pt   route_10hz31   11 stages (state only)
+    results/pixels_route_10hz.pt          route_10hz_cams31  20 stages, about 6.2 hours
 
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
 camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
@@ -110,10 +112,17 @@ STAGES = (
                                          "--keep-decisions", *ONE), 1040, seed=41, updates=3_000, worlds=1),
     Stage("route_cams31b", "distill", 6, ("--teacher", "{route_seed31}", "--init-actor", "{route_cams31}",
                                           "--keep-decisions", *ONE), 1083, seed=43, updates=3_000, worlds=1),
+    # Both route students again, deciding every 2 steps (BENCHMARKS.md, "Trained to decide every 2 steps"): 8 state
+    # rounds labelled at that rate from the 20-round student, then 6 camera rounds from the 12-round camera student.
+    Stage("route_10hz31", "apf_student", 8, (*ROUTE, "--scenarios", "static", "dynamic", *FAR, "--action-repeat", "2",
+                                             "--init", "{route_seed31}"), 496, seed=47, steps=15_000, updates=8_000),
+    Stage("route_10hz_cams31", "distill", 6, ("--teacher", "{route_10hz31}", "--init-actor", "{route_cams31b}",
+                                              "--keep-decisions", *ONE), 1925, seed=49, updates=3_000, worlds=1),
 )
 POLICIES = {"pixels_targets": "targets_cams", "pixels_sizes_fields": "fields_cams", "state_ring_sizes_student": "ring_sizes30",
             "state_ring_fields_student": "fields3", "state_ring_targets_student": "ev6_evasive",
-            "state_route_student": "route_seed31", "pixels_route": "route_cams31b"}  # results/<key>.pt
+            "state_route_student": "route_seed31", "pixels_route": "route_cams31b",
+            "state_route_10hz_student": "route_10hz31", "pixels_route_10hz": "route_10hz_cams31"}  # results/<key>.pt
 
 
 @dataclass

@@ -251,3 +251,25 @@ def test_a_mission_route_widens_the_student_by_the_corners_entries_and_needs_the
     assert "routed+route-field" in report and '"route_map": "field"' in report
     with pytest.raises(SystemExit, match="--mission-route .* needs --mission-slots"):
         teach(Args(teacher="planner", mission_route=True, out=str(tmp_path / "x")))
+
+
+def test_an_action_repeat_labels_a_decision_every_k_steps_and_is_what_a_camera_student_inherits(tmp_path):
+    """--action-repeat 2: the rounds decide (and label) every 2 steps, twice the preset's 4's decisions per env
+    step; the saved policy decides every 2, and its camera student renders for each decision."""
+    from swarm_mj.training.checkpoint import Policy
+    from swarm_mj.training.distill import DistillConfig, load_teacher, student_config
+
+    counts = {}
+    for repeat in (None, 2):
+        out = tmp_path / f"k{repeat}"
+        (round_0,) = teach(Args(preset="pixels", rounds=1, steps_per_round=240, updates_per_round=1,
+                                action_repeat=repeat, out=str(out)))["rounds"]
+        counts[repeat] = round_0["decisions"] / round_0["env_steps"]
+    assert 1.8 < counts[2] / counts[None] < 2.2
+    assert Policy(load_checkpoint(tmp_path / "k2" / "policy.pt")).action_repeat == 2
+    assert Policy(load_checkpoint(tmp_path / "kNone" / "policy.pt")).action_repeat == 4
+    train = student_config(load_teacher(str(tmp_path / "k2")), DistillConfig(teacher=str(tmp_path / "k2")))
+    assert (train.action_repeat, train.env.render_every) == (2, 2)
+    for bad in (0, -3):
+        with pytest.raises(SystemExit, match=f"--action-repeat {bad} is not allowed"):
+            teach(Args(rounds=1, steps_per_round=10, action_repeat=bad, out=str(tmp_path / "bad")))

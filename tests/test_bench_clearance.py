@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
@@ -84,6 +85,22 @@ def test_two_drones_closing_on_each_other_are_pushed_apart_harder_than_two_at_re
         env.close()
     assert np.allclose(resting, 0.0) and np.allclose(parting, 0.0)  # 2 m apart: outside d_rep
     assert closing[0] < -0.1 and abs(closing[1]) < 1e-9  # pushed back, away from the other
+
+
+def test_the_planners_speed_is_capped_by_its_braking_and_by_k_slot_near_the_slot():
+    """speed(left, to_slot): v_cap in cruise; within the last metres the smaller of braking at a_brake and k_slot per
+    metre to the slot, so planner:k_slot=... changes the approach (BENCHMARKS.md, "Trained to decide every 2 steps")."""
+    import gymnasium as gym
+    from planner_bars import Planner, PlannerGains
+
+    env = gym.make("swarm_mj/RoundUp-v0", observation="state", num_drones=2)
+    try:
+        plain, quick = Planner(env.unwrapped, PlannerGains()), Planner(env.unwrapped, PlannerGains(k_slot=2.2))
+        assert plain.speed(10.0, 10.0) == quick.speed(10.0, 10.0) == PlannerGains().v_cap
+        assert plain.speed(0.5, 0.5) == pytest.approx(0.75) and quick.speed(0.5, 0.5) == pytest.approx(1.1)
+        assert quick.speed(0.1, 1.0) == pytest.approx((2 * 1.6 * 0.1) ** 0.5)  # braking binds: 0.1 m of path left
+    finally:
+        env.close()
 
 
 def test_the_planner_replanning_at_every_decision_rounds_up_a_moving_target():

@@ -31,7 +31,8 @@ def test_each_policys_chain_starts_each_stage_only_from_stages_run_before_it(pol
 def test_several_policies_run_the_stages_they_share_once():
     both = chain("pixels_targets", "state_ring_targets_student")
     assert [s.name for s in both] == [s.name for s in STAGES if not s.name.startswith("route")]
-    assert [s.name for s in chain("pixels_route")] == [s.name for s in STAGES]  # it starts from both: every stage
+    assert [s.name for s in chain("pixels_route_10hz")] == [s.name for s in STAGES]  # it starts from both: every stage
+    assert [s.name for s in chain("pixels_route")] == [s.name for s in STAGES if "10hz" not in s.name]
     assert tyro.cli(Args, args=["pixels_targets", "state_ring_targets_student"]).policies == (
         "pixels_targets", "state_ring_targets_student")
 
@@ -46,6 +47,12 @@ def test_the_chains_are_the_recorded_ones():
     assert len(chain("state_route_student")) == 10 and len(chain("pixels_route")) == 18
     assert [reads(s) for s in chain("pixels_route")[-3:]] == [{"ev6_evasive"}, {"route_seed31", "targets_cams"},
                                                               {"route_seed31", "route_cams31"}]
+    # Deciding every 2 steps: the route's state student goes on from the 20-round one, its camera student from the
+    # 12-round camera student, taught by the new state student.
+    assert len(chain("state_route_10hz_student")) == 11 and len(chain("pixels_route_10hz")) == 20
+    assert [reads(s) for s in chain("pixels_route_10hz")[-2:]] == [{"route_seed31"}, {"route_10hz31", "route_cams31b"}]
+    (state,) = [s for s in STAGES if s.name == "route_10hz31"]
+    assert tyro.cli(apf_student.Args, args=Folder(Path("x")).command(state)[2:]).action_repeat == 2
 
 
 @pytest.mark.parametrize("smoke", [False, True])
@@ -84,6 +91,7 @@ def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(
     main(Args(out=str(out), smoke=True))
     assert (main(Args(("state_ring_targets_student",), out=str(out), smoke=True)) / "policy.pt").is_file()
     assert (main(Args(("pixels_route",), out=str(out), smoke=True)) / "policy.pt").is_file()  # the route's 3 stages
+    assert (main(Args(("pixels_route_10hz",), out=str(out), smoke=True)) / "policy.pt").is_file()  # and 2 more
     runs = {s.name: (out / "logs" / f"{s.name}.log").read_text().count("\n$ ") + 1 for s in STAGES}
     assert runs == {s.name: 2 if s.name == "targets_cams" else 1 for s in STAGES}
     with pytest.raises(SystemExit, match="'smoke': True"):

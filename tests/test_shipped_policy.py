@@ -41,6 +41,10 @@ SHIPPED = {
     # (6 + 6 rounds from pixels_targets.pt)
     "state_route_student.pt": ("state", "quadrotor", None, ALL),
     "pixels_route.pt": ("pixels", "quadrotor", 3, ALL),
+    # both again, trained to decide every 2 steps (BENCHMARKS.md, "Trained to decide every 2 steps"): 8 state rounds
+    # from state_route_student.pt's run, 6 camera rounds from pixels_route.pt's
+    "state_route_10hz_student.pt": ("state", "quadrotor", None, ALL),
+    "pixels_route_10hz.pt": ("pixels", "quadrotor", 3, ALL),
 }
 # The default `pixels` preset's policies: they see the drones as their colliders.
 DEFAULT_PRESET = ("pixels_quadrotor.pt", "pixels_preset_seed0.pt", "pixels_preset_seed1.pt", "pixels_preset_seed2.pt")
@@ -67,6 +71,10 @@ def test_shipped_policy_is_what_its_name_says(shipped):
         assert spec.env_kwargs["num_cameras"] == cameras and spec.env_kwargs["camera_fovy_deg"] == 120.0
     if name in DEFAULT_PRESET:
         assert spec.env_kwargs["visible_hulls"] and spec.env_kwargs["visible_neighbours"]
+    # Every policy decides every 4 steps but the two trained at 10 Hz, whose cameras render for each decision.
+    assert spec.policy.action_repeat == (2 if "10hz" in name else 4)
+    if cameras:
+        assert spec.env_kwargs["render_every"] == spec.policy.action_repeat
 
 
 def test_shipped_policy_still_rounds_up_its_layouts(shipped):

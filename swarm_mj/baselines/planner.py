@@ -42,6 +42,7 @@ class PlannerGains:
     look: float = 0.5  # m along the path to the point flown at
     k_v: float = 3.0  # 1/s: velocity error -> acceleration
     a_brake: float = 1.6  # m/s^2: the deceleration planned into the slot
+    k_slot: float = 1.5  # 1/s: the speed cap per metre still to the slot (the last metre's approach)
     d_rep: float = 1.3  # m centre to centre: neighbours nearer push
     k_rep: float = 1.5  # 1/s
     d_close: float = 2.5  # m centre to centre: neighbours nearer that close in push harder (two paths through one gap)
@@ -145,9 +146,10 @@ class Planner(APFController):
         return speed * heading / max(np.linalg.norm(heading), 1e-9)
 
     def speed(self, left: float, to_slot: float) -> float:
-        """m/s with `left` metres still to fly and the slot `to_slot` away: v_cap, braking at a_brake to stop there."""
+        """m/s with `left` metres still to fly and the slot `to_slot` away: v_cap, braking at a_brake to stop there,
+        and at most k_slot per metre to the slot."""
         g = self.plan_gains
-        return min(g.v_cap, math.sqrt(2 * g.a_brake * max(left, 0.0)), 1.5 * to_slot)
+        return min(g.v_cap, math.sqrt(2 * g.a_brake * max(left, 0.0)), g.k_slot * to_slot)
 
     def _repulsion(self, i: int, pos: np.ndarray, vel: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, push = self.plan_gains, np.zeros(2)
