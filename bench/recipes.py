@@ -8,14 +8,14 @@ The policies share their first stages. State students learn the scripted ring by
 a mix of swarm sizes, then of fields, then the three targets. Camera stages (distill.py) teach a teacher's
 actions to the camera-only actor, each going on from the last. A policy is its last stage's run directory:
 
-    results/state_ring_sizes_student.pt   ring_sizes30   1 stage
-    results/pixels_sizes_fields.pt        fields_cams    4 stages
-    results/state_ring_fields_student.pt  fields3        3 stages (state only)
-    results/state_ring_targets_student.pt ev6_evasive    9 stages (state only)
-    results/pixels_targets.pt             targets_cams   12 stages, about 4 hours on a 2-core CPU
-    results/state_route_student.pt        route_seed31   10 stages (state only)
-    results/pixels_route.pt               route_cams31b  18 stages, about 5.6 hours
-    results/state_route_10hz_student.pt   route_10hz31   11 stages (state only)
+    results/state_ring_sizes_student.pt   ring_sizes30       1 stage
+    results/pixels_sizes_fields.pt        fields_cams        4 stages
+    results/state_ring_fields_student.pt  fields3            3 stages (state only)
+    results/state_ring_targets_student.pt ev6_evasive        9 stages (state only)
+    results/pixels_targets.pt             targets_cams       12 stages, about 4 hours on a 2-core CPU
+    results/state_route_student.pt        route_seed31       10 stages (state only)
+    results/pixels_route.pt               route_cams31b      18 stages, about 5.6 hours
+    results/state_route_10hz_student.pt   route_10hz31       11 stages (state only)
     results/pixels_route_10hz.pt          route_10hz_cams31  20 stages, about 6.2 hours
 
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
