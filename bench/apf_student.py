@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import sys
 import time
@@ -52,6 +51,7 @@ from common import emit  # noqa: E402
 from planner_bars import Planner, PlannerGains  # noqa: E402
 
 from swarm_mj.baselines.apf import APFController  # noqa: E402
+from swarm_mj.config import fresh_frame_every  # noqa: E402
 from swarm_mj.rl.offpolicy import OffPolicyAgent, adam, per_agent_shapes  # noqa: E402
 from swarm_mj.training import presets  # noqa: E402
 from swarm_mj.training.checkpoint import CheckpointError, load_actor, load_checkpoint, resolve_checkpoint  # noqa: E402
@@ -221,7 +221,7 @@ def teach(args: Args) -> dict:
     cfg: TrainConfig = presets.preset(args.preset)
     if args.action_repeat is not None:
         cfg = cfg.replace(agent=dataclasses.replace(cfg.agent, action_repeat=args.action_repeat),
-                          env=cfg.env.replace(render_every=math.gcd(args.action_repeat, cfg.env.render_every)))
+                          env=cfg.env.replace(render_every=fresh_frame_every(args.action_repeat, cfg.env.render_every)))
     mix = tuple(args.scenarios) if len(args.scenarios) > 1 else ()
     # The student is a state policy on the preset's env (the pixels preset's hides what its cameras
     # cannot see): a camera preset's teacher stage does not apply to it.

@@ -51,6 +51,12 @@ def check_non_negative_int(name: str, value) -> None:
         raise ValueError(f"{name}={value!r} is not allowed; it must be a non-negative integer")
 
 
+def fresh_frame_every(action_repeat: int, render_every: int) -> int:
+    """The cameras' render interval for a policy deciding every `action_repeat` steps: the largest that divides
+    both, so that every decision reads a frame rendered at it and the cameras never render less often than asked."""
+    return math.gcd(action_repeat, render_every)
+
+
 def _counts(name: str, value, what: str, low: int, high: int, high_name: str) -> tuple[int, ...]:
     """A mix of counts (EnvConfig.swarm_size_mix, obstacle_count_mix) as a tuple, each in [low, high]."""
     if isinstance(value, (str, int)) or not all(isinstance(v, int) and not isinstance(v, bool) and low <= v <= high

@@ -8,7 +8,6 @@ atomically, videos last-moved into place, so an error never leaves half-written 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import re
@@ -18,7 +17,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from swarm_mj.config import ROUTE_MAPS, EnvConfig  # noqa: E402
+from swarm_mj.config import ROUTE_MAPS, EnvConfig, fresh_frame_every  # noqa: E402
 from swarm_mj.evaluate import (EvalError, episode_plan, env_kwargs_for, evaluate, parse_layouts,  # noqa: E402
                                parse_scenarios, resolve_policy)
 from swarm_mj import depth_shield  # noqa: E402
@@ -105,7 +104,7 @@ def decide_every(repeat: int | None, specs) -> None:
     for s in specs:
         s.policy.set_action_repeat(repeat)
         if s.env_kwargs.get("observation") == "pixels":
-            s.env_kwargs["render_every"] = math.gcd(repeat, s.env_kwargs.get("render_every", EnvConfig().render_every))
+            s.env_kwargs["render_every"] = fresh_frame_every(repeat, s.env_kwargs.get("render_every", EnvConfig().render_every))
         s.label = f"{s.label}+repeat-{repeat}"
 
 

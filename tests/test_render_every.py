@@ -7,7 +7,7 @@ import pytest
 from configs import flat_config
 
 import swarm_mj
-from swarm_mj.config import EnvConfig
+from swarm_mj.config import EnvConfig, fresh_frame_every
 
 
 def rollout(render_every: int, steps: int, max_steps: int = 600) -> list[dict]:
@@ -48,3 +48,11 @@ def test_render_every_must_divide_the_action_repeat():
     with pytest.raises(ValueError, match="render_every=3 is not allowed with action_repeat=4"):
         flat_config(render_every=3)
     assert flat_config(render_every=2).env.render_every == 2
+
+
+@pytest.mark.parametrize("action_repeat, render_every, fresh", [(2, 4, 2), (4, 4, 4), (8, 4, 4), (3, 4, 1), (1, 2, 1)])
+def test_a_policy_deciding_every_k_steps_renders_a_frame_for_each_decision(action_repeat, render_every, fresh):
+    """The cameras render at least as often as asked, and on every step a decision is made, so TrainConfig's
+    rule (render_every divides the action repeat) holds for what fresh_frame_every gives."""
+    got = fresh_frame_every(action_repeat, render_every)
+    assert got == fresh and action_repeat % got == 0 and render_every % got == 0
