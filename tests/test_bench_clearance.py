@@ -99,6 +99,9 @@ def test_the_planners_speed_is_capped_by_its_braking_and_by_k_slot_near_the_slot
         assert plain.speed(10.0, 10.0) == quick.speed(10.0, 10.0) == PlannerGains().v_cap
         assert plain.speed(0.5, 0.5) == pytest.approx(0.75) and quick.speed(0.5, 0.5) == pytest.approx(1.1)
         assert quick.speed(0.1, 1.0) == pytest.approx((2 * 1.6 * 0.1) ** 0.5)  # braking binds: 0.1 m of path left
+        roomy = Planner(env.unwrapped, PlannerGains(room=0.3))  # planner:room=0.3: stop 0.3 m past the slot
+        assert roomy.speed(0.5, 0.5, outside=True) == pytest.approx(1.2) and roomy.speed(0.5, 0.5) == pytest.approx(0.75)
+        assert plain.speed(0.5, 0.5, outside=True) == pytest.approx(0.75)
     finally:
         env.close()
 

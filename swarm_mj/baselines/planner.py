@@ -43,6 +43,7 @@ class PlannerGains:
     k_v: float = 3.0  # 1/s: velocity error -> acceleration
     a_brake: float = 1.6  # m/s^2: the deceleration planned into the slot
     k_slot: float = 1.5  # 1/s: the speed cap per metre still to the slot (the last metre's approach)
+    room: float = 0.0  # m past its slot that a drone coming in from outside the ring may carry on (0: it stops there)
     d_rep: float = 1.3  # m centre to centre: neighbours nearer push
     k_rep: float = 1.5  # 1/s
     d_close: float = 2.5  # m centre to centre: neighbours nearer that close in push harder (two paths through one gap)
@@ -131,7 +132,7 @@ class Planner(APFController):
         return assign_slots(pos, target, self.plan_gains.radius, self.rotations,
                             distance=lambda a, b: np.nan_to_num(path_length(a, b), posinf=1e3))
 
-    def _velocity_along(self, i: int, here: np.ndarray) -> np.ndarray:
+    def _velocity_along(self, i: int, here: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, path = self.plan_gains, self.paths[i]
         legs = path[1:] - path[:-1]
         lengths = np.maximum(np.linalg.norm(legs, axis=1), 1e-9)
@@ -142,14 +143,17 @@ class Planner(APFController):
         leg = min(int(np.searchsorted(np.cumsum(lengths), aim_at)), len(legs) - 1)
         carrot = path[leg] + legs[leg] / lengths[leg] * min(aim_at - lengths[:leg].sum(), lengths[leg])
         heading = (self.slots[i] if total - travelled < 0.3 else carrot) - here
-        speed = self.speed(total - travelled, float(np.linalg.norm(self.slots[i] - here)))
+        speed = self.speed(total - travelled, float(np.linalg.norm(self.slots[i] - here)),
+                           outside=bool(np.linalg.norm(here - target) > g.radius))
         return speed * heading / max(np.linalg.norm(heading), 1e-9)
 
-    def speed(self, left: float, to_slot: float) -> float:
+    def speed(self, left: float, to_slot: float, outside: bool = False) -> float:
         """m/s with `left` metres still to fly and the slot `to_slot` away: v_cap, braking at a_brake to stop there,
-        and at most k_slot per metre to the slot."""
+        and at most k_slot per metre to the slot. A drone still `outside` the ring may plan to stop `room` metres
+        past its slot: inside the capture disc rather than short of it."""
         g = self.plan_gains
-        return min(g.v_cap, math.sqrt(2 * g.a_brake * max(left, 0.0)), g.k_slot * to_slot)
+        room = g.room if outside else 0.0
+        return min(g.v_cap, math.sqrt(2 * g.a_brake * max(left + room, 0.0)), g.k_slot * (to_slot + room))
 
     def _repulsion(self, i: int, pos: np.ndarray, vel: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, push = self.plan_gains, np.zeros(2)
@@ -181,7 +185,7 @@ class Planner(APFController):
         self.age += 1
         # A moving target's velocity is fed forward: the slots, planned where it is now, move with it.
         ahead = np.asarray(self.env.target_velocity, float)[:2]
-        wanted = np.array([self._velocity_along(i, pos[i]) + self._repulsion(i, pos, vel, target) + ahead
+        wanted = np.array([self._velocity_along(i, pos[i], target) + self._repulsion(i, pos, vel, target) + ahead
                            for i in range(len(pos))])
         action = self.plan_gains.k_v * (wanted - vel) / self.env.config.a_max
         action[np.asarray(self.env.crashed, bool)] = 0.0
