@@ -98,7 +98,7 @@ class Berth(Planner):
         self.slots = self.choose_slots(pos, target, straight_lines)
         self.paths = [None] * len(pos)  # no path: a heading each step
 
-    def _velocity_along(self, i: int, here: np.ndarray) -> np.ndarray:
+    def _velocity_along(self, i: int, here: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, cfg = self.plan_gains, self.env.config
         centres = np.asarray(self.env.obstacle_xy, float).reshape(-1, 2)
         if self.nearest:
