@@ -106,6 +106,21 @@ def test_the_planners_speed_is_capped_by_its_braking_and_by_k_slot_near_the_slot
         env.close()
 
 
+def test_the_planner_feeds_a_moving_targets_velocity_forward_only_near_the_slot_with_feed_within():
+    """planner:feed_within=2: the target's velocity in full within 2 m of the slot, half at 3 m, none from 4 m out,
+    where it would only push a drone off its path round a cylinder; the default feeds it everywhere (as before)."""
+    import gymnasium as gym
+    from planner_bars import Planner, PlannerGains
+
+    env = gym.make("swarm_mj/RoundUp-v0", observation="state", num_drones=2)
+    try:
+        near = Planner(env.unwrapped, PlannerGains(feed_within=2.0))
+        assert [near.feed_weight(d) for d in (0.0, 2.0, 3.0, 4.0, 12.0)] == pytest.approx([1, 1, 0.5, 0, 0])
+        assert Planner(env.unwrapped, PlannerGains()).feed_weight(12.0) == 1.0
+    finally:
+        env.close()
+
+
 def test_the_planner_replanning_at_every_decision_rounds_up_a_moving_target():
     """Replanned from the present state every 4 steps (how it labels a learner's decisions), with the target's
     velocity fed forward."""

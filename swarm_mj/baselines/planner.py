@@ -8,9 +8,9 @@ shortest path that keeps `clearance` from every cylinder's surface (swarm_mj.tas
 nearest=k, round its k nearest only). With the env's mission order (EnvConfig.mission_slots) the slots are the
 order's, the paths its own. It plans once at reset, or afresh every `replan_every` steps. Each step a drone flies
 toward a point `look` metres further along its path at up to v_cap, slowing to stop at its slot, with a moving
-target's velocity fed forward; neighbours nearer than d_rep push it away, and harder when closing in (two paths
-through one gap), but near the ring never outward, out of capture. The action tracks that velocity. The path keeps
-more than the bar because pursuit cuts the corners a little.
+target's velocity fed forward (with feed_within, only near its slot); neighbours nearer than d_rep push it away,
+and harder when closing in (two paths through one gap), but near the ring never outward, out of capture. The action
+tracks that velocity. The path keeps more than the bar because pursuit cuts the corners a little.
 
 MappedPlanner plans round the obstacles the drones' depth cameras have shown so far (swarm_mj.depth_map) instead
 of the layout's; SeenPlanner round the layout's once within a range of a drone (a perfect sensor of that range).
@@ -48,6 +48,8 @@ class PlannerGains:
     k_rep: float = 1.5  # 1/s
     d_close: float = 2.5  # m centre to centre: neighbours nearer that close in push harder (two paths through one gap)
     k_close: float = 1.0  # push per m/s of closing speed, fading to 0 at d_close
+    feed_within: float = math.inf  # m from its slot: a moving target's velocity fed forward in full, fading to none
+    # at twice this (inf: everywhere). Far out it only pushes a drone off its path, round a cylinder, toward it.
 
 
 class Planner(APFController):
@@ -155,6 +157,11 @@ class Planner(APFController):
         room = g.room if outside else 0.0
         return min(g.v_cap, math.sqrt(2 * g.a_brake * max(left + room, 0.0)), g.k_slot * (to_slot + room))
 
+    def feed_weight(self, to_slot: float) -> float:
+        """How much of a moving target's velocity a drone `to_slot` metres from its slot adds: 1 within
+        feed_within, falling linearly to 0 at twice it."""
+        return float(np.clip(2.0 - to_slot / self.plan_gains.feed_within, 0.0, 1.0))
+
     def _repulsion(self, i: int, pos: np.ndarray, vel: np.ndarray, target: np.ndarray) -> np.ndarray:
         g, push = self.plan_gains, np.zeros(2)
         for j in range(len(pos)):
@@ -185,7 +192,8 @@ class Planner(APFController):
         self.age += 1
         # A moving target's velocity is fed forward: the slots, planned where it is now, move with it.
         ahead = np.asarray(self.env.target_velocity, float)[:2]
-        wanted = np.array([self._velocity_along(i, pos[i], target) + self._repulsion(i, pos, vel, target) + ahead
+        wanted = np.array([self._velocity_along(i, pos[i], target) + self._repulsion(i, pos, vel, target)
+                           + self.feed_weight(float(np.linalg.norm(self.slots[i] - pos[i]))) * ahead
                            for i in range(len(pos))])
         action = self.plan_gains.k_v * (wanted - vel) / self.env.config.a_max
         action[np.asarray(self.env.crashed, bool)] = 0.0
