@@ -17,6 +17,8 @@ actions to the camera-only actor, each going on from the last. A policy is its l
     results/pixels_route.pt               route_cams31b      18 stages, about 5.6 hours
     results/state_route_10hz_student.pt   route_10hz31       11 stages (state only)
     results/pixels_route_10hz.pt          route_10hz_cams31  20 stages, about 6.2 hours
+    results/state_route_ff_student.pt     route_ff31         12 stages (state only)
+    results/pixels_route_ff.pt            route_ff_cams31    22 stages, about 6.7 hours
 
 A finished stage is recorded in <out>/recipe.json and skipped, so the same command resumes a stopped recipe (a
 camera stage at its next round, distill.py --resume; a state stage from its first), and another policy into the
@@ -118,11 +120,20 @@ STAGES = (
                                              "--init", "{route_seed31}"), 496, seed=47, steps=15_000, updates=8_000),
     Stage("route_10hz_cams31", "distill", 6, ("--teacher", "{route_10hz31}", "--init-actor", "{route_cams31b}",
                                               "--keep-decisions", *ONE), 1925, seed=49, updates=3_000, worlds=1),
+    # The planner feeding a moving target's velocity forward only near the slot (BENCHMARKS.md, "The moving target's
+    # velocity fed forward near the slot only"): 8 state rounds from the 10 Hz state student, its labels alone, then 6
+    # camera rounds from the 10 Hz camera student, the new labels alone.
+    Stage("route_ff31", "apf_student", 8, (*ROUTE, "--gains", "feed_within=2", "--scenarios", "static", "dynamic", *FAR,
+                                           "--action-repeat", "2", "--init", "{route_10hz31}/policy.pt"), 462, seed=57,
+          steps=15_000, updates=8_000),
+    Stage("route_ff_cams31", "distill", 6, ("--teacher", "{route_ff31}", "--init-actor", "{route_10hz_cams31}/policy.pt",
+                                            *ONE), 1222, seed=59, updates=3_000, worlds=1),
 )
 POLICIES = {"pixels_targets": "targets_cams", "pixels_sizes_fields": "fields_cams", "state_ring_sizes_student": "ring_sizes30",
             "state_ring_fields_student": "fields3", "state_ring_targets_student": "ev6_evasive",
             "state_route_student": "route_seed31", "pixels_route": "route_cams31b",
-            "state_route_10hz_student": "route_10hz31", "pixels_route_10hz": "route_10hz_cams31"}  # results/<key>.pt
+            "state_route_10hz_student": "route_10hz31", "pixels_route_10hz": "route_10hz_cams31",
+            "state_route_ff_student": "route_ff31", "pixels_route_ff": "route_ff_cams31"}  # results/<key>.pt
 
 
 @dataclass

@@ -53,6 +53,12 @@ def test_the_chains_are_the_recorded_ones():
     assert [reads(s) for s in chain("pixels_route_10hz")[-2:]] == [{"route_seed31"}, {"route_10hz31", "route_cams31b"}]
     (state,) = [s for s in STAGES if s.name == "route_10hz31"]
     assert tyro.cli(apf_student.Args, args=Folder(Path("x")).command(state)[2:]).action_repeat == 2
+    # The moving target fed forward near the slot only: both go on from the 10 Hz students.
+    assert len(chain("state_route_ff_student")) == 12 and len(chain("pixels_route_ff")) == 22
+    assert [reads(s) for s in chain("pixels_route_ff")[-2:]] == [{"route_10hz31"}, {"route_ff31", "route_10hz_cams31"}]
+    (state,) = [s for s in STAGES if s.name == "route_ff31"]
+    args = tyro.cli(apf_student.Args, args=Folder(Path("x")).command(state)[2:])
+    assert (args.gains, args.action_repeat, args.init) == ("feed_within=2", 2, "x/route_10hz31/policy.pt")
 
 
 @pytest.mark.parametrize("smoke", [False, True])
@@ -92,6 +98,7 @@ def test_the_smoke_recipe_runs_every_stage_and_later_runs_go_on_from_the_record(
     assert (main(Args(("state_ring_targets_student",), out=str(out), smoke=True)) / "policy.pt").is_file()
     assert (main(Args(("pixels_route",), out=str(out), smoke=True)) / "policy.pt").is_file()  # the route's 3 stages
     assert (main(Args(("pixels_route_10hz",), out=str(out), smoke=True)) / "policy.pt").is_file()  # and 2 more
+    assert (main(Args(("pixels_route_ff",), out=str(out), smoke=True)) / "policy.pt").is_file()  # and 2 more
     runs = {s.name: (out / "logs" / f"{s.name}.log").read_text().count("\n$ ") + 1 for s in STAGES}
     assert runs == {s.name: 2 if s.name == "targets_cams" else 1 for s in STAGES}
     with pytest.raises(SystemExit, match="'smoke': True"):

@@ -45,7 +45,13 @@ SHIPPED = {
     # from state_route_student.pt's run, 6 camera rounds from pixels_route.pt's
     "state_route_10hz_student.pt": ("state", "quadrotor", None, ALL),
     "pixels_route_10hz.pt": ("pixels", "quadrotor", 3, ALL),
+    # both again from those, taught the planner that feeds a moving target's velocity forward near the slot only
+    # (planner:feed_within=2; BENCHMARKS.md, "The moving target's velocity fed forward near the slot only")
+    "state_route_ff_student.pt": ("state", "quadrotor", None, ALL),
+    "pixels_route_ff.pt": ("pixels", "quadrotor", 3, ALL),
 }
+# Trained to decide every 2 steps (10 Hz), their cameras rendering for each decision; the rest decide every 4.
+TEN_HZ = ("state_route_10hz_student.pt", "pixels_route_10hz.pt", "state_route_ff_student.pt", "pixels_route_ff.pt")
 # The default `pixels` preset's policies: they see the drones as their colliders.
 DEFAULT_PRESET = ("pixels_quadrotor.pt", "pixels_preset_seed0.pt", "pixels_preset_seed1.pt", "pixels_preset_seed2.pt")
 # The swarm and field a policy trained on a mix flies its layouts with (it holds the mix's largest: 8 and 8).
@@ -71,8 +77,7 @@ def test_shipped_policy_is_what_its_name_says(shipped):
         assert spec.env_kwargs["num_cameras"] == cameras and spec.env_kwargs["camera_fovy_deg"] == 120.0
     if name in DEFAULT_PRESET:
         assert spec.env_kwargs["visible_hulls"] and spec.env_kwargs["visible_neighbours"]
-    # Every policy decides every 4 steps but the two trained at 10 Hz, whose cameras render for each decision.
-    assert spec.policy.action_repeat == (2 if "10hz" in name else 4)
+    assert spec.policy.action_repeat == (2 if name in TEN_HZ else 4)
     if cameras:
         assert spec.env_kwargs["render_every"] == spec.policy.action_repeat
 
@@ -110,6 +115,20 @@ def test_deciding_every_2_steps_the_route_policy_keeps_the_hold_its_held_decisio
         assert episode["success"], repeat
         steps[repeat] = episode["efficiency_steps"]
     assert steps[2] + 10 < steps[4], steps
+
+
+def test_taught_to_lead_a_moving_target_only_near_the_ring_the_camera_policy_keeps_off_the_cylinders(one_torch_thread):
+    """A moving target (seed 208700): the camera policy taught the planner with planner:feed_within=2 keeps more than
+    2.2 m from the cylinders; pixels_route_10hz.pt, taught the planner that fed the target's velocity forward all the
+    way in, is pushed off its route round them to under 1.9 m (BENCHMARKS.md, "The moving target's velocity fed
+    forward near the slot only": the same on 97 of 100 held-out episodes)."""
+    clearance = {}
+    for name in ("pixels_route_ff.pt", "pixels_route_10hz.pt"):
+        spec = ev.resolve_policy(str(RESULTS / name))
+        (episode,) = ev.evaluate(spec, "dynamic", ev.episode_plan(1, None, seed=208700)).per_episode
+        assert episode["success"], name
+        clearance[name] = episode["min_obstacle_clearance"]
+    assert clearance["pixels_route_ff.pt"] > 2.2 and clearance["pixels_route_10hz.pt"] < 1.9, clearance
 
 
 def test_the_ring_student_surrounds_the_target_where_rl_policies_clump(one_torch_thread):
