@@ -1,7 +1,7 @@
 """Did a recipe fly the recorded rounds? Each stage of a `bench/recipes.py` folder, round by round, against the round
 tables of the runs that made the shipped policies (bench/results/apf_student_*_epyc.json, mission_route_epyc.json,
-route_10hz_epyc.json): every field but the wall time, compared exactly. Prints JSON: per stage the rounds compared
-and the first differences (none: the same run).
+route_10hz_epyc.json, route_ff_epyc.json): every field but the wall time, compared exactly. Prints JSON: per stage the
+rounds compared and the first differences (none: the same run).
 A folder run with `--seed-offset K` is another training seed: its rounds cannot be the recorded ones, so each stage's
 flown success and crashes are set beside the recorded seed's, round by round and over the stage's last rounds.
 
@@ -39,6 +39,7 @@ def recorded_rounds() -> dict[str, list[dict]]:
     state, cams = targets["teacher_stages"], targets["cameras"]
     route = json.loads((RESULTS / "mission_route_epyc.json").read_text())["runs"]
     ten = json.loads((RESULTS / "route_10hz_epyc.json").read_text())["runs"]
+    ff = json.loads((RESULTS / "route_ff_epyc.json").read_text())["runs"]
     return {"ring_sizes30": sizes["thirty_rounds"]["training"]["rounds"], "ring_sizes_cams": sizes["cameras"]["rounds"],
             "fields": fields["teacher_training"], "fields_cams": fields["cameras_training"],
             "fields3": fields["teacher_15_rounds"]["training"],
@@ -48,7 +49,8 @@ def recorded_rounds() -> dict[str, list[dict]]:
             **{name: entry(cams, name)["rounds"] for name in ("cams8", "evasive_cams", "targets_cams")},
             "route_seed31": route["state_route_seed31"]["rounds"],
             **{name: route[f"camera_{name}"]["rounds"] for name in ("route_cams31", "route_cams31b")},
-            "route_10hz31": ten["state_route_10hz31"]["rounds"], "route_10hz_cams31": ten["camera_route_10hz_cams31"]["rounds"]}
+            "route_10hz31": ten["state_route_10hz31"]["rounds"], "route_10hz_cams31": ten["camera_route_10hz_cams31"]["rounds"],
+            "route_ff31": ff["state_route_ff31"]["rounds"], "route_ff_cams31": ff["camera_route_ff_cams31"]["rounds"]}
 
 
 def flown_rounds(out: Path, name: str) -> list[dict]:

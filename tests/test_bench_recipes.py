@@ -31,8 +31,9 @@ def test_each_policys_chain_starts_each_stage_only_from_stages_run_before_it(pol
 def test_several_policies_run_the_stages_they_share_once():
     both = chain("pixels_targets", "state_ring_targets_student")
     assert [s.name for s in both] == [s.name for s in STAGES if not s.name.startswith("route")]
-    assert [s.name for s in chain("pixels_route_10hz")] == [s.name for s in STAGES]  # it starts from both: every stage
-    assert [s.name for s in chain("pixels_route")] == [s.name for s in STAGES if "10hz" not in s.name]
+    assert [s.name for s in chain("pixels_route_ff")] == [s.name for s in STAGES]  # it starts from both: every stage
+    assert [s.name for s in chain("pixels_route_10hz")] == [s.name for s in STAGES if not s.name.startswith("route_ff")]
+    assert [s.name for s in chain("pixels_route")] == [s.name for s in STAGES if "10hz" not in s.name and "_ff" not in s.name]
     assert tyro.cli(Args, args=["pixels_targets", "state_ring_targets_student"]).policies == (
         "pixels_targets", "state_ring_targets_student")
 
