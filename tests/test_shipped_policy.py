@@ -160,6 +160,15 @@ def test_the_geofence_keeps_the_camera_policy_on_a_fleeing_target_it_loses_witho
     assert behind["success"] and behind["collisions"]["region"] == 0, behind["collisions"]
 
 
+def test_behind_the_geofence_the_route_policy_rounds_up_a_fleeing_target_it_was_never_trained_on(one_torch_thread):
+    """Held-out evasive episode 208900 (BENCHMARKS.md, "The fleeing target, flown by the route's camera policy"):
+    bare, a drone of `results/pixels_route_ff.pt` follows the target out of the field and the episode times out;
+    behind the geofence none leaves and the swarm rounds it up, with no crash."""
+    without, behind = bare_and_guarded("pixels_route_ff.pt", "evasive", 208900, geofence=0.5)
+    assert without["collisions"]["region"] >= 1 and not without["success"], without["collisions"]
+    assert behind["success"] and not any(behind["collisions"].values()), behind["collisions"]
+
+
 def test_the_depth_shield_keeps_a_preset_student_from_the_collisions_it_loses_an_episode_to(one_torch_thread):
     """Held-out static episode 204302 (BENCHMARKS.md, "A braking shield from the depth cameras"): bare, four drones
     of the `pixels` preset's seed-2 student collide and the episode is lost; behind the shield none does, and the
