@@ -90,16 +90,21 @@ def test_shipped_policy_still_rounds_up_its_layouts(shipped):
     assert all(success and crashes == 0 for _, success, crashes in outcomes), outcomes
 
 
+def clearances(policies: tuple[str, ...], scenario: str, plan: list) -> dict[str, float]:
+    """Each shipped policy's obstacle clearance on the one-episode `plan`, which every one of them must round up."""
+    clearance = {}
+    for name in policies:
+        (episode,) = ev.evaluate(ev.resolve_policy(str(RESULTS / name)), scenario, plan).per_episode
+        assert episode["success"], name
+        clearance[name] = episode["min_obstacle_clearance"]
+    return clearance
+
+
 def test_told_its_route_the_camera_policy_keeps_the_planners_berth_where_the_ring_student_skims_the_obstacles(
         one_torch_thread):
     """On the `up` layout the route's camera student keeps about 2 m from the cylinders, the three-target camera
     policy that was never told a route about 1 m (BENCHMARKS.md, "The route as a mission order")."""
-    clearance = {}
-    for name in ("pixels_route.pt", "pixels_targets.pt"):
-        spec = ev.resolve_policy(str(RESULTS / name))
-        (episode,) = ev.evaluate(spec, "static", ev.episode_plan(None, ["up"], seed=0)).per_episode
-        assert episode["success"], name
-        clearance[name] = episode["min_obstacle_clearance"]
+    clearance = clearances(("pixels_route.pt", "pixels_targets.pt"), "static", ev.episode_plan(None, ["up"], seed=0))
     assert clearance["pixels_route.pt"] > 1.9 > 1.5 > clearance["pixels_targets.pt"], clearance
 
 
@@ -122,12 +127,7 @@ def test_taught_to_lead_a_moving_target_only_near_the_ring_the_camera_policy_kee
     2.2 m from the cylinders; pixels_route_10hz.pt, taught the planner that fed the target's velocity forward all the
     way in, is pushed off its route round them to under 1.9 m (BENCHMARKS.md, "The moving target's velocity fed
     forward near the slot only": the same on 97 of 100 held-out episodes)."""
-    clearance = {}
-    for name in ("pixels_route_ff.pt", "pixels_route_10hz.pt"):
-        spec = ev.resolve_policy(str(RESULTS / name))
-        (episode,) = ev.evaluate(spec, "dynamic", ev.episode_plan(1, None, seed=208700)).per_episode
-        assert episode["success"], name
-        clearance[name] = episode["min_obstacle_clearance"]
+    clearance = clearances(("pixels_route_ff.pt", "pixels_route_10hz.pt"), "dynamic", ev.episode_plan(1, None, seed=208700))
     assert clearance["pixels_route_ff.pt"] > 2.2 and clearance["pixels_route_10hz.pt"] < 1.9, clearance
 
 
