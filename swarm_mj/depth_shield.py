@@ -116,8 +116,16 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     """`action` (N, 2) with braking for each drone that, at `velocity` (N, 2) m/s and `heading` (N,) radians,
     could not stop short of what its `depth` (N, H, W) uint8 strip shows; numpy arrays with xp=np (float64),
     tensors with xp=torch (in the action's dtype: the exported graph)."""
+    braking, u = brake_rays(shield, velocity, heading, depth, xp, action.dtype if xp is not np else None)
+    across = action - (action * u).sum(-1)[:, None] * u
+    return xp.where(braking[:, None], xp.clip(across - u, -1.0, 1.0), action)
+
+
+def brake_rays(shield: DepthShield, velocity, heading, depth, xp=np, dtype=None):
+    """(braking (N,) bool, u (N, 2)): which drones must brake, and the world direction of the ray each would brake
+    along (its most violated column's; any column's for a drone that need not)."""
     cos, bearing = (shield.cos, shield.bearing) if xp is np else (
-        xp.as_tensor(shield.cos, dtype=action.dtype), xp.as_tensor(shield.bearing, dtype=action.dtype))
+        xp.as_tensor(shield.cos, dtype=dtype), xp.as_tensor(shield.bearing, dtype=dtype))
     seen, along_axis = nearest_surface(shield, depth, xp)
     distance = along_axis / cos + CAMERA_AHEAD * cos  # from the drone centre, along the ray
     angle = heading[:, None] + bearing[None]
@@ -129,11 +137,8 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     needed = closing * closing / (2.0 * shield.a_max) + closing * shield.latency + margin
     shortfall = xp.where(seen & (closing > 0), needed - (distance - shield.hull), -math.inf)
     worst = shortfall.argmax(1)
-    drones = xp.arange(action.shape[0])
-    braking = shortfall[drones, worst] > 0
-    u = ray[drones, worst]  # (N, 2)
-    across = action - (action * u).sum(-1)[:, None] * u
-    return xp.where(braking[:, None], xp.clip(across - u, -1.0, 1.0), action)
+    drones = xp.arange(velocity.shape[0])
+    return shortfall[drones, worst] > 0, ray[drones, worst]
 
 
 def nearest_surface(shield: DepthShield, depth, xp=np):

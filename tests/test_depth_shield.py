@@ -11,7 +11,7 @@ import pytest
 
 from swarm_mj.baselines.apf import APFController
 from swarm_mj.config import EnvConfig
-from swarm_mj.depth_shield import DepthShield, DepthShielded, HeadingTracker, shielded
+from swarm_mj.depth_shield import DepthShield, DepthShielded, HeadingTracker, brake_rays, shielded
 from swarm_mj.eval_cli import main as evaluate_main
 from swarm_mj.evaluate import EpisodeSpec, make_env, run_episode
 from swarm_mj.metrics import collision_counts
@@ -176,6 +176,9 @@ def test_numpy_and_torch_shield_alike():
                           torch.as_tensor(heading, dtype=torch.float32), torch.as_tensor(depth), xp=torch).numpy()
     assert 20 < (from_numpy != action).any(axis=1).sum() < 380  # a sample with drones braking and not
     np.testing.assert_allclose(from_torch, from_numpy, atol=1e-5)
+    braking, u = brake_rays(SHIELD, velocity, heading, depth)  # what bench/shield_brakes.py records
+    np.testing.assert_array_equal(braking, (from_numpy != action).any(axis=1))
+    assert (np.einsum("ij,ij->i", from_numpy, u)[braking] < 0).all()  # each braked drone brakes along its own ray
 
 
 def test_the_exported_graph_shields_as_evaluation_does(tmp_path):
