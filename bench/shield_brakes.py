@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -26,7 +25,8 @@ from common import machine  # noqa: E402
 
 from swarm_mj import evaluate as ev  # noqa: E402
 from swarm_mj import metrics  # noqa: E402
-from swarm_mj.depth_shield import DepthShield, DepthShielded, brake_rays  # noqa: E402
+from swarm_mj.depth_shield import DepthShield, DepthShielded, brake_rays, braked  # noqa: E402
+from swarm_mj.training.checkpoint import atomic_write_text  # noqa: E402
 
 DRONE_WIDTH = 0.6  # m either side of the braked ray: a drone there is the one braked for (hulls of 0.25 m)
 NEAR = 2.5  # m centre to centre: a neighbour this near counts as beside the braked drone
@@ -40,19 +40,15 @@ class Recorded(DepthShielded):
 
     def __init__(self, controller, shield: DepthShield) -> None:
         super().__init__(controller, shield)
-        self.events, self.info, self.tracker_pose = [], None, None
+        self.events, self.info = [], None
 
     def act(self, obs: dict, eval_mode: bool = True) -> np.ndarray:
-        action = super().act(obs, eval_mode)
-        velocity, heading = self.tracker_pose
+        """DepthShielded.act, with the shield's rule split so that its brakes are read as it applies them."""
+        action = np.asarray(self.controller.act(obs, eval_mode=eval_mode), dtype=np.float32)
+        velocity, heading = self.pose(obs)
         braking, u = brake_rays(self.shield, velocity, heading, np.asarray(obs["depth"]))
-        for i in np.nonzero(braking)[0]:
-            self.events.append(self.event(i, u[i]))
-        return action
-
-    def pose(self, obs: dict) -> tuple[np.ndarray, np.ndarray]:
-        self.tracker_pose = super().pose(obs)  # brake_rays must see the pose the shield saw, tracked once a step
-        return self.tracker_pose
+        self.events += [self.event(i, u[i]) for i in np.nonzero(braking)[0]]
+        return braked(action, braking, u).astype(np.float32)
 
     def event(self, i: int, u: np.ndarray) -> dict:
         pos = np.asarray(self.info["positions"])[:, :2]
@@ -133,9 +129,7 @@ def main(argv=None) -> int:
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
-        tmp = Path(args.out).with_suffix(".tmp")
-        tmp.write_text(text + "\n")
-        os.replace(tmp, args.out)
+        atomic_write_text(args.out, text + "\n")
     return 0
 
 

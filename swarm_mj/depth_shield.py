@@ -117,6 +117,11 @@ def shielded(shield: DepthShield, action, velocity, heading, depth, xp=np):
     could not stop short of what its `depth` (N, H, W) uint8 strip shows; numpy arrays with xp=np (float64),
     tensors with xp=torch (in the action's dtype: the exported graph)."""
     braking, u = brake_rays(shield, velocity, heading, depth, xp, action.dtype if xp is not np else None)
+    return braked(action, braking, u, xp)
+
+
+def braked(action, braking, u, xp=np):
+    """`action` (N, 2) with full braking along `u` (N, 2) for the `braking` (N,) drones, the part across u kept."""
     across = action - (action * u).sum(-1)[:, None] * u
     return xp.where(braking[:, None], xp.clip(across - u, -1.0, 1.0), action)
 
