@@ -159,14 +159,18 @@ class EnvConfig:
     camera_floor: CameraFloor = "checker"
     # Not in the paper: a mission order gives each drone its slot on the ring at reset, as a ground station
     # knowing the GPS fixes and the field's map would: a ring at the ring bound's 1.9 m whose latest arrival
-    # along paths keeping 2.4 m from the obstacles is soonest (task/mission.py), fixed in angle and moving
+    # along paths keeping mission_clearance from the obstacles is soonest (task/mission.py), fixed in angle and moving
     # with the target. `state` (and `proprio`) end with the offset to it (2 more entries), so that a student
     # of a teacher that keeps its ring knows which slot is its own.
     mission_slots: bool = False
     # Not in the paper: the mission order is a route too (needs mission_slots): `state` (and `proprio`) end with
     # 2 more entries, the offset to the next corner of the drone's shortest path to its slot round the field's map,
-    # keeping 2.4 m from the obstacles and planned afresh from where it is (task/mission.py).
+    # keeping mission_clearance from the obstacles and planned afresh from where it is (task/mission.py).
     mission_route: bool = False
+    # m from the obstacle surfaces that the mission order's slots and routes are planned to keep: the planner
+    # teacher's 2.4 m. A route policy flies wider of the obstacles on a wider one, and takes longer (BENCHMARKS.md,
+    # "The mission route's planned clearance").
+    mission_clearance: float = 2.4
     # What the route is planned round: the field's map (the ground station's), or the obstacles the swarm's own
     # depth cameras have shown so far this episode (swarm_mj/depth_map.py; needs the pixel observation). The slots
     # stay the order's either way.
@@ -186,6 +190,7 @@ class EnvConfig:
         _choice("route_map", self.route_map, ROUTE_MAPS)
         for name in ("num_drones", "max_steps", "hold_steps", "render_every"):
             check_positive(name, getattr(self, name), integer=True)
+        check_positive("mission_clearance", self.mission_clearance)
         object.__setattr__(self, "swarm_size_mix", _counts("swarm_size_mix", self.swarm_size_mix, "swarm sizes", 1,
                                                             self.num_drones, "num_drones"))
         for name in ("neighbour_velocities", "proprio_neighbours", "visible_neighbours", "visible_hulls", "mission_slots",

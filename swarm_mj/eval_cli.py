@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="for policies told a mission route (--env.mission-route): plan it round this map instead of "
                         f"the trained one, one of {list(ROUTE_MAPS)} (depth: what the drones' depth cameras have "
                         "shown so far; default: the policy's)")
+    p.add_argument("--route-clearance", type=float, default=None, metavar="M",
+                   help="for policies told a mission order (--env.mission-slots): plan its slots and route to keep M "
+                        "metres from the obstacle surfaces instead of the trained 2.4 (default: the policy's)")
     p.add_argument("--action-repeat", type=int, default=None, metavar="K",
                    help="trained policies decide every K steps (K x 0.05 s) instead of their training's action "
                         "repeat, holding each action in between; a camera policy's cameras then render every "
@@ -121,7 +124,7 @@ def check_inputs(args):
     if args.obstacle_berth is not None and args.depth_shield is None:
         raise EvalError(f"--obstacle-berth {args.obstacle_berth} needs --depth-shield: it widens the shield's margin")
     for flag, margin in (("--geofence", args.geofence), ("--depth-shield", args.depth_shield),
-                         ("--obstacle-berth", args.obstacle_berth)):
+                         ("--obstacle-berth", args.obstacle_berth), ("--route-clearance", args.route_clearance)):
         try:
             if margin is not None:
                 check_margin(margin)
@@ -137,11 +140,17 @@ def check_inputs(args):
     for s in specs:
         if args.route_map is not None and not s.env_kwargs.get("mission_route"):
             raise EvalError(f"--route-map cannot fly {s.label}: it was not told a mission route (--env.mission-route)")
+        if args.route_clearance is not None and not s.env_kwargs.get("mission_slots"):
+            raise EvalError(f"--route-clearance cannot fly {s.label}: it was not told a mission order "
+                            "(--env.mission-slots)")
     decide_every(args.action_repeat, specs)
     for s in specs:
         s.env_kwargs.update(field)
         if args.route_map is not None:
             s.env_kwargs["route_map"], s.label = args.route_map, f"{s.label}+route-{args.route_map}"
+        if args.route_clearance is not None:
+            s.env_kwargs["mission_clearance"] = args.route_clearance
+            s.label = f"{s.label}+route-clearance-{args.route_clearance:g}"
         if args.depth_shield is not None:
             s.depth_shield, s.obstacle_berth, s.label = args.depth_shield, args.obstacle_berth, f"{s.label}+depth-shield"
         if args.geofence is not None:
@@ -209,6 +218,7 @@ def _meta(args, scenarios, layouts, plan) -> dict:
             "max_steps": args.max_steps or EnvConfig().max_steps,
             "num_drones": args.num_drones, "num_obstacles": args.num_obstacles, "geofence": args.geofence,
             "depth_shield": args.depth_shield, "obstacle_berth": args.obstacle_berth, "route_map": args.route_map,
+            "route_clearance": args.route_clearance,
             "action_repeat": args.action_repeat, "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 

@@ -160,6 +160,18 @@ def test_action_repeat_makes_a_trained_policy_decide_every_k_steps_on_fresh_fram
         eval_cli.check_inputs(eval_cli.build_parser().parse_args([state_path, "--action-repeat", "0"]))
 
 
+def test_a_route_clearance_plans_the_mission_order_wider_and_is_named_in_the_report(tmp_path):
+    policy = str(Path(__file__).resolve().parents[1] / "results" / "state_route_ff_student.pt")
+    argv = [policy, "--route-clearance", "3.2", "--episodes", "1", "--max-steps", "20", "--no-progress",
+            "--out", str(tmp_path)]
+    _, _, (spec,) = eval_cli.check_inputs(eval_cli.build_parser().parse_args(argv))
+    assert spec.env_kwargs["mission_clearance"] == 3.2 and spec.label.endswith("+route-clearance-3.2")
+    assert eval_cli.main(argv) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["meta"]["route_clearance"] == 3.2
+    assert report["results"][0]["policy"].endswith("+route-clearance-3.2")
+
+
 @pytest.mark.parametrize("argv", [
     ["no_such_policy"],
     ["{tmp}/missing.pt"],
@@ -174,6 +186,8 @@ def test_action_repeat_makes_a_trained_policy_decide_every_k_steps_on_fresh_fram
     ["apf:radius=1.8"],
     ["apf", "--route-map", "depth"],
     ["apf", "--route-map", "sketch"],
+    ["apf", "--route-clearance", "3"],
+    ["apf", "--route-clearance", "0"],
     ["apf", "--action-repeat", "2"],
 ])
 def test_bad_inputs_one_line_exit_2_no_outputs(tmp_path, capsys, argv):

@@ -12,7 +12,7 @@ import pytest  # noqa: E402
 import swarm_mj  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.metrics import fastest_ring, time_to_cover  # noqa: E402
-from swarm_mj.task.mission import MISSION_CLEARANCE, MISSION_ROTATIONS, ring_slot_offsets  # noqa: E402
+from swarm_mj.task.mission import MISSION_ROTATIONS, ring_slot_offsets  # noqa: E402
 from swarm_mj.task.observations import LOCAL_SCALE  # noqa: E402
 from swarm_mj.task.paths import GrownObstacles, outside  # noqa: E402
 
@@ -26,7 +26,7 @@ def test_the_slots_are_a_ring_of_one_drone_a_slot_with_the_soonest_latest_arriva
     rng = np.random.default_rng(0)
     kin = dict(v_max=cfg.v_max, a_max=cfg.a_max)
     for obstacles in (np.zeros((0, 2)), np.array([[-4.0, -3.0], [2.0, -6.0]])):
-        grown = GrownObstacles(obstacles, cfg.obstacle_radius + MISSION_CLEARANCE)
+        grown = GrownObstacles(obstacles, cfg.obstacle_radius + cfg.mission_clearance)
         for _ in range(4):
             drones, target = rng.uniform(-15, -8, (5, 2)), rng.uniform(2, 5, 2)
             offsets = ring_slot_offsets(cfg, drones, target, obstacles, np.ones(5, bool))
@@ -89,6 +89,9 @@ def test_the_env_checker_passes_and_without_the_order_the_state_is_as_before():
 def test_a_bad_value_is_one_clear_error():
     with pytest.raises(ValueError, match="mission_slots='yes'"):
         EnvConfig(mission_slots="yes")
+    for clearance in (0.0, -1.0, float("nan"), "wide", True):
+        with pytest.raises(ValueError, match=f"mission_clearance={clearance!r} is not allowed"):
+            EnvConfig(mission_clearance=clearance)
 
 
 def test_the_route_is_the_next_corner_of_the_planners_own_path_to_the_slot():
@@ -125,6 +128,20 @@ def test_a_route_corner_is_the_slot_in_plain_sight_and_a_clear_leg_behind_an_obs
     assert clear_of(drones[:1], corners[:1], grown.centres, grown.radius)[0, 0]
     np.testing.assert_array_equal(corners[1], slots[1])  # 8 m off the cylinder: the line is clear
     np.testing.assert_array_equal(corners[2], drones[2])  # absent: nothing planned
+
+
+def test_a_wider_planned_clearance_turns_the_route_wider_of_the_obstacles():
+    from swarm_mj.task.mission import mission_obstacles, route_corners
+
+    drones, slots, present = np.array([[-10.0, 0.0]]), np.array([[10.0, 0.0]]), np.array([True])
+    corners = {}
+    for clearance in (2.4, 3.4):
+        cfg = EnvConfig(mission_clearance=clearance)
+        grown = mission_obstacles(cfg, np.array([[0.0, 0.0]]))
+        assert grown.radius == pytest.approx(cfg.obstacle_radius + clearance)
+        corners[clearance] = route_corners(grown, drones, slots, present)[0]
+        assert np.linalg.norm(corners[clearance]) >= grown.radius  # the corner keeps the clearance asked for
+    assert np.linalg.norm(corners[3.4]) > np.linalg.norm(corners[2.4]) + 0.9  # a metre more: a metre wider
 
 
 def test_a_route_round_the_depth_map_is_the_mapped_planners_own_corner():

@@ -3,12 +3,12 @@
 At reset a ground station that knows the drones' and the target's GPS fixes and the field's map gives each
 drone a slot of a ring of the flying drones round the target, at the kinematic ring bound's 1.9 m: the ring's
 rotation and the drone-to-slot assignment whose latest arrival, flying the shortest paths that keep
-MISSION_CLEARANCE from every cylinder's surface (task/paths.py), is soonest, and among those assignments the
-least total path, so that the routes do not cross. It is the ring the path-planner teacher keeps
+EnvConfig.mission_clearance (2.4 m unless set) from every cylinder's surface (task/paths.py), is soonest, and
+among those assignments the least total path, so that the routes do not cross. It is the ring the path-planner teacher keeps
 (bench/planner_bars.py --keep-slots). The slots are kept as offsets from the target: they move with a moving one.
 
 With EnvConfig.mission_route the order is a route too: each drone is told the next corner of its shortest path to
-its slot round the field's map, kept MISSION_CLEARANCE from the cylinders' surfaces and planned afresh from where
+its slot round the field's map, kept mission_clearance from the cylinders' surfaces and planned afresh from where
 it is (its slot itself when the straight line is clear), as a waypoint mission uploaded with the map would. It is
 the corner of the path-planner teacher's own plan (swarm_mj/baselines/planner.py flying the order's slots).
 """
@@ -22,7 +22,6 @@ from swarm_mj.config import EnvConfig
 from swarm_mj.metrics import RING_RADIUS, fastest_ring, straight_lines
 from swarm_mj.task.paths import GrownObstacles, outside
 
-MISSION_CLEARANCE = 2.4  # m from the obstacle surfaces, planned: the planner teacher's, over issue 17's 2.2 m bar
 MISSION_ROTATIONS = 24  # ring rotations searched (of its 360/N symmetry)
 UNASSIGNED = 1e6  # a slot a drone cannot reach by the latest arrival
 
@@ -58,7 +57,7 @@ def ring_slot_offsets(cfg: EnvConfig, drone_xy: np.ndarray, target_xy: np.ndarra
 
 def mission_obstacles(cfg: EnvConfig, obstacle_xy: np.ndarray) -> GrownObstacles:
     """The field's cylinders grown by the order's clearance: what its slots and routes are planned round."""
-    return GrownObstacles(obstacle_xy, cfg.obstacle_radius + MISSION_CLEARANCE)
+    return GrownObstacles(obstacle_xy, cfg.obstacle_radius + cfg.mission_clearance)
 
 
 def route_corners(grown: GrownObstacles, drone_xy: np.ndarray, slot_xy: np.ndarray, present: np.ndarray) -> np.ndarray:
