@@ -144,6 +144,22 @@ def test_a_wider_planned_clearance_turns_the_route_wider_of_the_obstacles():
     assert np.linalg.norm(corners[3.4]) > np.linalg.norm(corners[2.4]) + 0.9  # a metre more: a metre wider
 
 
+def test_the_env_plans_its_route_at_the_configured_clearance():
+    cfg, turned = EnvConfig(), {}
+    for clearance in (2.4, 3.4):
+        env = make(mission_route=True, mission_clearance=clearance, approach_range=(16.0, 21.0))
+        obs, _ = env.reset(seed=3)
+        here = np.asarray(env.unwrapped.sim.positions)[:, :2]
+        corner, slot = (here + obs["state"][:, k] * LOCAL_SCALE for k in (slice(-2, None), slice(-4, -2)))
+        turns = np.linalg.norm(corner - slot, axis=1) > 1e-6  # drones whose straight line to the slot is blocked
+        centres = np.asarray(env.unwrapped.obstacle_xy)[:, :2]
+        nearest = np.linalg.norm(corner[turns, None] - centres[None], axis=-1).min(1)
+        assert turns.any() and (nearest >= cfg.obstacle_radius + clearance - 1e-6).all()
+        turned[clearance] = nearest.mean()
+        env.close()
+    assert turned[3.4] > turned[2.4] + 0.9
+
+
 def test_a_route_round_the_depth_map_is_the_mapped_planners_own_corner():
     from swarm_mj.baselines.planner import MappedPlanner, camera_env
 
