@@ -176,3 +176,17 @@ def test_the_depth_shield_keeps_a_preset_student_from_the_collisions_it_loses_an
     without, behind = bare_and_guarded("pixels_preset_seed2.pt", "static", 204302, depth_shield=0.3)
     assert without["collisions"]["drone"] >= 2 and not without["success"], without["collisions"]
     assert behind["success"] and sum(behind["collisions"].values()) == 0, behind["collisions"]
+
+
+def test_planned_wider_of_the_cylinders_the_route_policy_flies_wider_of_them(one_torch_thread):
+    """Moving-target episode 908900 behind the depth shield (BENCHMARKS.md, "The mission route's planned clearance"):
+    with its route planned 2.4 m clear, as trained, a drone of `results/pixels_route_ff.pt` passes 1.7 m from a
+    cylinder; planned 2.5 m clear (evaluate.py --route-clearance 2.5) the swarm keeps more than 2.4 m, and rounds the
+    target up either way."""
+    episode = {}
+    for clearance in (2.4, 2.5):
+        spec = ev.resolve_policy(str(RESULTS / "pixels_route_ff.pt"))
+        spec.depth_shield, spec.env_kwargs = 0.3, spec.env_kwargs | {"mission_clearance": clearance}
+        (episode[clearance],) = ev.evaluate(spec, "dynamic", ev.episode_plan(1, None, seed=908900)).per_episode
+        assert episode[clearance]["success"], clearance
+    assert episode[2.4]["min_obstacle_clearance"] < 1.9 < 2.4 < episode[2.5]["min_obstacle_clearance"], episode
