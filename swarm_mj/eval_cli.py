@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "shown so far; default: the policy's)")
     p.add_argument("--route-clearance", type=float, default=None, metavar="M",
                    help="for policies told a mission order (--env.mission-slots): plan its slots and route to keep M "
-                        "metres from the obstacle surfaces instead of the trained 2.4 (default: the policy's)")
+                        "metres from the obstacle surfaces (default: the policy's own, 2.4 for every shipped one)")
     p.add_argument("--action-repeat", type=int, default=None, metavar="K",
                    help="trained policies decide every K steps (K x 0.05 s) instead of their training's action "
                         "repeat, holding each action in between; a camera policy's cameras then render every "
