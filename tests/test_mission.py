@@ -12,7 +12,7 @@ import pytest  # noqa: E402
 import swarm_mj  # noqa: E402
 from swarm_mj.config import EnvConfig  # noqa: E402
 from swarm_mj.metrics import fastest_ring, time_to_cover  # noqa: E402
-from swarm_mj.task.mission import MISSION_ROTATIONS, ring_slot_offsets  # noqa: E402
+from swarm_mj.task.mission import MISSION_ROTATIONS, mission_obstacles, ring_slot_offsets, route_corners  # noqa: E402
 from swarm_mj.task.observations import LOCAL_SCALE  # noqa: E402
 from swarm_mj.task.paths import GrownObstacles, outside  # noqa: E402
 
@@ -117,7 +117,6 @@ def test_the_route_is_the_next_corner_of_the_planners_own_path_to_the_slot():
 
 
 def test_a_route_corner_is_the_slot_in_plain_sight_and_a_clear_leg_behind_an_obstacle():
-    from swarm_mj.task.mission import mission_obstacles, route_corners
     from swarm_mj.task.paths import clear_of
 
     cfg = EnvConfig()
@@ -131,8 +130,6 @@ def test_a_route_corner_is_the_slot_in_plain_sight_and_a_clear_leg_behind_an_obs
 
 
 def test_a_wider_planned_clearance_turns_the_route_wider_of_the_obstacles():
-    from swarm_mj.task.mission import mission_obstacles, route_corners
-
     drones, slots, present = np.array([[-10.0, 0.0]]), np.array([[10.0, 0.0]]), np.array([True])
     corners = {}
     for clearance in (2.4, 3.4):
